@@ -1,0 +1,50 @@
+"""The absorbing state of DAC (C32), applied identically to demonstrations and agent data.
+
+Every observation gets one extra coordinate, the absorbing indicator: 0 for ordinary states,
+1 for the absorbing state, whose other coordinates are all zeros. With the absorbing state on,
+a terminal transition s -a-> s' becomes a non-terminal transition s -a-> absorbing, followed by
+absorbing -0-> absorbing (zero action), also non-terminal. Time-limit truncation is not
+termination and is left unchanged. With it off, the indicator column is zero and terminal
+transitions stay terminal.
+"""
+import numpy as np
+
+
+def add_flag(obs):
+  obs = np.asarray(obs, np.float32)
+  return np.concatenate([obs, np.zeros(obs.shape[:-1] + (1,), np.float32)], axis=-1)
+
+
+def absorbing_obs(obs_dim):
+  """The absorbing observation (with indicator) for raw observations of size ``obs_dim``."""
+  state = np.zeros(obs_dim + 1, np.float32)
+  state[-1] = 1.0
+  return state
+
+
+def process(obs, actions, next_obs, terminals, explicit_absorbing_state):
+  """Turns raw transitions into (obs, action, next_obs, terminal) with the indicator column.
+
+  Args: arrays with a leading transition axis; ``terminals`` is true where the environment
+  terminated (not truncated). Returns a dict of float32 arrays, with two transitions in place of
+  each terminal one when ``explicit_absorbing_state``.
+  """
+  obs_f, next_f = add_flag(obs), add_flag(next_obs)
+  actions = np.asarray(actions, np.float32)
+  terminals = np.asarray(terminals, bool)
+  if not explicit_absorbing_state or not terminals.any():
+    return {'obs': obs_f, 'action': actions, 'next_obs': next_f,
+            'terminal': terminals.astype(np.float32)}
+  absorbing = absorbing_obs(obs_f.shape[-1] - 1)
+  next_f = next_f.copy()
+  next_f[terminals] = absorbing
+  n_term = int(terminals.sum())
+  extra_obs = np.tile(absorbing, (n_term, 1))
+  extra_act = np.zeros((n_term, actions.shape[-1]), np.float32)
+  # Insert each absorbing->absorbing transition right after its terminal transition.
+  order = np.argsort(np.concatenate([np.arange(len(obs_f)), np.flatnonzero(terminals) + 0.5]),
+                     kind='stable')
+  cat = lambda a, b: np.concatenate([a, b])[order]
+  return {'obs': cat(obs_f, extra_obs), 'action': cat(actions, extra_act),
+          'next_obs': cat(next_f, extra_obs),
+          'terminal': np.zeros(len(order), np.float32)}

@@ -1,0 +1,123 @@
+"""The generic AIL agent: discriminator and RL learner fused into one jitted update (C44, C56).
+
+``Agent.update`` takes N groups of batches (C56) and runs, inside one ``lax.scan``, N times:
+C44 discriminator steps (each on C7 expert + C7 policy transitions), then one RL step whose
+rewards are recomputed from the current discriminator. Observations are normalized (C55) inside
+the update with the statistics passed in, so the same compiled function serves every step.
+"""
+import jax
+import jax.numpy as jnp
+import optax
+
+from ailgin import normalization
+
+BC_LEARNING_RATE = 1e-4
+BC_BATCH_SIZE = 256
+
+
+def _normalize_batch(stats, batch):
+  out = dict(batch)
+  out['obs'] = normalization.normalize(stats, batch['obs'])
+  out['next_obs'] = normalization.normalize(stats, batch['next_obs'])
+  return out
+
+
+def _mean_info(infos):
+  return jax.tree.map(jnp.mean, infos)
+
+
+class Agent:
+  """Holds the learners and the pure, jitted update; no state of its own.
+
+  Args:
+    rl: the RL learner (``SACLearner``).
+    discriminator: a ``DiscriminatorLearner``, or None to train on the environment reward.
+    reward_fn: logits -> rewards (C30, C31).
+    discount: C6.
+  """
+
+  def __init__(self, rl, discriminator, reward_fn, discount):
+    self.rl = rl
+    self.discriminator = discriminator
+    self.reward_fn = reward_fn
+    self.discount = discount
+    self.trace_count = 0  # Incremented when the update is traced; tests check it stays 1.
+    self.update = jax.jit(self._update)
+    self.act = jax.jit(self._act, static_argnums=(4,))
+
+  def _act(self, policy_params, stats, obs, key, behavior):
+    """Actions for raw observations (with the absorbing flag); ``behavior`` is C29's value."""
+    return self.rl.act(policy_params, normalization.normalize(stats, obs), key, behavior)
+
+  def _update(self, rl_state, disc_state, batches, stats, key):
+    """batches: 'rl' [N, B, ...] and, with a discriminator, 'expert'/'policy' [N, k, B, ...]."""
+    self.trace_count += 1
+    num_updates = jax.tree.leaves(batches['rl'])[0].shape[0]
+    keys = jax.random.split(key, num_updates)
+
+    def step(carry, xs):
+      rl_state, disc_state = carry
+      key = xs['key']
+      k_disc, k_rl = jax.random.split(key)
+      rl_batch = _normalize_batch(stats, xs['rl'])
+      info = {}
+      if self.discriminator is not None:
+        logp_fn = lambda o, a: self.rl.log_prob(rl_state.policy_params, o, a)
+
+        def disc_step(state, x):
+          return self.discriminator.update(state, _normalize_batch(stats, x['expert']),
+                                           _normalize_batch(stats, x['policy']), x['key'], logp_fn)
+
+        k = jax.tree.leaves(xs['expert'])[0].shape[0]
+        disc_xs = {'expert': xs['expert'], 'policy': xs['policy'],
+                   'key': jax.random.split(k_disc, k)}
+        disc_state, disc_info = jax.lax.scan(disc_step, disc_state, disc_xs)
+        info.update(_mean_info(disc_info))
+        logits = self.discriminator.logits(disc_state, rl_batch, logp_fn)
+        rl_batch['reward'] = self.reward_fn(logits)
+      rl_batch['discount'] = self.discount * (1.0 - rl_batch['terminal'])
+      rl_state, rl_info = self.rl.update(rl_state, rl_batch, k_rl)
+      info.update(rl_info)
+      info['reward_mean'] = rl_batch['reward'].mean()
+      return (rl_state, disc_state), info
+
+    (rl_state, disc_state), infos = jax.lax.scan(step, (rl_state, disc_state),
+                                                 {**batches, 'key': keys})
+    return rl_state, disc_state, _mean_info(infos)
+
+
+def bc_loss(rl, policy_params, batch):
+  """MSE between the policy's mode and the demonstrated action."""
+  pred = rl.dist(policy_params, batch['obs']).mode()
+  return jnp.mean(jnp.sum((pred - batch['action']) ** 2, axis=-1))
+
+
+def pretrain_bc(rl, policy_params, expert, stats, rng, num_steps, chunk=1000):
+  """Behavior cloning (C34): ``num_steps`` Adam steps, lr 1e-4, batch 256, MSE loss.
+
+  ``expert`` holds the demonstration transitions (absorbing ones excluded by the caller);
+  minibatches are drawn uniformly with the numpy generator ``rng``. Returns params, final loss.
+  """
+  optimizer = optax.adam(BC_LEARNING_RATE)
+  obs = normalization.normalize(stats, jnp.asarray(expert['obs']))
+  actions = jnp.asarray(expert['action'])
+
+  @jax.jit
+  def run(params, opt_state, idx):
+    def step(carry, i):
+      params, opt_state = carry
+      loss, grads = jax.value_and_grad(lambda p: bc_loss(rl, p, {'obs': obs[i], 'action': actions[i]}))(params)
+      updates, opt_state = optimizer.update(grads, opt_state)
+      return (optax.apply_updates(params, updates), opt_state), loss
+    (params, opt_state), losses = jax.lax.scan(step, (params, opt_state), idx)
+    return params, opt_state, losses[-1]
+
+  opt_state = optimizer.init(policy_params)
+  loss = jnp.nan
+  done = 0
+  while done < num_steps:
+    n = min(chunk, num_steps - done)
+    idx = rng.integers(0, len(actions), size=(n, BC_BATCH_SIZE))
+    policy_params, opt_state, loss = run(policy_params, opt_state, idx)
+    done += n
+  return policy_params, float(loss)

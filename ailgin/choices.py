@@ -1,0 +1,128 @@
+"""ailgin-choices: list the paper's 56 choices, their gin bindings, defaults and sweep values.
+
+  ailgin-choices                               # readable table of all choices
+  ailgin-choices --format=json --experiment=main
+  ailgin-choices --filter=C45 --filter=gp      # by name or C-number
+  ailgin-choices --gin_files=launch/quickstart.gin --gin_bindings="regularizer='gp'"
+                                               # plus the value each choice resolves to
+"""
+import json
+import sys
+
+from absl import app
+from absl import flags
+
+from ailgin import config, registry
+
+flags.DEFINE_enum('format', 'table', ['table', 'markdown', 'json'], 'Output format.')
+flags.DEFINE_enum('experiment', None, list(registry.EXPERIMENTS),
+                  "Show this sweep's value sets (default: all three in JSON, none in tables).")
+flags.DEFINE_multi_string('filter', [], 'Keep choices whose name contains TEXT or whose C-number '
+                          'is TEXT (e.g. C45 or 45); repeatable.')
+flags.DEFINE_multi_string('gin_files', [], 'Gin files to resolve the values of.')
+flags.DEFINE_multi_string('gin_bindings', [], 'Gin bindings to resolve the values of.')
+FLAGS = flags.FLAGS
+
+
+def _jsonable(value):
+  if isinstance(value, float) and value == float('inf'):
+    return 'inf'
+  if isinstance(value, list):
+    return [_jsonable(v) for v in value]
+  if isinstance(value, dict):
+    return {k: _jsonable(v) for k, v in value.items()}
+  return value
+
+
+def matches(choice, patterns):
+  if not patterns:
+    return True
+  for p in patterns:
+    p = p.strip()
+    num = p[1:] if p[:1] in 'cC' and p[1:].isdigit() else p
+    if (num.isdigit() and int(num) == choice.cnum) or p.lower() in choice.name:
+      return True
+  return False
+
+
+def rows(patterns=(), experiments=registry.EXPERIMENTS, resolved=None):
+  """JSON-ready rows of the selected choices."""
+  out = []
+  for c in registry.CHOICES:
+    if not matches(c, patterns):
+      continue
+    row = {'cnum': c.cnum, 'name': c.name, 'gin': ', '.join(c.gin), 'type': c.type.__name__,
+           'default': _jsonable(c.default), 'condition': c.condition_str(),
+           'values': {e: _jsonable(c.sweep_values(e)) for e in experiments},
+           'description': c.description}
+    per_parent = {e: _jsonable(v) for e, v in c.values.items() if isinstance(v, dict)
+                  and e in experiments}
+    if per_parent:
+      row['values_by_parent'] = per_parent
+    if c.default_note:
+      row['default_note'] = c.default_note
+    if resolved is not None:
+      row['resolved'] = _jsonable(resolved[c.name])
+      row['active'] = config.is_active(c, resolved)
+    out.append(row)
+  return out
+
+
+def _fmt(v):
+  if v is None:
+    return '-'
+  if isinstance(v, list):
+    return '{' + ', '.join(_fmt(x) for x in v) + '}'
+  return str(v)
+
+
+def render(data, fmt, experiment):
+  if fmt == 'json':
+    return json.dumps(data, indent=2)
+  headers = ['C', 'name', 'gin', 'default', 'condition']
+  if experiment:
+    headers.append(experiment)
+  if data and 'resolved' in data[0]:
+    headers += ['resolved', 'active']
+  table = []
+  for r in data:
+    default = r['default'] if r['default'] is not None else f"({r.get('default_note', '')})"
+    line = [f"C{r['cnum']}", r['name'], r['gin'], _fmt(default), r['condition']]
+    if experiment:
+      line.append(_fmt(r['values'][experiment]))
+    if 'resolved' in r:
+      line += [_fmt(r['resolved']), 'yes' if r['active'] else 'no']
+    table.append(line)
+  if fmt == 'markdown':
+    esc = lambda s: s.replace('|', '\\|')
+    lines = ['| ' + ' | '.join(headers) + ' |', '|' + '---|' * len(headers)]
+    lines += ['| ' + ' | '.join(esc(x) for x in line) + ' |' for line in table]
+    return '\n'.join(lines)
+  widths = [max(len(h), *(len(line[i]) for line in table)) if table else len(h)
+            for i, h in enumerate(headers)]
+  fmt_line = lambda cells: '  '.join(c.ljust(w) for c, w in zip(cells, widths)).rstrip()
+  return '\n'.join([fmt_line(headers), fmt_line(['-' * w for w in widths])] +
+                   [fmt_line(line) for line in table])
+
+
+def main(argv):
+  if len(argv) > 1:
+    raise app.UsageError(f'Unexpected arguments: {argv[1:]}')
+  resolved = None
+  if FLAGS.gin_files or FLAGS.gin_bindings:
+    try:
+      resolved = config.parse(FLAGS.gin_files, FLAGS.gin_bindings, finalize=False)
+    except config.ConfigError as e:
+      sys.exit(f'ailgin-choices: {e}')
+  experiments = [FLAGS.experiment] if FLAGS.experiment else list(registry.EXPERIMENTS)
+  data = rows(FLAGS.filter, experiments, resolved)
+  print(render(data, FLAGS.format, FLAGS.experiment))
+
+
+def console_main():
+  config.quiet_logs()
+  app.run(main)
+
+
+if __name__ == '__main__':
+  console_main()

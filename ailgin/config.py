@@ -1,0 +1,265 @@
+"""Gin composition for ailgin: choice macros, wiring, validation and resolution.
+
+Every choice of the registry is a gin macro named after it (``regularizer``, ``gp_coef``...),
+bound to its default first; the wiring then points each consuming parameter at its macro
+(``Discriminator.gp_coef = %gp_coef``). A run parses, in order: defaults, wiring, the user's gin
+files, then ``--gin_bindings``. So ``gp_coef = 10.0`` and ``Discriminator.gp_coef = 10.0`` both
+work, and a later binding wins.
+"""
+import difflib
+import logging
+import os
+
+from absl import logging as absl_logging
+
+import gin
+from gin import config as gin_config
+from gin import config_parser
+
+from ailgin import registry
+
+REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SEARCH_PATHS = (os.path.join(REPO_ROOT, 'gin'), os.path.join(REPO_ROOT, 'launch'), REPO_ROOT)
+
+# Run settings that are not paper choices: plain gin macros -> (consumer, default, meaning).
+RUN_SETTINGS = {
+    'task': ('Experiment.task', None, 'Task name (see ailgin.envs.TASKS); set by gin/env/*.gin.'),
+    'demonstrations': ('Experiment.demonstrations', None, 'Path of the demonstration file.'),
+    'imitation': ('Experiment.imitation', True, 'False trains on the environment reward (experts).'),
+    'num_env_steps': ('Experiment.num_env_steps', 1000000, 'Environment steps of the run.'),
+    'num_evaluations': ('Experiment.num_evaluations', 10, 'Evaluations spread over training.'),
+    'eval_episodes': ('Experiment.eval_episodes', 50, 'Episodes per evaluation.'),
+    'min_replay_size': ('Experiment.min_replay_size', 10000, 'Transitions before training starts.'),
+    'bc_steps': ('Experiment.bc_steps', 100000, 'Behavior-cloning pretraining steps (C34).'),
+    'num_demonstrations': ('select.num_demonstrations', 11, 'Demonstration trajectories used.'),
+    'subsampling': ('select.subsampling', 20, 'Keep every n-th demonstration transition.'),
+}
+
+CONFIGURABLE_MODULES = ('ailgin.networks', 'ailgin.sac', 'ailgin.discriminator',
+                        'ailgin.rewards', 'ailgin.experiment', 'ailgin.envs', 'ailgin.demos')
+
+# RL algorithms whose learner is implemented in this version.
+AVAILABLE_ALGORITHMS = ('sac',)
+
+
+class _DropSearchNoise(logging.Filter):
+  """Hides gin's per-candidate 'Path not found' lines and JAX's missing-TPU notice."""
+
+  def filter(self, record):
+    return not (record.pathname.endswith('resource_reader.py')
+                or 'Unable to initialize backend' in str(record.msg))
+
+
+def quiet_logs():
+  """Called by the entry points: keeps their output to what a user needs."""
+  absl_logging.get_absl_handler().addFilter(_DropSearchNoise())
+
+
+class ConfigError(ValueError):
+  """A configuration that cannot run; raised before any training."""
+
+
+def import_configurables():
+  import importlib  # pylint: disable=import-outside-toplevel
+  for module in CONFIGURABLE_MODULES:
+    importlib.import_module(module)
+
+
+def gin_literal(value):
+  if isinstance(value, float) and value == float('inf'):
+    return "'inf'"
+  return repr(value)
+
+
+def _registered(target):
+  configurable = target.split('.')[0]
+  try:
+    gin_config._REGISTRY.get_match(configurable)  # pylint: disable=protected-access
+  except KeyError:
+    return False
+  return gin_config._REGISTRY.get_match(configurable) is not None  # pylint: disable=protected-access
+
+
+def _macros():
+  """(macro name, consumer parameters, default) of every choice and run setting."""
+  rows = [(c.name, c.gin, c.default) for c in registry.CHOICES]
+  return rows + [(name, (target,), default) for name, (target, default, _) in RUN_SETTINGS.items()]
+
+
+def defaults_str():
+  """Gin text binding every choice and run-setting macro to its default."""
+  return '\n'.join(f'{name} = {gin_literal(default)}' for name, _, default in _macros())
+
+
+def wiring_str():
+  """Gin text pointing each registered consumer parameter at its macro."""
+  return '\n'.join(f'{t} = %{name}' for name, targets, _ in _macros() for t in targets
+                   if _registered(t))
+
+
+def find_data_file(path):
+  """``path`` as given if it exists, else relative to the repository root (shipped data)."""
+  if os.path.exists(path) or os.path.isabs(path):
+    return path
+  candidate = os.path.join(REPO_ROOT, path)
+  return candidate if os.path.exists(candidate) else path
+
+
+def find_gin_file(path):
+  if os.path.isfile(path):
+    return path
+  for root in SEARCH_PATHS:
+    candidate = os.path.join(root, path)
+    if os.path.isfile(candidate):
+      return candidate
+  raise ConfigError(f'Gin file {path!r} does not exist (searched the working directory and '
+                    f'{", ".join(SEARCH_PATHS)}).')
+
+
+def _statements(text, filename):
+  parser = config_parser.ConfigParser(text, gin_config.ParserDelegate(skip_unknown=True))
+  try:
+    for statement in parser:
+      yield statement
+  except SyntaxError as e:
+    raise ConfigError(f'Cannot parse gin {filename}: {e}') from e
+
+
+def _check_macro_names(text, filename, seen=None):
+  """Rejects macros that are neither choices nor run settings (gin accepts any macro name)."""
+  seen = set() if seen is None else seen
+  known = set(registry.BY_NAME) | set(RUN_SETTINGS)
+  for st in _statements(text, filename):
+    if isinstance(st, config_parser.IncludeStatement):
+      path = find_gin_file(st.filename)
+      if path not in seen:
+        seen.add(path)
+        with open(path) as f:
+          _check_macro_names(f.read(), path, seen)
+    elif isinstance(st, config_parser.BindingStatement) and not st.arg_name and not st.scope:
+      if st.selector not in known:
+        close = difflib.get_close_matches(st.selector, known, n=1)
+        hint = f' Did you mean {close[0]!r}?' if close else ''
+        raise ConfigError(f'Unknown choice or setting {st.selector!r} in {filename}.{hint} '
+                          'Run `ailgin-choices` for the choices; run settings are: '
+                          f'{", ".join(sorted(RUN_SETTINGS))}.')
+
+
+def parse(gin_files=(), gin_bindings=(), finalize=True):
+  """Clears gin and parses defaults, wiring, ``gin_files`` and ``gin_bindings``, then validates.
+
+  With ``finalize`` (a run) it also checks the configuration can run and locks gin. Returns the
+  resolved choices (see ``resolve``).
+  """
+  import_configurables()
+  gin.clear_config()
+  for root in SEARCH_PATHS:
+    gin.add_config_file_search_path(root)
+  gin.parse_config(defaults_str())
+  gin.parse_config(wiring_str())
+  files = [find_gin_file(f) for f in gin_files]
+  for path in files:
+    with open(path) as f:
+      _check_macro_names(f.read(), path)
+  for i, binding in enumerate(gin_bindings):
+    _check_macro_names(binding, f'--gin_bindings[{i}] ({binding!r})')
+  try:
+    gin.parse_config_files_and_bindings(files, gin_bindings, skip_unknown=False,
+                                        finalize_config=False)
+  except (ValueError, SyntaxError, KeyError) as e:
+    raise ConfigError(f'Invalid gin configuration: {e}') from e
+  choices = resolve()
+  validate(choices)
+  if finalize:
+    check_runnable(choices)
+    gin.finalize()
+  return choices
+
+
+def _query(selector):
+  value = gin.query_parameter(selector)
+  while (isinstance(value, gin_config.ConfigurableReference)
+         and value.configurable.selector == 'gin.macro'):
+    value = gin.query_parameter(str(value))  # '%name'
+  return value
+
+
+def resolve():
+  """Choice name -> value its consumer receives (macros resolved; None where not bound)."""
+  out = {}
+  for c in registry.CHOICES:
+    targets = [t for t in c.gin if _registered(t)]
+    selector = targets[0] if targets else f'%{c.name}'
+    try:
+      out[c.name] = _query(selector)
+    except ValueError:
+      out[c.name] = None
+  return out
+
+
+def is_active(choice, values):
+  if choice.condition is None:
+    return True
+  parent, allowed = choice.condition
+  parent_choice = registry.BY_NAME[parent]
+  return is_active(parent_choice, values) and values.get(parent) in allowed
+
+
+def coerce(choice, value):
+  """Checks ``value`` against the choice's type and options; returns the canonical value."""
+  where = f'C{choice.cnum} {choice.name}'
+  if value is None and choice.default is None:
+    return None
+  if choice.allows_inf and value in ('inf', float('inf')):
+    return float('inf')
+  if choice.type is bool:
+    if not isinstance(value, bool):
+      raise ConfigError(f'{where} must be True or False, got {value!r}.')
+  elif choice.type is int:
+    if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
+      raise ConfigError(f'{where} must be a positive integer, got {value!r}.')
+  elif choice.type is float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or value != value:
+      extra = " or 'inf'" if choice.allows_inf else ''
+      raise ConfigError(f'{where} must be a number{extra}, got {value!r}.')
+    if value == float('inf') and not choice.allows_inf:
+      raise ConfigError(f'{where} cannot be infinite.')
+    value = float(value)
+  elif choice.type is str:
+    if value not in choice.options:
+      close = difflib.get_close_matches(str(value), choice.options, n=1)
+      hint = f' Did you mean {close[0]!r}?' if close else ''
+      raise ConfigError(f'{where} got {value!r}.{hint} Allowed: '
+                        f'{", ".join(repr(o) for o in choice.options)}.')
+  return value
+
+
+def validate(values):
+  """Checks every choice value and the incompatible combinations."""
+  for c in registry.CHOICES:
+    values[c.name] = coerce(c, values[c.name])
+  algo = values['direct_rl_algorithm']
+  if values['subtract_logp'] and algo in ('td3', 'd4pg'):
+    raise ConfigError(f"C40 subtract_logp=True needs a stochastic policy (sac or ppo); "
+                      f"direct_rl_algorithm={algo!r} has a deterministic one.")
+  if values['gail_discriminator_learning_rate'] is None:
+    from ailgin import discriminator  # pylint: disable=import-outside-toplevel
+    values['gail_discriminator_learning_rate'] = discriminator.default_learning_rate(
+        values['regularizer'])
+
+
+def check_runnable(values):
+  """What a run needs beyond valid values: a normalization mode and an available learner."""
+  algo = values['direct_rl_algorithm']
+  if values['obs_normalization'] is None:
+    raise ConfigError('C55 obs_normalization is task dependent and no gin file set it: include '
+                      "a gin/env/<task>.gin fragment or bind obs_normalization='none'|'fixed'|'online'.")
+  if algo not in AVAILABLE_ALGORITHMS:
+    raise ConfigError(f'C8 direct_rl_algorithm={algo!r} is listed by the paper but its learner '
+                      f'is not in this version of ailgin yet; available: {AVAILABLE_ALGORITHMS}.')
+
+
+def record(values):
+  """The run record of every choice: C-number -> {name, value, active}."""
+  return {f'C{c.cnum}': {'name': c.name, 'value': values[c.name],
+                         'active': is_active(c, values)} for c in registry.CHOICES}

@@ -1,0 +1,47 @@
+"""Evaluation: episodes of the policy's evaluation behaviour (C29) and normalized scores."""
+import json
+import os
+
+import numpy as np
+
+from ailgin import absorbing
+
+SCORES_PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'data', 'scores.json')
+
+
+def load_scores():
+  with open(SCORES_PATH) as f:
+    return json.load(f)
+
+
+def normalize(task, raw):
+  """(raw - random) / (expert - random) from the score table; None for a task not in it."""
+  entry = load_scores().get(task)
+  if entry is None:
+    return None
+  return (raw - entry['random']) / (entry['expert'] - entry['random'])
+
+
+def episode_seed(*parts):
+  """A reset seed determined by the run seed and the episode's position, nothing else."""
+  return int(np.random.SeedSequence([int(p) for p in parts]).generate_state(1)[0])
+
+
+def run_episodes(envs, policy_fn, seeds):
+  """Runs one episode in each env in lockstep; ``policy_fn(obs_with_flag [E, d]) -> actions``.
+
+  Returns the undiscounted environment returns, one per env.
+  """
+  obs = np.stack([env.reset(seed=s)[0] for env, s in zip(envs, seeds)])
+  returns = np.zeros(len(envs))
+  alive = np.ones(len(envs), bool)
+  while alive.any():
+    actions = np.asarray(policy_fn(absorbing.add_flag(obs)))
+    for i, env in enumerate(envs):
+      if not alive[i]:
+        continue
+      o, r, terminated, truncated, _ = env.step(actions[i])
+      obs[i] = o
+      returns[i] += r
+      alive[i] = not (terminated or truncated)
+  return returns

@@ -1,0 +1,278 @@
+"""The training loop of one run: collect, update, evaluate, checkpoint, log (App. C)."""
+import hashlib
+import math
+import os
+import sys
+import time
+
+import gin
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ailgin import absorbing, agent as agent_lib, config, demos, discriminator, envs, evaluation
+from ailgin import networks, normalization, replay as replay_lib, rewards, runio, sac
+
+
+class NonFiniteLossError(RuntimeError):
+  """A loss became NaN or infinite; the last good checkpoint is kept."""
+
+
+def updates_per_env_step(samples_per_insert, batch_size):
+  """RL batches per env step by the paper's rule (C27 vs C7): spi / B, fractional when B > spi."""
+  return samples_per_insert / batch_size
+
+
+def expert_batch_size(batch_size, expert_replay):
+  """Expert transitions in each RL minibatch of ``batch_size`` for policy:expert ratio C33."""
+  ratio = float(expert_replay)
+  if math.isinf(ratio):
+    return 0
+  return max(1, int(round(batch_size / (ratio + 1.0))))
+
+
+@gin.configurable
+class Experiment:
+  """One run. The choice arguments come from the registry through gin (see ailgin.config)."""
+
+  def __init__(self, workdir, seed, task, demonstrations, imitation, discount, batch_size,
+               direct_rl_algorithm, samples_per_insert, max_replay_size, eval_behavior_policy_type,
+               explicit_absorbing_state, expert_replay, pretrain_with_bc, gail_max_replay_size,
+               discriminator_to_rl_updates_ratio, obs_normalization, grad_updates_per_batch,
+               num_env_steps, num_evaluations, eval_episodes, min_replay_size, bc_steps,
+               checkpoint_interval=25000, log_interval=1000, progress=True):
+    if task is None:
+      raise ValueError('No task: include a gin/env/<task>.gin fragment or bind task.')
+    envs.check_task(task)
+    if direct_rl_algorithm != 'sac':
+      raise ValueError(f'direct_rl_algorithm={direct_rl_algorithm!r} is not available yet.')
+    if obs_normalization not in normalization.MODES:
+      raise ValueError(f'Unknown obs_normalization {obs_normalization!r}; '
+                       f'allowed: {normalization.MODES}')
+    self.workdir, self.seed, self.task = workdir, seed, task
+    self.imitation = imitation
+    self.batch_size = batch_size
+    self.discount = discount
+    self.samples_per_insert = samples_per_insert
+    self.max_replay_size, self.gail_max_replay_size = max_replay_size, gail_max_replay_size
+    self.behavior = eval_behavior_policy_type
+    self.absorbing = explicit_absorbing_state
+    self.expert_replay = expert_replay
+    self.pretrain_with_bc, self.bc_steps = pretrain_with_bc, bc_steps
+    self.disc_steps = discriminator_to_rl_updates_ratio
+    self.obs_normalization = obs_normalization
+    self.num_fused = grad_updates_per_batch
+    self.num_env_steps, self.num_evaluations = num_env_steps, num_evaluations
+    self.eval_episodes, self.min_replay_size = eval_episodes, min_replay_size
+    self.checkpoint_interval, self.log_interval, self.progress = (
+        checkpoint_interval, log_interval, progress)
+
+    self.env = envs.make_env(task, seed=seed)
+    self.eval_envs = [envs.make_env(task) for _ in range(eval_episodes)]
+    self.obs_dim = self.env.observation_space.shape[0]
+    self.action_dim = self.env.action_space.shape[0]
+    rng = np.random.default_rng(seed)
+    self.expert = None
+    if imitation:
+      if demonstrations is None:
+        raise ValueError('Imitation needs demonstrations: bind demonstrations to a file path.')
+      trajectories, _ = demos.load(config.find_data_file(demonstrations), self.obs_dim,
+                                   self.action_dim)
+      kept = demos.select(trajectories, rng)
+      self.expert = absorbing.process(kept['obs'], kept['action'], kept['next_obs'],
+                                      kept['terminal'], self.absorbing)
+      self.expert['reward'] = np.zeros(len(self.expert['obs']), np.float32)
+      self.demo_obs = kept['obs']
+    self.rng = rng
+    flag_dim = self.obs_dim + 1
+    self.rl = sac.SACLearner(sac.SAC(), networks.NetworkSpec(), flag_dim, self.action_dim)
+    self.disc = None
+    reward_fn = None
+    if imitation:
+      self.disc = discriminator.DiscriminatorLearner(
+          discriminator.Discriminator(), flag_dim, self.action_dim, discount)
+      reward_fn = rewards.make_reward_fn()
+    self.agent = agent_lib.Agent(self.rl, self.disc, reward_fn, discount)
+    capacity = min(max(max_replay_size, gail_max_replay_size if imitation else 0),
+                   2 * num_env_steps)
+    self.replay = replay_lib.FifoReplay(capacity, {
+        'obs': ((flag_dim,), np.float32), 'action': ((self.action_dim,), np.float32),
+        'next_obs': ((flag_dim,), np.float32), 'terminal': ((), np.float32),
+        'reward': ((), np.float32)})
+    self.running_stats = normalization.RunningStats(self.obs_dim)
+    self.expert_rl = expert_batch_size(batch_size, expert_replay) if imitation else 0
+    self._identity_stats = normalization.identity_stats(self.obs_dim)
+    self._fixed_stats = normalization.stats_of(self.demo_obs) if imitation else None
+    self.eval_steps = [int(round(k * num_env_steps / num_evaluations))
+                       for k in range(1, num_evaluations + 1)]
+
+  # Normalization statistics of the raw observations (C55).
+  def stats(self):
+    if self.obs_normalization == 'fixed' and self.imitation:
+      return self._fixed_stats
+    if self.obs_normalization == 'online' and self.running_stats.count > 0:
+      return self.running_stats.stats()
+    return self._identity_stats
+
+  def config_hash(self):
+    return hashlib.sha256(gin.config_str().encode()).hexdigest()
+
+  def _fresh_state(self):
+    key = jax.random.PRNGKey(self.seed)
+    key, k_rl, k_disc = jax.random.split(key, 3)
+    rl_state = self.rl.init(k_rl)
+    disc_state = self.disc.init(k_disc) if self.disc else None
+    bc_loss = None
+    if self.imitation and self.pretrain_with_bc:
+      real = self.expert['obs'][:, -1] == 0  # Absorbing transitions are not demonstrated.
+      expert = {k: self.expert[k][real] for k in ('obs', 'action')}
+      params, bc_loss = agent_lib.pretrain_bc(self.rl, rl_state.policy_params, expert,
+                                              self.stats(), self.rng, self.bc_steps)
+      rl_state = rl_state.replace(policy_params=params)
+    return {'rl': rl_state, 'disc': disc_state, 'key': key, 'step': 0, 'episode': 0,
+            'credit': 0.0, 'evals': [], 'bc_loss': bc_loss, 'last_return': None,
+            'last_info': {}}
+
+  def _sample_batches(self):
+    n, b, k = self.num_fused, self.batch_size, self.disc_steps
+    batches = {'rl': self.replay.sample(self.rng, (n, b - self.expert_rl), self.max_replay_size)}
+    if self.expert_rl:
+      idx = self.rng.integers(0, len(self.expert['obs']), size=(n, self.expert_rl))
+      expert = {key: v[idx] for key, v in self.expert.items()}
+      batches['rl'] = {key: np.concatenate([batches['rl'][key], expert[key]], axis=1)
+                       for key in expert}
+    if self.imitation:
+      idx = self.rng.integers(0, len(self.expert['obs']), size=(n, k, b))
+      batches['expert'] = {key: v[idx] for key, v in self.expert.items()}
+      batches['policy'] = self.replay.sample(self.rng, (n, k, b), self.gail_max_replay_size)
+    return batches
+
+  def evaluate(self, state, index):
+    key = jax.random.fold_in(jax.random.PRNGKey(self.seed), 1_000_000 + index)
+    stats = self.stats()
+    counter = [0]
+
+    def policy_fn(obs):
+      counter[0] += 1
+      k = jax.random.fold_in(key, counter[0])
+      return self.agent.act(state['rl'].policy_params, stats, jnp.asarray(obs), k, self.behavior)
+
+    seeds = [evaluation.episode_seed(self.seed, 1, index, e) for e in range(self.eval_episodes)]
+    returns = evaluation.run_episodes(self.eval_envs, policy_fn, seeds)
+    raw = float(np.mean(returns))
+    return {'step': state['step'], 'eval_index': index, 'return': raw,
+            'return_std': float(np.std(returns)),
+            'normalized_return': evaluation.normalize(self.task, raw)}
+
+  def _checkpoint(self, state):
+    runio.save_checkpoint(self.workdir, {
+        'state': state, 'replay': self.replay.state_dict(),
+        'running_stats': self.running_stats.state_dict(),
+        'rng': self.rng.bit_generator.state, 'config_hash': self.config_hash()})
+
+  def _restore(self):
+    ckpt = runio.load_checkpoint(self.workdir)
+    if ckpt is None:
+      return None
+    if ckpt['config_hash'] != self.config_hash():
+      raise ValueError(f'{self.workdir} holds a checkpoint of a run with another gin config; '
+                       'use a new --workdir or the original configuration.')
+    self.replay.load_state_dict(ckpt['replay'])
+    self.running_stats.load_state_dict(ckpt['running_stats'])
+    self.rng.bit_generator.state = ckpt['rng']
+    return ckpt['state']
+
+  def run(self):
+    """Trains to ``num_env_steps`` (resuming from the workdir's checkpoint) and returns scores."""
+    writer = runio.MetricsWriter(self.workdir)
+    state = self._restore()
+    if state is None:
+      state = self._fresh_state()
+      writer.truncate(-1)
+    else:
+      writer.truncate(state['step'])
+    writer.tensorboard(purge_step=state['step'] + 1)
+    last_ckpt = state['step']
+    obs = self._reset(state)
+    ep_return = 0.0
+    t0, steps0, last_print = time.time(), state['step'], 0.0
+    upe = updates_per_env_step(self.samples_per_insert, self.batch_size)
+    while state['step'] < self.num_env_steps:
+      state['key'], k_act = jax.random.split(state['key'])
+      action = np.asarray(self.agent.act(state['rl'].policy_params, self.stats(),
+                                         jnp.asarray(absorbing.add_flag(obs)[None]), k_act,
+                                         'stochastic'))[0]
+      next_obs, reward, terminated, truncated, _ = self.env.step(action)
+      t = absorbing.process(obs[None], action[None], next_obs[None], [terminated], self.absorbing)
+      t['reward'] = np.full(len(t['obs']), reward, np.float32)
+      t['reward'][1:] = 0.0  # The absorbing->absorbing transition has no environment reward.
+      self.replay.add(t)
+      if self.obs_normalization == 'online':
+        self.running_stats.update(next_obs[None])
+      obs = next_obs
+      ep_return += reward
+      state['step'] += 1
+      if len(self.replay) >= self.min_replay_size:
+        state['credit'] += upe
+        if state['credit'] >= self.num_fused:
+          state['credit'] -= self.num_fused
+          state['last_info'] = self._update(state)
+      if state['step'] in self.eval_steps:
+        result = self.evaluate(state, len(state['evals']))
+        state['evals'].append(result)
+        writer.write('eval', result)
+      if self.progress and time.time() - last_print > 5:
+        last_print = time.time()
+        self._print_progress(state, (state['step'] - steps0) / (time.time() - t0))
+      if state['step'] % self.log_interval == 0:
+        writer.write('train', {'step': state['step'], 'episode': state['episode'],
+                               'episode_return': state['last_return'],
+                               'steps_per_sec': (state['step'] - steps0) / (time.time() - t0),
+                               **state['last_info']})
+      if terminated or truncated:
+        state['last_return'], ep_return = float(ep_return), 0.0
+        state['episode'] += 1
+        if state['step'] - last_ckpt >= self.checkpoint_interval:
+          self._checkpoint(state)
+          last_ckpt = state['step']
+        obs = self._reset(state)
+    self._checkpoint(state)
+    writer.close()
+    return self.scores(state['evals'])
+
+  def _update(self, state):
+    state['key'], key = jax.random.split(state['key'])
+    rl_state, disc_state, info = self.agent.update(
+        state['rl'], state['disc'], self._sample_batches(), self.stats(), key)
+    info = {k: float(v) for k, v in info.items()}
+    bad = [k for k, v in info.items() if not math.isfinite(v)]
+    if bad:
+      raise NonFiniteLossError(f'Non-finite {", ".join(bad)} at env step {state["step"]}; the '
+                               f'last good checkpoint in {self.workdir} is kept.')
+    state['rl'], state['disc'] = rl_state, disc_state
+    return info
+
+  def _reset(self, state):
+    obs, _ = self.env.reset(seed=evaluation.episode_seed(self.seed, 0, state['episode']))
+    if self.obs_normalization == 'online':
+      self.running_stats.update(obs[None])
+    return obs
+
+  def _print_progress(self, state, sps):
+    last = state['evals'][-1] if state['evals'] else None
+    ev = 'no evaluation yet'
+    if last:
+      norm = last['normalized_return']
+      ev = f'last eval {last["return"]:.1f}' + (f' ({norm:.2f} normalized)' if norm is not None else '')
+    print(f'[{self.task}] step {state["step"]}/{self.num_env_steps} | {sps:.0f} steps/s | {ev}',
+          file=sys.stderr, flush=True)
+
+  def scores(self, evals):
+    """Area under the curve (mean of the evaluations) and final evaluation, raw and normalized."""
+    raw = [e['return'] for e in evals]
+    norm = [e['normalized_return'] for e in evals]
+    has_norm = bool(norm) and all(v is not None for v in norm)
+    return {'task': self.task, 'evals': raw, 'normalized_evals': norm if has_norm else None,
+            'avg': float(np.mean(raw)) if raw else None, 'final': raw[-1] if raw else None,
+            'normalized_avg': float(np.mean(norm)) if has_norm else None,
+            'normalized_final': norm[-1] if has_norm else None}

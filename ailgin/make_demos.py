@@ -1,0 +1,111 @@
+"""ailgin-demos: roll out a trained expert run into a demonstration file, and score it.
+
+  ailgin-demos --expert_workdir=runs/expert --out=ailgin/data/demos/Task.h5
+
+Rolls out ``--num_trajectories`` episodes with the policy's mode and writes them in the ailgin
+HDF5 format (ailgin.demos) with their provenance; then scores the expert (mode) and a uniform
+random policy over ``--score_episodes`` episodes each and, with ``--update_scores``, records
+both in ailgin/data/scores.json.
+"""
+import json
+import os
+import shlex
+import sys
+
+from absl import app
+from absl import flags
+import gin
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ailgin import absorbing, config, demos, envs, evaluation, networks, normalization, runio, sac
+
+flags.DEFINE_string('expert_workdir', None, 'Workdir of an ailgin-train run (imitation=False).',
+                    required=True)
+flags.DEFINE_string('out', None, 'Demonstration file to write.', required=True)
+flags.DEFINE_integer('num_trajectories', 11, 'Trajectories to write.')
+flags.DEFINE_integer('score_episodes', 50, 'Episodes for the expert and random scores.')
+flags.DEFINE_integer('seed', 12345, 'Seed of the rollouts.')
+flags.DEFINE_boolean('update_scores', False, 'Write the scores into ailgin/data/scores.json.')
+FLAGS = flags.FLAGS
+
+
+def load_expert(workdir):
+  """(task, policy_fn(obs [E, d] raw) -> actions) of an expert run's last checkpoint."""
+  config.import_configurables()
+  gin.clear_config()
+  gin.parse_config_file(os.path.join(workdir, 'config.gin'))
+  task = gin.query_parameter('%task')
+  env = envs.make_env(task)
+  obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
+  learner = sac.SACLearner(sac.SAC(), networks.NetworkSpec(), obs_dim + 1, action_dim)
+  ckpt = runio.load_checkpoint(workdir)
+  if ckpt is None:
+    raise FileNotFoundError(f'No checkpoint in {workdir}.')
+  params = ckpt['state']['rl'].policy_params
+  norm = gin.query_parameter('%obs_normalization')
+  if norm == 'online':
+    running = normalization.RunningStats(obs_dim)
+    running.load_state_dict(ckpt['running_stats'])
+    stats = running.stats()
+  elif norm == 'none':
+    stats = normalization.identity_stats(obs_dim)
+  else:
+    raise ValueError(f'Expert runs use obs_normalization none or online, not {norm!r}.')
+  act = jax.jit(lambda o: learner.act(params, normalization.normalize(stats, o), None, 'mode'))
+  return task, lambda obs: np.asarray(act(jnp.asarray(absorbing.add_flag(obs))))
+
+
+def rollout(env, policy_fn, seed):
+  obs, _ = env.reset(seed=seed)
+  traj = {k: [] for k in demos.FIELDS}
+  done = False
+  while not done:
+    action = policy_fn(obs[None])[0]
+    next_obs, reward, terminated, truncated, _ = env.step(action)
+    for k, v in zip(demos.FIELDS, (obs, action, reward, terminated, truncated, next_obs)):
+      traj[k].append(v)
+    obs, done = next_obs, terminated or truncated
+  return {k: np.asarray(v, np.float32 if k not in ('terminations', 'truncations') else bool)
+          for k, v in traj.items()}
+
+
+def main(argv):
+  del argv
+  task, policy_fn = load_expert(FLAGS.expert_workdir)
+  env = envs.make_env(task)
+  trajs = [rollout(env, policy_fn, evaluation.episode_seed(FLAGS.seed, 2, i))
+           for i in range(FLAGS.num_trajectories)]
+  returns = [float(t['rewards'].sum()) for t in trajs]
+  demos.save(FLAGS.out, trajs, {
+      'task': task, 'source': 'rl_expert', 'command': shlex.join(sys.argv),
+      'expert_checkpoint': os.path.join(FLAGS.expert_workdir, runio.CHECKPOINT),
+      'seed': FLAGS.seed, 'returns': returns})
+  print(f'wrote {len(trajs)} trajectories to {FLAGS.out}: returns {returns}')
+  score_envs = [envs.make_env(task) for _ in range(FLAGS.score_episodes)]
+  seeds = [evaluation.episode_seed(FLAGS.seed, 3, i) for i in range(FLAGS.score_episodes)]
+  expert = evaluation.run_episodes(score_envs, policy_fn, seeds)
+  for i, e in enumerate(score_envs):
+    e.action_space.seed(seeds[i])
+  random_policy = lambda obs: np.stack([e.action_space.sample() for e in score_envs])
+  rand = evaluation.run_episodes(score_envs, random_policy, seeds)
+  entry = {'random': float(rand.mean()), 'expert': float(expert.mean()),
+           'random_std': float(rand.std()), 'expert_std': float(expert.std()),
+           'episodes': FLAGS.score_episodes,
+           'how': f'{shlex.join(sys.argv)} (expert: mode policy of '
+                  f'{FLAGS.expert_workdir}; random: uniform actions in [-1, 1])'}
+  print(json.dumps({task: entry}, indent=2))
+  if FLAGS.update_scores:
+    scores = evaluation.load_scores()
+    scores[task] = {**scores.get(task, {}), **entry}
+    runio.write_json(evaluation.SCORES_PATH, scores)
+
+
+def console_main():
+  config.quiet_logs()
+  app.run(main)
+
+
+if __name__ == '__main__':
+  console_main()

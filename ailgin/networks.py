@@ -1,0 +1,104 @@
+"""Flax networks of the agent: MLPs, the tanh-Gaussian policy, twin critics (C1-C5)."""
+import dataclasses
+from typing import Callable, Sequence
+
+import flax.linen as nn
+import gin
+import jax
+import jax.numpy as jnp
+
+ACTIVATIONS = {
+    'relu': nn.relu,
+    'tanh': nn.tanh,
+    'elu': nn.elu,
+    'leaky_relu': nn.leaky_relu,
+    'sigmoid': nn.sigmoid,
+    'swish': nn.swish,
+}
+
+
+def activation_fn(name):
+  if name not in ACTIVATIONS:
+    raise ValueError(f'Unknown activation {name!r}; allowed: {sorted(ACTIVATIONS)}')
+  return ACTIVATIONS[name]
+
+
+@gin.configurable
+@dataclasses.dataclass(frozen=True)
+class NetworkSpec:
+  """Policy and critic architectures (C1-C5): hidden layers, widths, activation."""
+  num_policy_layers: int
+  policy_layer_size: int
+  num_critic_layers: int
+  critic_layer_size: int
+  activation: str
+
+
+class MLP(nn.Module):
+  hidden: Sequence[int]
+  out: int
+  activation: Callable = nn.relu
+
+  @nn.compact
+  def __call__(self, x):
+    for width in self.hidden:
+      x = self.activation(nn.Dense(width)(x))
+    return nn.Dense(self.out)(x)
+
+
+LOG_2 = jnp.log(2.0)
+
+
+class TanhGaussian:
+  """tanh(N(mu, softplus(rho) + 0.001)) as in the paper (App. C.1): a batch of distributions."""
+
+  def __init__(self, mu, rho):
+    self.mu = mu
+    self.std = jax.nn.softplus(rho) + 0.001
+
+  def sample_pre_tanh(self, key):
+    return self.mu + self.std * jax.random.normal(key, self.mu.shape)
+
+  def log_prob_pre_tanh(self, u):
+    """log density of a = tanh(u), with the change of variables of tanh."""
+    z = (u - self.mu) / self.std
+    normal_logp = -0.5 * z ** 2 - jnp.log(self.std) - 0.5 * jnp.log(2 * jnp.pi)
+    # log(1 - tanh(u)^2) computed stably.
+    log_det = 2.0 * (LOG_2 - u - jax.nn.softplus(-2.0 * u))
+    return jnp.sum(normal_logp - log_det, axis=-1)
+
+  def sample_and_log_prob(self, key):
+    u = self.sample_pre_tanh(key)
+    return jnp.tanh(u), self.log_prob_pre_tanh(u)
+
+  def log_prob(self, actions):
+    clipped = jnp.clip(actions, -1.0 + 1e-6, 1.0 - 1e-6)
+    return self.log_prob_pre_tanh(jnp.arctanh(clipped))
+
+  def mode(self):
+    return jnp.tanh(self.mu)
+
+
+class Policy(nn.Module):
+  """Maps observations to (mu, rho) of a tanh-Gaussian over ``action_dim`` actions."""
+  action_dim: int
+  spec: NetworkSpec
+
+  @nn.compact
+  def __call__(self, obs):
+    hidden = [self.spec.policy_layer_size] * self.spec.num_policy_layers
+    out = MLP(hidden, 2 * self.action_dim, activation_fn(self.spec.activation))(obs)
+    mu, rho = jnp.split(out, 2, axis=-1)
+    return mu, rho
+
+
+class TwinCritic(nn.Module):
+  """Two independent Q(s, a) networks; returns an array of shape [2, batch]."""
+  spec: NetworkSpec
+
+  @nn.compact
+  def __call__(self, obs, actions):
+    x = jnp.concatenate([obs, actions], axis=-1)
+    hidden = [self.spec.critic_layer_size] * self.spec.num_critic_layers
+    act = activation_fn(self.spec.activation)
+    return jnp.stack([MLP(hidden, 1, act, name=f'q{i}')(x)[..., 0] for i in range(2)])

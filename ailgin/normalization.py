@@ -1,0 +1,68 @@
+"""Observation normalization (C55): (x - mu) / max(sigma, 1e-3) on every network input.
+
+Observations carry the absorbing-state indicator as their last coordinate (a zero column
+when the absorbing state is off). The indicator is never normalized, and the absorbing
+state itself stays all zeros after normalization, as DAC defines it.
+"""
+import numpy as np
+import jax.numpy as jnp
+
+MODES = ('none', 'fixed', 'online')
+MIN_STD = 1e-3
+
+
+def identity_stats(dim):
+  """Statistics that leave observations unchanged (``none``)."""
+  return {'mean': np.zeros(dim, np.float32), 'std': np.ones(dim, np.float32)}
+
+
+def stats_of(observations):
+  """Empirical mean and standard deviation of raw observations [N, dim] (``fixed``)."""
+  observations = np.asarray(observations, np.float64)
+  return {'mean': observations.mean(0).astype(np.float32),
+          'std': observations.std(0).astype(np.float32)}
+
+
+def normalize(stats, obs_with_flag):
+  """Normalizes a batch of observations whose last coordinate is the absorbing flag."""
+  obs, flag = obs_with_flag[..., :-1], obs_with_flag[..., -1:]
+  normed = (obs - stats['mean']) / jnp.maximum(stats['std'], MIN_STD)
+  return jnp.concatenate([normed * (1.0 - flag), flag], axis=-1)
+
+
+class RunningStats:
+  """Running mean and variance of all observations seen so far (``online``).
+
+  Batches are merged with Chan et al.'s parallel formula in float64, so the result equals
+  the statistics of the concatenated data up to rounding.
+  """
+
+  def __init__(self, dim):
+    self.count = 0
+    self.mean = np.zeros(dim, np.float64)
+    self.m2 = np.zeros(dim, np.float64)
+
+  def update(self, batch):
+    batch = np.asarray(batch, np.float64).reshape(-1, self.mean.shape[0])
+    n = batch.shape[0]
+    if n == 0:
+      return
+    b_mean = batch.mean(0)
+    b_m2 = ((batch - b_mean) ** 2).sum(0)
+    total = self.count + n
+    delta = b_mean - self.mean
+    self.mean = self.mean + delta * n / total
+    self.m2 = self.m2 + b_m2 + delta ** 2 * self.count * n / total
+    self.count = total
+
+  def stats(self):
+    std = np.sqrt(self.m2 / max(self.count, 1))
+    return {'mean': self.mean.astype(np.float32), 'std': std.astype(np.float32)}
+
+  def state_dict(self):
+    return {'count': self.count, 'mean': self.mean, 'm2': self.m2}
+
+  def load_state_dict(self, state):
+    self.count = int(state['count'])
+    self.mean = np.asarray(state['mean'], np.float64)
+    self.m2 = np.asarray(state['m2'], np.float64)

@@ -1,0 +1,48 @@
+"""A FIFO transition store sampled uniformly over its most recent ``window`` entries.
+
+The RL replay (C28) and the discriminator's replay of policy transitions (C43) see the same
+stream of agent transitions and differ only in how many recent ones they keep, so one store
+of capacity max(C28, C43) serves both: each samples uniformly from its own window.
+"""
+import numpy as np
+
+
+class FifoReplay:
+
+  def __init__(self, capacity, specs):
+    """``specs``: name -> (shape, dtype) of one transition field."""
+    self.capacity = int(capacity)
+    self.data = {k: np.zeros((self.capacity,) + tuple(s), d) for k, (s, d) in specs.items()}
+    self.next_index = 0  # Total number of transitions ever added.
+
+  def __len__(self):
+    return min(self.next_index, self.capacity)
+
+  def add(self, transitions):
+    n = len(next(iter(transitions.values())))
+    idx = (self.next_index + np.arange(n)) % self.capacity
+    for k, v in transitions.items():
+      self.data[k][idx] = v
+    self.next_index += n
+
+  def sample(self, rng, shape, window):
+    """Uniform sample of ``shape`` transitions from the last ``window`` added."""
+    size = min(len(self), int(window))
+    if size == 0:
+      raise ValueError('cannot sample from an empty replay')
+    offsets = rng.integers(0, size, size=shape)
+    idx = (self.next_index - 1 - offsets) % self.capacity
+    return {k: v[idx] for k, v in self.data.items()}
+
+  def state_dict(self):
+    n = len(self)
+    idx = (self.next_index - n + np.arange(n)) % self.capacity  # Oldest first.
+    return {'next_index': self.next_index, 'data': {k: v[idx] for k, v in self.data.items()}}
+
+  def load_state_dict(self, state):
+    n = len(next(iter(state['data'].values())))
+    start = state['next_index'] - n
+    idx = (start + np.arange(n)) % self.capacity
+    for k, v in state['data'].items():
+      self.data[k][idx] = v
+    self.next_index = int(state['next_index'])

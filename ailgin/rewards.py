@@ -1,0 +1,51 @@
+"""Imitation rewards as pure functions of the discriminator logit (C30, C31).
+
+``h`` is the discriminator logit and ``D = sigmoid(h)`` the probability that a transition
+comes from the *expert* (the paper's convention, App. C.2).
+"""
+import jax.numpy as jnp
+from jax.nn import softplus
+
+
+def neg_log_one_minus_d(logits):
+  """r = -ln(1 - D) = softplus(h): the original GAIL reward, always positive."""
+  return softplus(logits)
+
+
+def airl(logits):
+  """r = ln D - ln(1 - D) = h: the AIRL reward (the logit itself, not h/2)."""
+  return logits
+
+
+def log_d(logits):
+  """r = ln D = -softplus(-h): always negative."""
+  return -softplus(-logits)
+
+
+def fairl(logits):
+  """r = -h * exp(h): the FAIRL reward."""
+  return -logits * jnp.exp(logits)
+
+
+REWARDS = {
+    'neg_log_one_minus_d': neg_log_one_minus_d,
+    'airl': airl,
+    'log_d': log_d,
+    'fairl': fairl,
+}
+
+
+def clip(rewards, max_magnitude):
+  """Clips rewards to [-max_magnitude, max_magnitude]; infinity leaves them unchanged."""
+  max_magnitude = float(max_magnitude)
+  if max_magnitude == float('inf'):
+    return rewards
+  return jnp.clip(rewards, -max_magnitude, max_magnitude)
+
+
+def make_reward_fn(kind, max_magnitude):
+  """Returns ``logits -> rewards`` for reward ``kind`` (C30) clipped at C31."""
+  if kind not in REWARDS:
+    raise ValueError(f'Unknown gail_reward {kind!r}; allowed: {sorted(REWARDS)}')
+  base = REWARDS[kind]
+  return lambda logits: clip(base(logits), max_magnitude)

@@ -1,0 +1,122 @@
+"""Soft Actor-Critic with an entropy constraint (C16-C18), as a pure update function."""
+import dataclasses
+from typing import Any
+
+import flax
+import gin
+import jax
+import jax.numpy as jnp
+import optax
+
+from ailgin import networks
+
+
+@flax.struct.dataclass
+class SACState:
+  policy_params: Any
+  critic_params: Any
+  target_critic_params: Any
+  log_alpha: jnp.ndarray
+  policy_opt: Any
+  critic_opt: Any
+  alpha_opt: Any
+
+
+@gin.configurable
+@dataclasses.dataclass(frozen=True)
+class SAC:
+  """SAC of Haarnoja et al. (2018b) with twin critics and a learned temperature.
+
+  Attributes:
+    target_entropy_per_dimension: C16; the policy entropy is kept at least
+      action_dim * this value.
+    learning_rate: C17, for policy, critics and temperature (Adam).
+    tau: C18, polyak coefficient of the target critics, updated after every minibatch.
+  """
+  target_entropy_per_dimension: float
+  learning_rate: float
+  tau: float
+
+
+class SACLearner:
+  """Builds the networks of ``spec`` and exposes pure init / update / act functions."""
+
+  def __init__(self, config: SAC, spec: networks.NetworkSpec, obs_dim, action_dim):
+    self.config = config
+    self.action_dim = action_dim
+    self.obs_dim = obs_dim
+    self.policy = networks.Policy(action_dim, spec)
+    self.critic = networks.TwinCritic(spec)
+    self.optimizer = optax.adam(config.learning_rate)
+    self.target_entropy = action_dim * config.target_entropy_per_dimension
+
+  def init(self, key):
+    k1, k2 = jax.random.split(key)
+    obs = jnp.zeros((1, self.obs_dim))
+    act = jnp.zeros((1, self.action_dim))
+    policy_params = self.policy.init(k1, obs)
+    critic_params = self.critic.init(k2, obs, act)
+    log_alpha = jnp.zeros(())
+    return SACState(policy_params, critic_params, critic_params, log_alpha,
+                    self.optimizer.init(policy_params), self.optimizer.init(critic_params),
+                    self.optimizer.init(log_alpha))
+
+  def dist(self, policy_params, obs):
+    return networks.TanhGaussian(*self.policy.apply(policy_params, obs))
+
+  def log_prob(self, policy_params, obs, actions):
+    return self.dist(policy_params, obs).log_prob(actions)
+
+  def critic_loss(self, critic_params, state, batch, key):
+    alpha = jnp.exp(state.log_alpha)
+    next_actions, next_logp = self.dist(state.policy_params, batch['next_obs']).sample_and_log_prob(key)
+    next_q = self.critic.apply(state.target_critic_params, batch['next_obs'], next_actions).min(0)
+    target = batch['reward'] + batch['discount'] * (next_q - alpha * next_logp)
+    q = self.critic.apply(critic_params, batch['obs'], batch['action'])
+    loss = jnp.mean((q - jax.lax.stop_gradient(target)[None]) ** 2)
+    return loss, {'critic_loss': loss, 'q_mean': q.mean()}
+
+  def policy_loss(self, policy_params, state, batch, key):
+    alpha = jnp.exp(state.log_alpha)
+    actions, logp = self.dist(policy_params, batch['obs']).sample_and_log_prob(key)
+    q = self.critic.apply(state.critic_params, batch['obs'], actions).min(0)
+    loss = jnp.mean(alpha * logp - q)
+    return loss, {'policy_loss': loss, 'entropy': -logp.mean()}
+
+  def alpha_loss(self, log_alpha, entropy):
+    return log_alpha * (entropy - self.target_entropy)
+
+  def update(self, state: SACState, batch, key):
+    """One minibatch: critics, then policy, then temperature, then the target critics."""
+    k_critic, k_policy = jax.random.split(key)
+    grads, info = jax.grad(self.critic_loss, has_aux=True)(state.critic_params, state, batch, k_critic)
+    updates, critic_opt = self.optimizer.update(grads, state.critic_opt)
+    critic_params = optax.apply_updates(state.critic_params, updates)
+    state = state.replace(critic_params=critic_params, critic_opt=critic_opt)
+
+    grads, p_info = jax.grad(self.policy_loss, has_aux=True)(state.policy_params, state, batch, k_policy)
+    updates, policy_opt = self.optimizer.update(grads, state.policy_opt)
+    policy_params = optax.apply_updates(state.policy_params, updates)
+
+    entropy = jax.lax.stop_gradient(p_info['entropy'])
+    grad_alpha = jax.grad(self.alpha_loss)(state.log_alpha, entropy)
+    updates, alpha_opt = self.optimizer.update(grad_alpha, state.alpha_opt)
+    log_alpha = optax.apply_updates(state.log_alpha, updates)
+
+    target = optax.incremental_update(critic_params, state.target_critic_params, self.config.tau)
+    state = state.replace(policy_params=policy_params, policy_opt=policy_opt, log_alpha=log_alpha,
+                          alpha_opt=alpha_opt, target_critic_params=target)
+    return state, {**info, **p_info, 'alpha': jnp.exp(log_alpha)}
+
+  def act(self, policy_params, obs, key, behavior):
+    """Actions for a batch of (normalized) observations; ``behavior`` is C29's value."""
+    dist = self.dist(policy_params, obs)
+    if behavior == 'mode':
+      return dist.mode()
+    if behavior == 'stochastic':
+      return dist.sample_and_log_prob(key)[0]
+    if behavior == 'average':
+      keys = jax.random.split(key, 5)
+      return jnp.mean(jnp.stack([dist.sample_and_log_prob(k)[0] for k in keys]), axis=0)
+    raise ValueError(f'Unknown eval_behavior_policy_type {behavior!r}; '
+                     "allowed: 'stochastic', 'mode', 'average'")

@@ -1,0 +1,62 @@
+"""ailgin-train: one AIL (or RL expert) run from gin files and bindings.
+
+  ailgin-train --gin_files=launch/quickstart.gin --workdir=/tmp/run --seed=0
+  ailgin-train --gin_files=launch/quickstart.gin --gin_bindings="regularizer='gp'" ...
+
+Re-running the same command on the same workdir resumes from its last checkpoint.
+"""
+import os
+import shlex
+import sys
+
+from absl import app
+from absl import flags
+import gin
+
+from ailgin import config, runio
+
+flags.DEFINE_multi_string('gin_files', [], 'Gin files to compose, in order (launch/, gin/ or a path).')
+flags.DEFINE_multi_string('gin_bindings', [], 'Gin bindings applied after the files, e.g. '
+                          "\"regularizer='gp'\" or \"SAC.learning_rate=1e-3\".")
+flags.DEFINE_string('workdir', None, 'Run directory (config, metrics, checkpoints).', required=True)
+flags.DEFINE_integer('seed', 0, 'Seed of the run.')
+flags.DEFINE_boolean('progress', True, 'Print a progress line every few seconds.')
+FLAGS = flags.FLAGS
+
+
+def write_run_record(workdir, choices):
+  os.makedirs(workdir, exist_ok=True)
+  runio.atomic_write(os.path.join(workdir, 'command.txt'), shlex.join(sys.argv) + '\n')
+  runio.atomic_write(os.path.join(workdir, 'config.gin'), gin.config_str())
+  runio.write_json(os.path.join(workdir, 'choices.json'), config.record(choices))
+
+
+def run(workdir, seed, gin_files=(), gin_bindings=(), progress=True):
+  """Parses the configuration, trains, and writes the run record; returns the scores."""
+  choices = config.parse(gin_files, gin_bindings)
+  write_run_record(workdir, choices)
+  from ailgin import experiment  # pylint: disable=import-outside-toplevel
+  exp = experiment.Experiment(workdir=workdir, seed=seed, progress=progress)
+  scores = exp.run()
+  runio.atomic_write(os.path.join(workdir, 'operative_config.gin'), gin.operative_config_str())
+  runio.write_json(os.path.join(workdir, 'result.json'), {'seed': seed, **scores})
+  return scores
+
+
+def main(argv):
+  if len(argv) > 1:
+    raise app.UsageError(f'Unexpected arguments: {argv[1:]}')
+  try:
+    scores = run(FLAGS.workdir, FLAGS.seed, FLAGS.gin_files, FLAGS.gin_bindings, FLAGS.progress)
+  except config.ConfigError as e:
+    sys.exit(f'ailgin-train: configuration error: {e}')
+  print(f'done: {scores}')
+
+
+def console_main():
+  config.quiet_logs()
+  app.run(main)
+
+
+if __name__ == '__main__':
+  console_main()
