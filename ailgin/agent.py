@@ -49,11 +49,12 @@ class Agent:
     """Actions for raw observations (with the absorbing flag); ``behavior`` is C29's value."""
     return self.rl.act(policy_params, normalization.normalize(stats, obs), key, behavior)
 
-  def _update(self, rl_state, disc_state, batches, stats, key):
-    """batches: 'rl' [N, B, ...] and, with a discriminator, 'expert'/'policy' [N, k, B, ...]."""
+  def _update(self, rl_state, disc_state, batches, stats, keys):
+    """N fused updates; ``keys`` [N] are the per-update PRNG keys.
+
+    batches: 'rl' [N, B, ...] and, with a discriminator, 'expert'/'policy' [N, k, B, ...].
+    """
     self.trace_count += 1
-    num_updates = jax.tree.leaves(batches['rl'])[0].shape[0]
-    keys = jax.random.split(key, num_updates)
 
     def step(carry, xs):
       rl_state, disc_state = carry

@@ -29,6 +29,7 @@ def save(path, trajectories, metadata):
   os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
   fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)), suffix='.tmp')
   os.close(fd)
+  os.chmod(tmp, 0o644)
   with h5py.File(tmp, 'w') as f:
     f.attrs['format'] = FORMAT
     f.attrs['format_version'] = 1

@@ -4,8 +4,6 @@ import os
 
 import numpy as np
 
-from ailgin import absorbing
-
 SCORES_PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'data', 'scores.json')
 
 
@@ -28,7 +26,7 @@ def episode_seed(*parts):
 
 
 def run_episodes(envs, policy_fn, seeds):
-  """Runs one episode in each env in lockstep; ``policy_fn(obs_with_flag [E, d]) -> actions``.
+  """Runs one episode in each env in lockstep; ``policy_fn(raw obs [E, d]) -> actions [E, a]``.
 
   Returns the undiscounted environment returns, one per env.
   """
@@ -36,7 +34,7 @@ def run_episodes(envs, policy_fn, seeds):
   returns = np.zeros(len(envs))
   alive = np.ones(len(envs), bool)
   while alive.any():
-    actions = np.asarray(policy_fn(absorbing.add_flag(obs)))
+    actions = np.asarray(policy_fn(obs))
     for i, env in enumerate(envs):
       if not alive[i]:
         continue

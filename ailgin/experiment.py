@@ -44,24 +44,23 @@ class Experiment:
     if task is None:
       raise ValueError('No task: include a gin/env/<task>.gin fragment or bind task.')
     envs.check_task(task)
-    if direct_rl_algorithm != 'sac':
-      raise ValueError(f'direct_rl_algorithm={direct_rl_algorithm!r} is not available yet.')
     if obs_normalization not in normalization.MODES:
       raise ValueError(f'Unknown obs_normalization {obs_normalization!r}; '
                        f'allowed: {normalization.MODES}')
     self.workdir, self.seed, self.task = workdir, seed, task
     self.imitation = imitation
+    self.direct_rl_algorithm = direct_rl_algorithm
     self.batch_size = batch_size
     self.discount = discount
     self.samples_per_insert = samples_per_insert
     self.max_replay_size, self.gail_max_replay_size = max_replay_size, gail_max_replay_size
-    self.behavior = eval_behavior_policy_type
-    self.absorbing = explicit_absorbing_state
+    self.eval_behavior_policy_type = eval_behavior_policy_type
+    self.explicit_absorbing_state = explicit_absorbing_state
     self.expert_replay = expert_replay
     self.pretrain_with_bc, self.bc_steps = pretrain_with_bc, bc_steps
-    self.disc_steps = discriminator_to_rl_updates_ratio
+    self.discriminator_to_rl_updates_ratio = discriminator_to_rl_updates_ratio
     self.obs_normalization = obs_normalization
-    self.num_fused = grad_updates_per_batch
+    self.grad_updates_per_batch = grad_updates_per_batch
     self.num_env_steps, self.num_evaluations = num_env_steps, num_evaluations
     self.eval_episodes, self.min_replay_size = eval_episodes, min_replay_size
     self.checkpoint_interval, self.log_interval, self.progress = (
@@ -80,7 +79,7 @@ class Experiment:
                                    self.action_dim)
       kept = demos.select(trajectories, rng)
       self.expert = absorbing.process(kept['obs'], kept['action'], kept['next_obs'],
-                                      kept['terminal'], self.absorbing)
+                                      kept['terminal'], self.explicit_absorbing_state)
       self.expert['reward'] = np.zeros(len(self.expert['obs']), np.float32)
       self.demo_obs = kept['obs']
     self.rng = rng
@@ -134,7 +133,7 @@ class Experiment:
             'last_info': {}}
 
   def _sample_batches(self):
-    n, b, k = self.num_fused, self.batch_size, self.disc_steps
+    n, b, k = self.grad_updates_per_batch, self.batch_size, self.discriminator_to_rl_updates_ratio
     batches = {'rl': self.replay.sample(self.rng, (n, b - self.expert_rl), self.max_replay_size)}
     if self.expert_rl:
       idx = self.rng.integers(0, len(self.expert['obs']), size=(n, self.expert_rl))
@@ -155,7 +154,8 @@ class Experiment:
     def policy_fn(obs):
       counter[0] += 1
       k = jax.random.fold_in(key, counter[0])
-      return self.agent.act(state['rl'].policy_params, stats, jnp.asarray(obs), k, self.behavior)
+      return self.agent.act(state['rl'].policy_params, stats, jnp.asarray(absorbing.add_flag(obs)),
+                            k, self.eval_behavior_policy_type)
 
     seeds = [evaluation.episode_seed(self.seed, 1, index, e) for e in range(self.eval_episodes)]
     returns = evaluation.run_episodes(self.eval_envs, policy_fn, seeds)
@@ -203,7 +203,7 @@ class Experiment:
                                          jnp.asarray(absorbing.add_flag(obs)[None]), k_act,
                                          'stochastic'))[0]
       next_obs, reward, terminated, truncated, _ = self.env.step(action)
-      t = absorbing.process(obs[None], action[None], next_obs[None], [terminated], self.absorbing)
+      t = absorbing.process(obs[None], action[None], next_obs[None], [terminated], self.explicit_absorbing_state)
       t['reward'] = np.full(len(t['obs']), reward, np.float32)
       t['reward'][1:] = 0.0  # The absorbing->absorbing transition has no environment reward.
       self.replay.add(t)
@@ -214,8 +214,8 @@ class Experiment:
       state['step'] += 1
       if len(self.replay) >= self.min_replay_size:
         state['credit'] += upe
-        if state['credit'] >= self.num_fused:
-          state['credit'] -= self.num_fused
+        if state['credit'] >= self.grad_updates_per_batch:
+          state['credit'] -= self.grad_updates_per_batch
           state['last_info'] = self._update(state)
       if state['step'] in self.eval_steps:
         result = self.evaluate(state, len(state['evals']))
@@ -243,7 +243,8 @@ class Experiment:
   def _update(self, state):
     state['key'], key = jax.random.split(state['key'])
     rl_state, disc_state, info = self.agent.update(
-        state['rl'], state['disc'], self._sample_batches(), self.stats(), key)
+        state['rl'], state['disc'], self._sample_batches(), self.stats(),
+        jax.random.split(key, self.grad_updates_per_batch))
     info = {k: float(v) for k, v in info.items()}
     bad = [k for k, v in info.items() if not math.isfinite(v)]
     if bad:

@@ -78,10 +78,12 @@ def main(argv):
   trajs = [rollout(env, policy_fn, evaluation.episode_seed(FLAGS.seed, 2, i))
            for i in range(FLAGS.num_trajectories)]
   returns = [float(t['rewards'].sum()) for t in trajs]
+  with open(os.path.join(FLAGS.expert_workdir, 'command.txt')) as f:
+    expert_command = f.read().strip()
   demos.save(FLAGS.out, trajs, {
       'task': task, 'source': 'rl_expert', 'command': shlex.join(sys.argv),
       'expert_checkpoint': os.path.join(FLAGS.expert_workdir, runio.CHECKPOINT),
-      'seed': FLAGS.seed, 'returns': returns})
+      'expert_command': expert_command, 'seed': FLAGS.seed, 'returns': returns})
   print(f'wrote {len(trajs)} trajectories to {FLAGS.out}: returns {returns}')
   score_envs = [envs.make_env(task) for _ in range(FLAGS.score_episodes)]
   seeds = [evaluation.episode_seed(FLAGS.seed, 3, i) for i in range(FLAGS.score_episodes)]
@@ -93,8 +95,8 @@ def main(argv):
   entry = {'random': float(rand.mean()), 'expert': float(expert.mean()),
            'random_std': float(rand.std()), 'expert_std': float(expert.std()),
            'episodes': FLAGS.score_episodes,
-           'how': f'{shlex.join(sys.argv)} (expert: mode policy of '
-                  f'{FLAGS.expert_workdir}; random: uniform actions in [-1, 1])'}
+           'how': f'{shlex.join(sys.argv)}; expert: mode policy of `{expert_command}`; '
+                  'random: uniform actions in [-1, 1]'}
   print(json.dumps({task: entry}, indent=2))
   if FLAGS.update_scores:
     scores = evaluation.load_scores()

@@ -3,6 +3,7 @@
 ``h`` is the discriminator logit and ``D = sigmoid(h)`` the probability that a transition
 comes from the *expert* (the paper's convention, App. C.2).
 """
+import gin
 import jax.numpy as jnp
 from jax.nn import softplus
 
@@ -43,6 +44,7 @@ def clip(rewards, max_magnitude):
   return jnp.clip(rewards, -max_magnitude, max_magnitude)
 
 
+@gin.configurable
 def make_reward_fn(kind, max_magnitude):
   """Returns ``logits -> rewards`` for reward ``kind`` (C30) clipped at C31."""
   if kind not in REWARDS:

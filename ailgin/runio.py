@@ -18,6 +18,7 @@ def atomic_write(path, data):
   directory = os.path.dirname(os.path.abspath(path))
   os.makedirs(directory, exist_ok=True)
   fd, tmp = tempfile.mkstemp(dir=directory, suffix='.tmp')
+  os.chmod(tmp, 0o644)
   with os.fdopen(fd, 'wb') as f:
     f.write(data.encode() if isinstance(data, str) else data)
     f.flush()

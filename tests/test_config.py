@@ -1,0 +1,203 @@
+import glob
+import json
+import os
+import subprocess
+import sys
+
+import gin
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ailgin import choices as choices_cli, config, discriminator, networks, registry, rewards, sac
+
+REPO = config.REPO_ROOT
+NAMES = ('num_policy_layers policy_layer_size num_critic_layers critic_layer_size activation '
+         'discount batch_size direct_rl_algorithm ppo_unroll_length ppo_num_epochs '
+         'ppo_num_minibatches ppo_clipping_epsilon ppo_entropy_cost ppo_learning_rate ppo_gae_lambda '
+         'sac_target_entropy_per_dimension sac_learning_rate sac_tau td3_policy_learning_rate '
+         'td3_critic_learning_rate rl_sigma td3_gradient_clipping num_atoms vmax n_step '
+         'd4pg_learning_rate samples_per_insert max_replay_size eval_behavior_policy_type gail_reward '
+         'gail_max_reward_magnitude explicit_absorbing_state expert_replay pretrain_with_bc gail_input '
+         'gail_mlp_num_layers gail_mlp_num_width gail_mlp_activation gail_discriminator_module '
+         'subtract_logp gail_mlp_last_layer_init_scale gail_discriminator_learning_rate '
+         'gail_max_replay_size discriminator_to_rl_updates_ratio regularizer gp_target gp_coef '
+         'mixup_alpha pugail_positive_class_prior pugail_beta dropout_hidden_rate dropout_input_rate '
+         'reg_weight_decay reg_entropy_coef obs_normalization grad_updates_per_batch').split()
+
+
+def test_registry_has_the_56_canonical_names_in_order():
+  assert [c.name for c in registry.CHOICES] == NAMES
+  assert [c.cnum for c in registry.CHOICES] == list(range(1, 57))
+
+
+def test_categorical_options_and_infinity():
+  opts = {c.name: c.options for c in registry.CHOICES if c.options}
+  assert opts['direct_rl_algorithm'] == ('sac', 'td3', 'd4pg', 'ppo')
+  assert opts['gail_reward'] == ('neg_log_one_minus_d', 'airl', 'log_d', 'fairl')
+  assert opts['gail_input'] == ('s', 'sa', 'ss', 'sas')
+  assert set(opts['regularizer']) == set(discriminator.REGULARIZERS)
+  assert opts['obs_normalization'] == ('none', 'fixed', 'online')
+  assert {c.cnum for c in registry.CHOICES if c.allows_inf} == {22, 31, 33, 50}
+
+
+def test_sweep_values_follow_the_appendix():
+  v = lambda name, e: registry.BY_NAME[name].sweep_values(e)
+  assert registry.BY_NAME['batch_size'].values['wide']['ppo'] == [64, 128, 256]
+  assert registry.BY_NAME['batch_size'].values['wide']['sac'] == [256]
+  assert v('batch_size', 'wide') == [64, 128, 256]
+  assert v('batch_size', 'main') == [256]
+  assert v('grad_updates_per_batch', 'tradeoffs') == [1, 2, 4, 8, 16, 32, 64]
+  assert 'fairl' in v('gail_reward', 'wide') and 'fairl' not in v('gail_reward', 'main')
+  assert v('obs_normalization', 'main') == ['fixed', 'none', 'online']
+  assert v('obs_normalization', 'tradeoffs') == ['fixed', 'none']
+  assert v('gail_max_reward_magnitude', 'wide')[-1] == float('inf')
+  assert v('gail_max_reward_magnitude', 'main') is None
+  assert v('expert_replay', 'wide') is None
+  assert v('ppo_num_epochs', 'main') is None and v('ppo_num_epochs', 'wide') == [2, 5, 10, 20]
+  assert v('direct_rl_algorithm', 'main') == ['d4pg', 'sac', 'td3']
+  assert v('discount', 'wide') == [0.9, 0.97, 0.99, 0.997]
+  assert v('subtract_logp', 'main') is None
+
+
+def test_best_values_are_the_defaults():
+  d = {c.name: c.default for c in registry.CHOICES}
+  assert (d['discount'], d['sac_tau'], d['gail_reward'], d['regularizer'], d['grad_updates_per_batch'],
+          d['gail_mlp_num_width'], d['eval_behavior_policy_type']) == (
+              0.97, 0.01, 'airl', 'spectral_norm', 8, 64, 'mode')
+  assert d['gail_discriminator_learning_rate'] is None  # Per regularizer (App. D).
+
+
+def _non_default(c):
+  candidates = list(c.options or [])
+  for e in registry.EXPERIMENTS:
+    candidates += c.sweep_values(e) or []
+  candidates += {bool: [True, False], int: [3], float: [16.0, 0.5]}.get(c.type, [])
+  return next(x for x in candidates if x != c.default and x != float('inf'))
+
+
+def _bindings(values):
+  return [f'{name} = {config.gin_literal(v)}' for name, v in values.items()]
+
+
+def _consumers(tmp_path):
+  """Objects built by gin, keyed by configurable name."""
+  from ailgin import experiment  # pylint: disable=import-outside-toplevel
+  return {'NetworkSpec': networks.NetworkSpec(), 'SAC': sac.SAC(),
+          'Discriminator': discriminator.Discriminator(),
+          'Experiment': experiment.Experiment(workdir=str(tmp_path), seed=0, progress=False)}
+
+
+def test_every_binding_reaches_its_consumer(tmp_path):
+  values = {c.name: _non_default(c) for c in registry.CHOICES}
+  values['direct_rl_algorithm'] = 'sac'  # The only learner of this version; checked below.
+  values['obs_normalization'] = 'fixed'
+  values['gail_discriminator_learning_rate'] = 1e-4
+  resolved = config.parse(['env/inverted_pendulum.gin'],
+                          _bindings(values) + ['eval_episodes = 1', 'num_env_steps = 100'],
+                          finalize=False)
+  objects = _consumers(tmp_path)
+  for c in registry.CHOICES:
+    assert resolved[c.name] == values[c.name], c.name
+    for target in c.gin:
+      cls, param = target.split('.')
+      if cls in objects:
+        got = getattr(objects[cls], param)
+        assert got == values[c.name] or float(got) == float(values[c.name]), (c.name, got)
+      elif cls == 'make_reward_fn':
+        continue  # Checked by test_reward_bindings_reach_make_reward_fn.
+      else:
+        # TD3 / D4PG / PPO land with their issue; until then the macro is recorded, inactive.
+        assert not config._registered(target)
+        assert not config.is_active(c, resolved), c.name
+
+
+def test_reward_bindings_reach_make_reward_fn():
+  config.parse([], ["gail_reward = 'fairl'", 'gail_max_reward_magnitude = 1.0',
+                    "obs_normalization = 'none'"], finalize=False)
+  fn = rewards.make_reward_fn()
+  np.testing.assert_allclose(fn(jnp.array([-1.0, 2.0])), [0.36787944, -1.0], rtol=1e-6)
+
+
+def test_underlying_gin_parameter_works_and_later_bindings_win():
+  resolved = config.parse([], ['sac_learning_rate = 1e-3', 'SAC.learning_rate = 1e-4'], finalize=False)
+  assert sac.SAC().learning_rate == 1e-4 and resolved['sac_learning_rate'] == 1e-4
+
+
+def test_unknown_choice_suggests_the_closest():
+  with pytest.raises(config.ConfigError, match="Did you mean 'sac_learning_rate'"):
+    config.parse([], ['sac_learning_rat = 1e-3'], finalize=False)
+
+
+def test_unknown_gin_parameter_is_an_error():
+  with pytest.raises(config.ConfigError, match='learning_rat'):
+    config.parse([], ['SAC.learning_rat = 1e-3'], finalize=False)
+
+
+@pytest.mark.parametrize('binding,match', [
+    ("regularizer = 'gpp'", "C45 regularizer got 'gpp'. Did you mean 'gp'"),
+    ("gail_reward = 'gail'", 'Allowed:'),
+    ('batch_size = 0.5', 'C7 batch_size must be a positive integer'),
+    ("sac_tau = 'fast'", 'C18 sac_tau must be a number'),
+    ('explicit_absorbing_state = 1', 'must be True or False'),
+    ("sac_learning_rate = 'inf'", 'C17 sac_learning_rate must be a number'),
+])
+def test_bad_values_name_the_choice_and_what_is_allowed(binding, match):
+  with pytest.raises(config.ConfigError, match=match):
+    config.parse([], [binding], finalize=False)
+
+
+def test_infinity_is_legal_where_the_paper_allows_it():
+  resolved = config.parse([], ["pugail_beta = 'inf'", 'gail_max_reward_magnitude = 1e999'],
+                          finalize=False)
+  assert resolved['pugail_beta'] == float('inf') == resolved['gail_max_reward_magnitude']
+
+
+def test_subtract_logp_is_refused_for_deterministic_policies():
+  with pytest.raises(config.ConfigError, match='subtract_logp=True needs a stochastic policy'):
+    config.parse([], ["direct_rl_algorithm = 'td3'", 'subtract_logp = True'], finalize=False)
+
+
+def test_unavailable_learner_is_refused_before_training():
+  with pytest.raises(config.ConfigError, match="'ppo' is listed by the paper"):
+    config.parse(['env/inverted_pendulum.gin'], ["direct_rl_algorithm = 'ppo'"])
+
+
+def test_missing_gin_file():
+  with pytest.raises(config.ConfigError, match="Gin file 'nope.gin' does not exist"):
+    config.parse(['nope.gin'], [])
+
+
+def test_inactive_sub_choice_is_allowed_and_recorded():
+  resolved = config.parse([], ["regularizer = 'none'", 'gp_coef = 10.0'], finalize=False)
+  rec = config.record(resolved)
+  assert rec['C47'] == {'name': 'gp_coef', 'value': 10.0, 'active': False}
+  assert rec['C45']['active'] and rec['C42']['value'] == 1e-6
+
+
+def test_every_gin_and_launch_file_parses():
+  files = sorted(glob.glob(os.path.join(REPO, 'gin', '**', '*.gin'), recursive=True) +
+                 glob.glob(os.path.join(REPO, 'launch', '*.gin')))
+  assert len(files) > 10
+  assert not os.path.exists(os.path.join(REPO, 'gin', '__init__.py'))
+  for path in files:
+    config.parse([path], [], finalize=False)
+    gin.clear_config()
+
+
+def test_listing_json(capsys):
+  data = choices_cli.rows()
+  assert len(data) == 56
+  row = next(r for r in data if r['name'] == 'pugail_beta')
+  assert set(row) >= {'cnum', 'name', 'gin', 'type', 'default', 'condition', 'values', 'description'}
+  assert row['default'] == 'inf' and row['values']['main'] == [0.0, 0.7, 'inf']
+  assert json.loads(choices_cli.render(data, 'json', None))[0]['cnum'] == 1
+  assert [r['cnum'] for r in choices_cli.rows(['C45', 'gp_'])] == [45, 46, 47]
+
+
+def test_listing_command_runs():
+  out = subprocess.run([sys.executable, '-m', 'ailgin.choices', '--format=markdown',
+                        '--experiment=tradeoffs', '--filter=C56',
+                        "--gin_bindings=grad_updates_per_batch = 16"],
+                       capture_output=True, text=True, check=True, cwd=REPO).stdout
+  assert '| C56 | grad_updates_per_batch |' in out and '| 16 | yes |' in out

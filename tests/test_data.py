@@ -1,0 +1,109 @@
+import numpy as np
+import jax.numpy as jnp
+import pytest
+
+from ailgin import absorbing, demos, normalization, replay
+
+
+def test_absorbing_state_replaces_terminal_transitions():
+  obs = np.array([[1.0, 2.0], [3.0, 4.0]])
+  nxt = np.array([[3.0, 4.0], [5.0, 6.0]])
+  act = np.array([[0.5], [-0.5]])
+  out = absorbing.process(obs, act, nxt, [False, True], explicit_absorbing_state=True)
+  np.testing.assert_array_equal(out['obs'], [[1, 2, 0], [3, 4, 0], [0, 0, 1]])
+  np.testing.assert_array_equal(out['next_obs'], [[3, 4, 0], [0, 0, 1], [0, 0, 1]])
+  np.testing.assert_array_equal(out['action'], [[0.5], [-0.5], [0.0]])
+  np.testing.assert_array_equal(out['terminal'], [0, 0, 0])
+
+
+def test_without_absorbing_state_terminals_stay_terminal():
+  out = absorbing.process(np.ones((2, 2)), np.ones((2, 1)), np.ones((2, 2)), [False, True], False)
+  np.testing.assert_array_equal(out['terminal'], [0, 1])
+  np.testing.assert_array_equal(out['obs'][:, -1], [0, 0])
+  assert len(out['obs']) == 2
+
+
+def test_truncation_is_not_termination():
+  # A time-limit end is passed as terminal=False: no absorbing transition is added.
+  out = absorbing.process(np.ones((1, 2)), np.ones((1, 1)), np.ones((1, 2)), [False], True)
+  assert len(out['obs']) == 1 and out['next_obs'][0, -1] == 0
+
+
+def test_normalization_uses_max_of_std_and_1e_3():
+  stats = {'mean': jnp.array([1.0, 0.0]), 'std': jnp.array([2.0, 1e-5])}
+  x = jnp.array([[3.0, 1e-3, 0.0]])
+  np.testing.assert_allclose(normalization.normalize(stats, x), [[1.0, 1.0, 0.0]], rtol=1e-6)
+
+
+def test_absorbing_state_stays_zero_after_normalization():
+  stats = {'mean': jnp.array([1.0, 5.0]), 'std': jnp.array([2.0, 3.0])}
+  np.testing.assert_allclose(normalization.normalize(stats, jnp.array([[0.0, 0.0, 1.0]])),
+                             [[0.0, 0.0, 1.0]])
+
+
+def test_running_stats_equal_batch_statistics():
+  data = np.random.default_rng(0).normal(3.0, 2.0, size=(1000, 3))
+  running = normalization.RunningStats(3)
+  for chunk in np.array_split(data, 7):
+    running.update(chunk)
+  np.testing.assert_allclose(running.stats()['mean'], data.mean(0), rtol=1e-5)
+  np.testing.assert_allclose(running.stats()['std'], data.std(0), rtol=1e-5)
+
+
+def test_fifo_replay_windows():
+  buf = replay.FifoReplay(5, {'x': ((), np.float32)})
+  buf.add({'x': np.arange(8, dtype=np.float32)})  # Keeps 3..7.
+  assert len(buf) == 5
+  rng = np.random.default_rng(0)
+  assert set(buf.sample(rng, (200,), window=5)['x']) == {3, 4, 5, 6, 7}
+  assert set(buf.sample(rng, (200,), window=2)['x']) == {6, 7}
+  state = buf.state_dict()
+  other = replay.FifoReplay(5, {'x': ((), np.float32)})
+  other.load_state_dict(state)
+  np.testing.assert_array_equal(other.sample(np.random.default_rng(1), (50,), 5)['x'],
+                                buf.sample(np.random.default_rng(1), (50,), 5)['x'])
+
+
+def _traj(n, obs_dim=2, terminal=False):
+  t = {'observations': np.arange(n * obs_dim, dtype=np.float32).reshape(n, obs_dim),
+       'actions': np.zeros((n, 1), np.float32), 'rewards': np.ones(n, np.float32),
+       'terminations': np.zeros(n, bool), 'truncations': np.zeros(n, bool)}
+  t['next_observations'] = t['observations'] + 1
+  t['terminations'][-1] = terminal
+  t['truncations'][-1] = not terminal
+  return t
+
+
+def test_demonstrations_round_trip_and_subsampling(tmp_path):
+  path = str(tmp_path / 'd.h5')
+  demos.save(path, [_traj(45), _traj(30)], {'task': 'X', 'source': 'rl_expert', 'returns': [45, 30]})
+  trajs, meta = demos.load(path, obs_dim=2, action_dim=1)
+  np.testing.assert_array_equal(trajs[0]['observations'], _traj(45)['observations'])
+  assert meta['task'] == 'X'
+  kept = demos.select(trajs, np.random.default_rng(0), num_demonstrations=2, subsampling=20)
+  rng = np.random.default_rng(0)
+  o1, o2 = rng.integers(0, 20), rng.integers(0, 20)
+  expected = len(range(o1, 45, 20)) + len(range(o2, 30, 20))
+  assert len(kept['obs']) == expected
+  np.testing.assert_array_equal(kept['obs'][0], _traj(45)['observations'][o1])
+
+
+def test_bad_demonstration_files_fail_clearly(tmp_path):
+  with pytest.raises(demos.DemonstrationError, match='does not exist'):
+    demos.load(str(tmp_path / 'missing.h5'))
+  bad = tmp_path / 'bad.h5'
+  bad.write_bytes(b'not hdf5')
+  with pytest.raises(demos.DemonstrationError, match='not a readable HDF5'):
+    demos.load(str(bad))
+  path = str(tmp_path / 'd.h5')
+  demos.save(path, [_traj(10)], {'task': 'X'})
+  with pytest.raises(demos.DemonstrationError, match='observations have size 2, the task has 4'):
+    demos.load(path, obs_dim=4)
+  t = _traj(10)
+  t['actions'][3] = np.nan
+  demos.save(path, [t], {'task': 'X'})
+  with pytest.raises(demos.DemonstrationError, match='non-finite actions'):
+    demos.load(path)
+  demos.save(path, [], {'task': 'X'})
+  with pytest.raises(demos.DemonstrationError, match='no trajectories'):
+    demos.load(path)
