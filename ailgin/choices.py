@@ -12,26 +12,14 @@ import sys
 from absl import app
 from absl import flags
 
-from ailgin import config, registry
+from ailgin import cli, config, registry, runio
 
 flags.DEFINE_enum('format', 'table', ['table', 'markdown', 'json'], 'Output format.')
 flags.DEFINE_enum('experiment', None, list(registry.EXPERIMENTS),
                   "Show this sweep's value sets (default: all three in JSON, none in tables).")
 flags.DEFINE_multi_string('filter', [], 'Keep choices whose name contains TEXT or whose C-number '
                           'is TEXT (e.g. C45 or 45); repeatable.')
-flags.DEFINE_multi_string('gin_files', [], 'Gin files to resolve the values of.')
-flags.DEFINE_multi_string('gin_bindings', [], 'Gin bindings to resolve the values of.')
 FLAGS = flags.FLAGS
-
-
-def _jsonable(value):
-  if isinstance(value, float) and value == float('inf'):
-    return 'inf'
-  if isinstance(value, list):
-    return [_jsonable(v) for v in value]
-  if isinstance(value, dict):
-    return {k: _jsonable(v) for k, v in value.items()}
-  return value
 
 
 def matches(choice, patterns):
@@ -52,17 +40,17 @@ def rows(patterns=(), experiments=registry.EXPERIMENTS, resolved=None):
     if not matches(c, patterns):
       continue
     row = {'cnum': c.cnum, 'name': c.name, 'gin': ', '.join(c.gin), 'type': c.type.__name__,
-           'default': _jsonable(c.default), 'condition': c.condition_str(),
-           'values': {e: _jsonable(c.sweep_values(e)) for e in experiments},
+           'default': runio.jsonable(c.default), 'condition': c.condition_str(),
+           'values': {e: runio.jsonable(c.sweep_values(e)) for e in experiments},
            'description': c.description}
-    per_parent = {e: _jsonable(v) for e, v in c.values.items() if isinstance(v, dict)
+    per_parent = {e: runio.jsonable(v) for e, v in c.values.items() if isinstance(v, dict)
                   and e in experiments}
     if per_parent:
       row['values_by_parent'] = per_parent
     if c.default_note:
       row['default_note'] = c.default_note
     if resolved is not None:
-      row['resolved'] = _jsonable(resolved[c.name])
+      row['resolved'] = runio.jsonable(resolved[c.name])
       row['active'] = config.is_active(c, resolved)
     out.append(row)
   return out
@@ -109,9 +97,9 @@ def main(argv):
   if len(argv) > 1:
     raise app.UsageError(f'Unexpected arguments: {argv[1:]}')
   resolved = None
-  if FLAGS.gin_files or FLAGS.gin_bindings:
+  if cli.GIN_FILES.value or cli.GIN_BINDINGS.value:
     try:
-      resolved = config.parse(FLAGS.gin_files, FLAGS.gin_bindings, finalize=False)
+      resolved = config.parse(cli.GIN_FILES.value, cli.GIN_BINDINGS.value, finalize=False)
     except config.ConfigError as e:
       sys.exit(f'ailgin-choices: {e}')
   experiments = [FLAGS.experiment] if FLAGS.experiment else list(registry.EXPERIMENTS)
@@ -120,7 +108,7 @@ def main(argv):
 
 
 def console_main():
-  config.quiet_logs()
+  cli.quiet_logs()
   app.run(main)
 
 

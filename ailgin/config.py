@@ -7,10 +7,8 @@ files, then ``--gin_bindings``. So ``gp_coef = 10.0`` and ``Discriminator.gp_coe
 work, and a later binding wins.
 """
 import difflib
-import logging
 import os
 
-from absl import logging as absl_logging
 
 import gin
 from gin import config as gin_config
@@ -40,19 +38,6 @@ CONFIGURABLE_MODULES = ('ailgin.networks', 'ailgin.sac', 'ailgin.discriminator',
 
 # RL algorithms whose learner is implemented in this version.
 AVAILABLE_ALGORITHMS = ('sac',)
-
-
-class _DropSearchNoise(logging.Filter):
-  """Hides gin's per-candidate 'Path not found' lines and JAX's missing-TPU notice."""
-
-  def filter(self, record):
-    return not (record.pathname.endswith('resource_reader.py')
-                or 'Unable to initialize backend' in str(record.msg))
-
-
-def quiet_logs():
-  """Called by the entry points: keeps their output to what a user needs."""
-  absl_logging.get_absl_handler().addFilter(_DropSearchNoise())
 
 
 class ConfigError(ValueError):

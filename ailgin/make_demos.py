@@ -9,7 +9,6 @@ both in ailgin/data/scores.json.
 """
 import json
 import os
-import shlex
 import sys
 
 from absl import app
@@ -19,14 +18,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ailgin import absorbing, config, demos, envs, evaluation, networks, normalization, runio, sac
+from ailgin import absorbing, cli, config, demos, envs, evaluation, networks, normalization, runio, sac
 
 flags.DEFINE_string('expert_workdir', None, 'Workdir of an ailgin-train run (imitation=False).',
                     required=True)
 flags.DEFINE_string('out', None, 'Demonstration file to write.', required=True)
 flags.DEFINE_integer('num_trajectories', 11, 'Trajectories to write.')
 flags.DEFINE_integer('score_episodes', 50, 'Episodes for the expert and random scores.')
-flags.DEFINE_integer('seed', 12345, 'Seed of the rollouts.')
+flags.DEFINE_integer('rollout_seed', 12345, 'Seed of the rollouts.')
 flags.DEFINE_boolean('update_scores', False, 'Write the scores into ailgin/data/scores.json.')
 FLAGS = flags.FLAGS
 
@@ -75,18 +74,18 @@ def main(argv):
   del argv
   task, policy_fn = load_expert(FLAGS.expert_workdir)
   env = envs.make_env(task)
-  trajs = [rollout(env, policy_fn, evaluation.episode_seed(FLAGS.seed, 2, i))
+  trajs = [rollout(env, policy_fn, evaluation.episode_seed(FLAGS.rollout_seed, 2, i))
            for i in range(FLAGS.num_trajectories)]
   returns = [float(t['rewards'].sum()) for t in trajs]
   with open(os.path.join(FLAGS.expert_workdir, 'command.txt')) as f:
     expert_command = f.read().strip()
   demos.save(FLAGS.out, trajs, {
-      'task': task, 'source': 'rl_expert', 'command': shlex.join(sys.argv),
+      'task': task, 'source': 'rl_expert', 'command': runio.command_line(sys.argv),
       'expert_checkpoint': os.path.join(FLAGS.expert_workdir, runio.CHECKPOINT),
-      'expert_command': expert_command, 'seed': FLAGS.seed, 'returns': returns})
+      'expert_command': expert_command, 'seed': FLAGS.rollout_seed, 'returns': returns})
   print(f'wrote {len(trajs)} trajectories to {FLAGS.out}: returns {returns}')
   score_envs = [envs.make_env(task) for _ in range(FLAGS.score_episodes)]
-  seeds = [evaluation.episode_seed(FLAGS.seed, 3, i) for i in range(FLAGS.score_episodes)]
+  seeds = [evaluation.episode_seed(FLAGS.rollout_seed, 3, i) for i in range(FLAGS.score_episodes)]
   expert = evaluation.run_episodes(score_envs, policy_fn, seeds)
   for i, e in enumerate(score_envs):
     e.action_space.seed(seeds[i])
@@ -95,7 +94,7 @@ def main(argv):
   entry = {'random': float(rand.mean()), 'expert': float(expert.mean()),
            'random_std': float(rand.std()), 'expert_std': float(expert.std()),
            'episodes': FLAGS.score_episodes,
-           'how': f'{shlex.join(sys.argv)}; expert: mode policy of `{expert_command}`; '
+           'how': f'{runio.command_line(sys.argv)}; expert: mode policy of `{expert_command}`; '
                   'random: uniform actions in [-1, 1]'}
   print(json.dumps({task: entry}, indent=2))
   if FLAGS.update_scores:
@@ -105,7 +104,7 @@ def main(argv):
 
 
 def console_main():
-  config.quiet_logs()
+  cli.quiet_logs()
   app.run(main)
 
 

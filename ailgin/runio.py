@@ -5,6 +5,7 @@ import json
 import math
 import os
 import pickle
+import shlex
 import tempfile
 
 import jax
@@ -26,20 +27,28 @@ def atomic_write(path, data):
   os.replace(tmp, path)
 
 
-def _jsonable(value):
+def command_line(argv):
+  """The command as a user would type it: console-script or ``python -m`` form, then the args."""
+  program = os.path.basename(argv[0])
+  if program.endswith('.py'):
+    program = f'python -m ailgin.{program[:-3]}'
+  return ' '.join([program] + [shlex.quote(a) for a in argv[1:]])
+
+
+def jsonable(value):
   if isinstance(value, float) and math.isinf(value):
     return 'inf' if value > 0 else '-inf'
   if isinstance(value, (np.floating, np.integer)):
-    return _jsonable(value.item())
+    return jsonable(value.item())
   if isinstance(value, dict):
-    return {k: _jsonable(v) for k, v in value.items()}
+    return {k: jsonable(v) for k, v in value.items()}
   if isinstance(value, (list, tuple)):
-    return [_jsonable(v) for v in value]
+    return [jsonable(v) for v in value]
   return value
 
 
 def write_json(path, obj):
-  atomic_write(path, json.dumps(_jsonable(obj), indent=2, sort_keys=False) + '\n')
+  atomic_write(path, json.dumps(jsonable(obj), indent=2, sort_keys=False) + '\n')
 
 
 def save_checkpoint(workdir, state):
@@ -94,7 +103,7 @@ class MetricsWriter:
     return self._tb
 
   def write(self, name, row):
-    row = _jsonable({k: (float(v) if hasattr(v, 'dtype') else v) for k, v in row.items()})
+    row = jsonable({k: (float(v) if hasattr(v, 'dtype') else v) for k, v in row.items()})
     jsonl, csv_path = self._paths(name)
     with open(jsonl, 'a') as f:
       f.write(json.dumps(row) + '\n')

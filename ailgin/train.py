@@ -6,18 +6,14 @@
 Re-running the same command on the same workdir resumes from its last checkpoint.
 """
 import os
-import shlex
 import sys
 
 from absl import app
 from absl import flags
 import gin
 
-from ailgin import config, runio
+from ailgin import cli, config, runio
 
-flags.DEFINE_multi_string('gin_files', [], 'Gin files to compose, in order (launch/, gin/ or a path).')
-flags.DEFINE_multi_string('gin_bindings', [], 'Gin bindings applied after the files, e.g. '
-                          "\"regularizer='gp'\" or \"SAC.learning_rate=1e-3\".")
 flags.DEFINE_string('workdir', None, 'Run directory (config, metrics, checkpoints).', required=True)
 flags.DEFINE_integer('seed', 0, 'Seed of the run.')
 flags.DEFINE_boolean('progress', True, 'Print a progress line every few seconds.')
@@ -26,7 +22,7 @@ FLAGS = flags.FLAGS
 
 def write_run_record(workdir, choices):
   os.makedirs(workdir, exist_ok=True)
-  runio.atomic_write(os.path.join(workdir, 'command.txt'), shlex.join(sys.argv) + '\n')
+  runio.atomic_write(os.path.join(workdir, 'command.txt'), runio.command_line(sys.argv) + '\n')
   runio.atomic_write(os.path.join(workdir, 'config.gin'), gin.config_str())
   runio.write_json(os.path.join(workdir, 'choices.json'), config.record(choices))
 
@@ -47,14 +43,15 @@ def main(argv):
   if len(argv) > 1:
     raise app.UsageError(f'Unexpected arguments: {argv[1:]}')
   try:
-    scores = run(FLAGS.workdir, FLAGS.seed, FLAGS.gin_files, FLAGS.gin_bindings, FLAGS.progress)
+    scores = run(FLAGS.workdir, FLAGS.seed, cli.GIN_FILES.value, cli.GIN_BINDINGS.value,
+                 FLAGS.progress)
   except config.ConfigError as e:
     sys.exit(f'ailgin-train: configuration error: {e}')
   print(f'done: {scores}')
 
 
 def console_main():
-  config.quiet_logs()
+  cli.quiet_logs()
   app.run(main)
 
 

@@ -1,0 +1,114 @@
+import json
+import os
+import subprocess
+import sys
+
+import gin
+import jax
+import numpy as np
+import pytest
+
+from ailgin import config, experiment, runio, train
+
+TINY = ['num_env_steps = 600', 'min_replay_size = 200', 'bc_steps = 10', 'eval_episodes = 2',
+        'num_evaluations = 2', 'policy_layer_size = 16', 'critic_layer_size = 16',
+        'gail_mlp_num_width = 16', 'batch_size = 32', 'samples_per_insert = 32',
+        'grad_updates_per_batch = 4', 'Experiment.checkpoint_interval = 100',
+        'Experiment.log_interval = 100']
+FILES = ['launch/quickstart.gin']
+
+
+def _drop_timing(rows):
+  return [{k: v for k, v in r.items() if k != 'steps_per_sec'} for r in rows]
+
+
+def test_entry_point_writes_the_run_record(tmp_path):
+  workdir = tmp_path / 'run'
+  cmd = [sys.executable, '-m', 'ailgin.train', f'--workdir={workdir}', '--seed=3', '--noprogress',
+         '--gin_files=launch/quickstart.gin'] + [f'--gin_bindings={b}' for b in TINY]
+  subprocess.run(cmd, check=True, cwd=config.REPO_ROOT, capture_output=True)
+  names = set(os.listdir(workdir))
+  assert {'command.txt', 'config.gin', 'operative_config.gin', 'choices.json', 'train.jsonl',
+          'train.csv', 'eval.jsonl', 'eval.csv', 'tb', runio.CHECKPOINT, 'result.json'} <= names
+  assert any(f.startswith('events.out.tfevents') for f in os.listdir(workdir / 'tb'))
+  choices = json.loads((workdir / 'choices.json').read_text())
+  assert len(choices) == 56 and choices['C37'] == {'name': 'gail_mlp_num_width', 'value': 16,
+                                                    'active': True}
+  assert choices['C17']['active'] and not choices['C47']['active']
+  result = json.loads((workdir / 'result.json').read_text())
+  assert len(result['evals']) == 2 and result['normalized_avg'] is not None
+  evals = (workdir / 'eval.csv').read_text().splitlines()
+  assert evals[0].startswith('step,eval_index,return') and len(evals) == 3
+  train_rows = [json.loads(l) for l in (workdir / 'train.jsonl').read_text().splitlines()]
+  assert {'disc_loss', 'disc_accuracy', 'critic_loss', 'policy_loss', 'steps_per_sec'} <= set(train_rows[-1])
+  # Re-launching from the saved operative config alone reproduces every choice.
+  resolved = config.parse([str(workdir / 'operative_config.gin')], [], finalize=False)
+  assert runio.jsonable(config.record(resolved)) == choices
+
+
+def test_bad_configuration_fails_before_training(tmp_path):
+  cmd = [sys.executable, '-m', 'ailgin.train', f'--workdir={tmp_path}', '--gin_files=launch/quickstart.gin',
+         "--gin_bindings=regularizer='l2'"]
+  out = subprocess.run(cmd, cwd=config.REPO_ROOT, capture_output=True, text=True)
+  assert out.returncode != 0 and "C45 regularizer got 'l2'" in out.stderr
+  assert not os.path.exists(tmp_path / 'train.jsonl')
+
+
+class _Killed(Exception):
+  pass
+
+
+def test_resumed_run_ends_with_the_same_metrics(tmp_path, monkeypatch):
+  full = tmp_path / 'full'
+  train.run(str(full), 0, FILES, TINY, progress=False)
+  gin.clear_config()
+
+  resumed = tmp_path / 'resumed'
+  original = experiment.Experiment._update
+  calls = []
+
+  def dying_update(self, state):
+    calls.append(1)
+    if len(calls) == 60:  # Well after several checkpoints, before the end.
+      raise _Killed()
+    return original(self, state)
+
+  monkeypatch.setattr(experiment.Experiment, '_update', dying_update)
+  with pytest.raises(_Killed):
+    train.run(str(resumed), 0, FILES, TINY, progress=False)
+  killed_at = runio.load_checkpoint(str(resumed))['state']['step']
+  assert 0 < killed_at < 600
+  monkeypatch.setattr(experiment.Experiment, '_update', original)
+  gin.clear_config()
+  train.run(str(resumed), 0, FILES, TINY, progress=False)
+
+  writer_full, writer_res = runio.MetricsWriter(str(full)), runio.MetricsWriter(str(resumed))
+  for name in ('train', 'eval'):
+    assert _drop_timing(writer_res.read(name)) == _drop_timing(writer_full.read(name)), name
+  assert json.loads((full / 'result.json').read_text()) == json.loads((resumed / 'result.json').read_text())
+
+
+def test_same_seed_same_result(tmp_path):
+  a = train.run(str(tmp_path / 'a'), 5, FILES, TINY, progress=False)
+  gin.clear_config()
+  b = train.run(str(tmp_path / 'b'), 5, FILES, TINY, progress=False)
+  assert a == b
+
+
+def test_non_finite_loss_stops_the_run_and_keeps_the_checkpoint(tmp_path, monkeypatch):
+  original = experiment.Experiment._sample_batches
+  calls = []
+
+  def poisoned(self):
+    calls.append(1)
+    batches = original(self)
+    if len(calls) > 20:  # A NaN observation makes every loss non-finite.
+      batches['rl']['obs'][:] = np.nan
+    return batches
+
+  monkeypatch.setattr(experiment.Experiment, '_sample_batches', poisoned)
+  with pytest.raises(experiment.NonFiniteLossError, match='Non-finite .*critic_loss.* at env step'):
+    train.run(str(tmp_path), 0, FILES, TINY, progress=False)
+  ckpt = runio.load_checkpoint(str(tmp_path))
+  assert ckpt is not None and 200 < ckpt['state']['step'] < 600
+  assert all(np.isfinite(x).all() for x in jax.tree.leaves(ckpt['state']['rl'].critic_params))
