@@ -195,7 +195,7 @@ class Experiment:
     last_ckpt = state['step']
     obs = self._reset(state)
     ep_return = 0.0
-    t0, steps0, last_print = time.time(), state['step'], 0.0
+    last_print, t_log, steps_log = 0.0, time.time(), state['step']
     upe = updates_per_env_step(self.samples_per_insert, self.batch_size)
     while state['step'] < self.num_env_steps:
       state['key'], k_act = jax.random.split(state['key'])
@@ -216,19 +216,24 @@ class Experiment:
         state['credit'] += upe
         if state['credit'] >= self.grad_updates_per_batch:
           state['credit'] -= self.grad_updates_per_batch
+          first_update = not state['last_info']
           state['last_info'] = self._update(state)
+          if first_update:  # Every configurable has been called by now (App. "per-run record").
+            runio.atomic_write(os.path.join(self.workdir, 'operative_config.gin'),
+                               gin.operative_config_str())
       if state['step'] in self.eval_steps:
         result = self.evaluate(state, len(state['evals']))
         state['evals'].append(result)
         writer.write('eval', result)
-      if self.progress and time.time() - last_print > 5:
-        last_print = time.time()
-        self._print_progress(state, (state['step'] - steps0) / (time.time() - t0))
       if state['step'] % self.log_interval == 0:
+        sps = (state['step'] - steps_log) / (time.time() - t_log)  # Over the last interval.
+        t_log, steps_log = time.time(), state['step']
         writer.write('train', {'step': state['step'], 'episode': state['episode'],
-                               'episode_return': state['last_return'],
-                               'steps_per_sec': (state['step'] - steps0) / (time.time() - t0),
+                               'episode_return': state['last_return'], 'steps_per_sec': sps,
                                **state['last_info']})
+        if self.progress and time.time() - last_print > 5:
+          last_print = time.time()
+          self._print_progress(state, sps)
       if terminated or truncated:
         state['last_return'], ep_return = float(ep_return), 0.0
         state['episode'] += 1

@@ -12,7 +12,7 @@ from absl import app
 from absl import flags
 import gin
 
-from ailgin import cli, config, runio
+from ailgin import cli, config, demos, runio
 
 flags.DEFINE_string('workdir', None, 'Run directory (config, metrics, checkpoints).', required=True)
 flags.DEFINE_integer('seed', 0, 'Seed of the run.')
@@ -47,6 +47,8 @@ def main(argv):
                  FLAGS.progress)
   except config.ConfigError as e:
     sys.exit(f'ailgin-train: configuration error: {e}')
+  except demos.DemonstrationError as e:
+    sys.exit(f'ailgin-train: demonstration error: {e}')
   print(f'done: {scores}')
 
 
