@@ -44,10 +44,17 @@ class Agent:
     self.trace_count = 0  # Incremented when the update is traced; tests check it stays 1.
     self.update = jax.jit(self._update)
     self.act = jax.jit(self._act, static_argnums=(4,))
+    self.explore = jax.jit(self._explore)
 
   def _act(self, policy_params, stats, obs, key, behavior):
     """Actions for raw observations (with the absorbing flag); ``behavior`` is C29's value."""
     return self.rl.act(policy_params, normalization.normalize(stats, obs), key, behavior)
+
+  def _explore(self, policy_params, stats, obs, key):
+    """A training action (sampled) for one raw observation; returns (action, next key)."""
+    key, sub = jax.random.split(key)
+    obs = jnp.concatenate([obs, jnp.zeros(1, obs.dtype)])[None]  # Ordinary state: flag 0.
+    return self._act(policy_params, stats, obs, sub, 'stochastic')[0], key
 
   def _update(self, rl_state, disc_state, batches, stats, keys):
     """N fused updates; ``keys`` [N] are the per-update PRNG keys.

@@ -198,10 +198,9 @@ class Experiment:
     last_print, t_log, steps_log = 0.0, time.time(), state['step']
     upe = updates_per_env_step(self.samples_per_insert, self.batch_size)
     while state['step'] < self.num_env_steps:
-      state['key'], k_act = jax.random.split(state['key'])
-      action = np.asarray(self.agent.act(state['rl'].policy_params, self.stats(),
-                                         jnp.asarray(absorbing.add_flag(obs)[None]), k_act,
-                                         'stochastic'))[0]
+      action, state['key'] = self.agent.explore(state['rl'].policy_params, self.stats(),
+                                                obs.astype(np.float32), state['key'])
+      action = np.asarray(action)
       next_obs, reward, terminated, truncated, _ = self.env.step(action)
       t = absorbing.process(obs[None], action[None], next_obs[None], [terminated], self.explicit_absorbing_state)
       t['reward'] = np.full(len(t['obs']), reward, np.float32)

@@ -6,7 +6,8 @@ Prints, after compilation:
   * env steps/s of the full training loop (acting, replay, fused updates; evaluation excluded),
   * the time of one fused update (C56 = 8 minibatches, each with C44 discriminator steps and one
     SAC step),
-  * the fused update's FLOPs from XLA's cost analysis of the compiled step,
+  * the fused update's FLOPs from XLA's cost analysis of the compiled step (N times the cost of
+    one step: the analysis counts a scan body once),
   * the roofline: the FLOP rate of a float32 matmul of the update's own shapes
     (batch x width @ width x width, C7 x C2), timed in the same process,
   * the achieved FLOP rates of the fused update and of the full loop as fractions of it.
@@ -78,11 +79,15 @@ def main(argv):
   n = exp.grad_updates_per_batch
   keys = jax.random.split(jax.random.PRNGKey(0), n)
   stats = exp.stats()
-  compiled = jax.jit(exp.agent._update).lower(  # pylint: disable=protected-access
-      state['rl'], state['disc'], batches, stats, keys).compile()
-  cost = compiled.cost_analysis()
+  update_fn = jax.jit(exp.agent._update)  # pylint: disable=protected-access
+  compiled = update_fn.lower(state['rl'], state['disc'], batches, stats, keys).compile()
+  # XLA's cost analysis counts a loop body once, whatever its trip count, so the FLOPs of the
+  # N-step scan are N times those of the same update compiled for one step (trip count 1,
+  # which XLA inlines).
+  one = jax.tree.map(lambda x: x[:1], batches)
+  cost = update_fn.lower(state['rl'], state['disc'], one, stats, keys[:1]).compile().cost_analysis()
   cost = cost[0] if isinstance(cost, (list, tuple)) else cost
-  flops = float(cost['flops'])
+  flops = n * float(cost['flops'])
   update_s = timed(lambda: compiled(state['rl'], state['disc'], batches, stats, keys)[2],
                    FLAGS.repeats)
 
