@@ -7,6 +7,7 @@ files, then ``--gin_bindings``. So ``gp_coef = 10.0`` and ``Discriminator.gp_coe
 work, and a later binding wins.
 """
 import difflib
+import logging
 import os
 
 
@@ -38,6 +39,19 @@ CONFIGURABLE_MODULES = ('ailgin.networks', 'ailgin.sac', 'ailgin.discriminator',
 
 # RL algorithms whose learner is implemented in this version.
 AVAILABLE_ALGORITHMS = ('sac',)
+
+
+class _DropNoise(logging.Filter):
+  """Hides gin's per-candidate 'Path not found' lines while it searches include paths, and
+  JAX's notice that this machine has no TPU."""
+
+  def filter(self, record):
+    return not (record.pathname.endswith('resource_reader.py')
+                or 'Unable to initialize backend' in str(record.msg))
+
+
+for _logger in ('', 'jax._src.xla_bridge'):
+  logging.getLogger(_logger).addFilter(_DropNoise())
 
 
 class ConfigError(ValueError):

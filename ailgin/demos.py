@@ -1,4 +1,13 @@
-"""Demonstrations: the ailgin HDF5 format, loading, selection and subsampling.
+"""Demonstrations: the ailgin HDF5 format, D4RL and Minari loaders, selection and subsampling.
+
+``load`` reads any of the three sources into the same list of trajectories (dicts of FIELDS):
+  * the ailgin format below (``save`` writes it);
+  * D4RL-style HDF5 files: flat ``observations``, ``actions``, ``rewards``, ``terminals`` and
+    ``timeouts`` arrays (optionally ``next_observations``), split into trajectories after each
+    terminal or timeout, as D4RL's ``door-human-v0`` or ``hammer-expert-v0`` files. Without
+    ``next_observations`` the next observation is the following row, and the last row of each
+    trajectory (which has none) is dropped;
+  * Minari datasets: a local dataset directory (the one holding ``data/``), read with ``minari``.
 
 File layout (HDF5, written by ``save``):
 
@@ -43,37 +52,108 @@ def save(path, trajectories, metadata):
   os.replace(tmp, path)
 
 
+D4RL_KEYS = ('observations', 'actions', 'rewards', 'terminals', 'timeouts')
+
+
 def load(path, obs_dim=None, action_dim=None):
-  """Reads all trajectories of an ailgin file, checking shapes and values."""
-  if not os.path.isfile(path):
+  """Reads all trajectories of an ailgin file, a D4RL file or a Minari dataset directory.
+
+  Checks every trajectory (lengths, finite values, the task's observation and action sizes) and
+  returns (trajectories, metadata).
+  """
+  if os.path.isdir(path):
+    trajectories, metadata = _load_minari(path)
+  elif not os.path.isfile(path):
     raise DemonstrationError(f'Demonstration file {path!r} does not exist.')
-  try:
-    f = h5py.File(path, 'r')
-  except OSError as e:
-    raise DemonstrationError(f'Demonstration file {path!r} is not a readable HDF5 file: {e}') from e
-  with f:
-    if f.attrs.get('format') != FORMAT or 'trajectories' not in f:
-      raise DemonstrationError(f'{path!r} is not an ailgin demonstration file '
-                               f'(attribute format={f.attrs.get("format")!r}).')
-    metadata = {k: (v.item() if hasattr(v, 'item') else v) for k, v in f.attrs.items()}
-    trajectories = []
-    for name in sorted(f['trajectories']):
-      g = f['trajectories'][name]
-      missing = [k for k in FIELDS if k not in g]
-      if missing:
-        raise DemonstrationError(f'{path!r}: trajectory {name} lacks {missing}.')
-      traj = {k: g[k][()] for k in FIELDS}
-      _check(path, name, traj, obs_dim, action_dim)
-      trajectories.append(traj)
+  else:
+    try:
+      f = h5py.File(path, 'r')
+    except OSError as e:
+      raise DemonstrationError(f'Demonstration file {path!r} is not a readable HDF5 file: {e}') from e
+    with f:
+      if f.attrs.get('format') == FORMAT and 'trajectories' in f:
+        trajectories, metadata = _load_ailgin(path, f)
+      elif all(k in f for k in D4RL_KEYS):
+        trajectories, metadata = _load_d4rl(f), {'source_format': 'd4rl'}
+      else:
+        raise DemonstrationError(
+            f'{path!r} is neither an ailgin demonstration file (attribute format='
+            f'{f.attrs.get("format")!r}) nor a D4RL file (it lacks '
+            f'{[k for k in D4RL_KEYS if k not in f]}).')
+  for i, traj in enumerate(trajectories):
+    _check(path, str(i), traj, obs_dim, action_dim)
   if not trajectories:
     raise DemonstrationError(f'{path!r} holds no trajectories.')
   return trajectories, metadata
+
+
+def _load_ailgin(path, f):
+  metadata = {k: (v.item() if hasattr(v, 'item') else v) for k, v in f.attrs.items()}
+  trajectories = []
+  for name in sorted(f['trajectories']):
+    g = f['trajectories'][name]
+    missing = [k for k in FIELDS if k not in g]
+    if missing:
+      raise DemonstrationError(f'{path!r}: trajectory {name} lacks {missing}.')
+    trajectories.append({k: g[k][()] for k in FIELDS})
+  return trajectories, metadata
+
+
+def _load_d4rl(f):
+  data = {k: f[k][()] for k in D4RL_KEYS}
+  n = len(data['actions'])
+  has_next = 'next_observations' in f
+  nxt = f['next_observations'][()] if has_next else None
+  ends = np.flatnonzero(np.logical_or(data['terminals'], data['timeouts']))
+  if len(ends) == 0 or ends[-1] != n - 1:
+    ends = np.append(ends, n - 1)  # An unfinished last trajectory ends with the data.
+  trajectories, start = [], 0
+  for end in ends:
+    idx = np.arange(start, end + 1)
+    start = end + 1
+    if has_next:
+      next_obs = nxt[idx]
+    else:
+      idx = idx[:-1]
+      next_obs = data['observations'][idx + 1]
+    if len(idx) == 0:
+      continue
+    trajectories.append({
+        'observations': data['observations'][idx], 'actions': data['actions'][idx],
+        'rewards': data['rewards'][idx], 'terminations': data['terminals'][idx].astype(bool),
+        'truncations': data['timeouts'][idx].astype(bool), 'next_observations': next_obs})
+    if not has_next:  # The dropped last row carried the trajectory's end.
+      trajectories[-1]['truncations'][-1] = True
+  return trajectories
+
+
+def _load_minari(path):
+  try:
+    import minari  # pylint: disable=import-outside-toplevel
+  except ImportError as e:
+    raise DemonstrationError(f'{path!r} is a directory (a Minari dataset?); reading it needs '
+                             "the minari package: pip install -e '.[minari]'") from e
+  data_path = os.path.join(path, 'data') if os.path.isdir(os.path.join(path, 'data')) else path
+  try:
+    dataset = minari.MinariDataset(data_path)
+  except Exception as e:  # minari raises several types for a bad directory.
+    raise DemonstrationError(f'{path!r} is not a readable Minari dataset: {e}') from e
+  trajectories = []
+  for ep in dataset.iterate_episodes():
+    obs = np.asarray(ep.observations)
+    trajectories.append({
+        'observations': obs[:-1], 'actions': np.asarray(ep.actions),
+        'rewards': np.asarray(ep.rewards), 'terminations': np.asarray(ep.terminations, bool),
+        'truncations': np.asarray(ep.truncations, bool), 'next_observations': obs[1:]})
+  return trajectories, {'source_format': 'minari', 'dataset_id': dataset.spec.dataset_id}
 
 
 def _check(path, name, traj, obs_dim, action_dim):
   n = len(traj['actions'])
   if n == 0:
     raise DemonstrationError(f'{path!r}: trajectory {name} is empty.')
+  if traj['observations'].ndim != 2 or traj['actions'].ndim != 2:
+    raise DemonstrationError(f'{path!r}: trajectory {name} needs 2-D observations and actions.')
   for k in FIELDS:
     if len(traj[k]) != n:
       raise DemonstrationError(f'{path!r}: trajectory {name} has {len(traj[k])} {k} but {n} actions.')

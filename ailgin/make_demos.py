@@ -104,7 +104,6 @@ def main(argv):
 
 
 def console_main():
-  cli.quiet_logs()
   app.run(main)
 
 

@@ -1,7 +1,11 @@
-"""ailgin-train: one AIL (or RL expert) run from gin files and bindings.
+"""ailgin-train and ailgin-expert: one run from gin files and bindings.
 
   ailgin-train --gin_files=launch/quickstart.gin --workdir=/tmp/run --seed=0
   ailgin-train --gin_files=launch/quickstart.gin --gin_bindings="regularizer='gp'" ...
+  ailgin-expert --gin_files=launch/expert_hopper.gin --workdir=/tmp/expert
+
+ailgin-expert trains SAC on the environment reward: it binds gin/expert/sac.gin after the
+gin files (before the bindings).
 
 Re-running the same command on the same workdir resumes from its last checkpoint.
 """
@@ -39,12 +43,15 @@ def run(workdir, seed, gin_files=(), gin_bindings=(), progress=True):
   return scores
 
 
-def main(argv):
+EXPERT_FRAGMENT = 'expert/sac.gin'
+
+
+def main(argv, extra_files=()):
   if len(argv) > 1:
     raise app.UsageError(f'Unexpected arguments: {argv[1:]}')
   try:
-    scores = run(FLAGS.workdir, FLAGS.seed, cli.GIN_FILES.value, cli.GIN_BINDINGS.value,
-                 FLAGS.progress)
+    scores = run(FLAGS.workdir, FLAGS.seed, cli.GIN_FILES.value + list(extra_files),
+                 cli.GIN_BINDINGS.value, FLAGS.progress)
   except config.ConfigError as e:
     sys.exit(f'ailgin-train: configuration error: {e}')
   except demos.DemonstrationError as e:
@@ -53,8 +60,11 @@ def main(argv):
 
 
 def console_main():
-  cli.quiet_logs()
   app.run(main)
+
+
+def expert_console_main():
+  app.run(lambda argv: main(argv, (EXPERT_FRAGMENT,)))
 
 
 if __name__ == '__main__':

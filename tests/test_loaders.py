@@ -1,0 +1,91 @@
+"""The three demonstration sources give the same trajectories."""
+import os
+
+import gymnasium as gym
+import h5py
+import numpy as np
+import pytest
+
+from ailgin import demos
+
+
+def _trajectories(rng, lengths, obs_dim=4, act_dim=1, terminal_last=(True, False)):
+  out = []
+  for n, term in zip(lengths, terminal_last):
+    obs = rng.normal(size=(n + 1, obs_dim)).astype(np.float32)
+    t = {'observations': obs[:-1], 'next_observations': obs[1:],
+         'actions': rng.uniform(-1, 1, (n, act_dim)).astype(np.float32),
+         'rewards': rng.normal(size=n).astype(np.float32),
+         'terminations': np.zeros(n, bool), 'truncations': np.zeros(n, bool)}
+    t['terminations'][-1], t['truncations'][-1] = term, not term
+    out.append(t)
+  return out
+
+
+def _write_d4rl(path, trajs, with_next):
+  cat = lambda k: np.concatenate([t[k] for t in trajs])
+  with h5py.File(path, 'w') as f:
+    f['observations'], f['actions'], f['rewards'] = cat('observations'), cat('actions'), cat('rewards')
+    f['terminals'], f['timeouts'] = cat('terminations'), cat('truncations')
+    if with_next:
+      f['next_observations'] = cat('next_observations')
+
+
+def _assert_same(a, b):
+  assert len(a) == len(b)
+  for x, y in zip(a, b):
+    for k in demos.FIELDS:
+      np.testing.assert_array_equal(x[k], y[k], err_msg=k)
+
+
+def test_d4rl_file_with_next_observations(tmp_path):
+  trajs = _trajectories(np.random.default_rng(0), [7, 5])
+  _write_d4rl(tmp_path / 'd4rl.hdf5', trajs, with_next=True)
+  demos.save(str(tmp_path / 'ailgin.h5'), trajs, {'task': 'X'})
+  loaded, meta = demos.load(str(tmp_path / 'd4rl.hdf5'), obs_dim=4, action_dim=1)
+  assert meta['source_format'] == 'd4rl'
+  _assert_same(loaded, demos.load(str(tmp_path / 'ailgin.h5'))[0])
+
+
+def test_d4rl_file_without_next_observations_drops_each_last_row(tmp_path):
+  """As D4RL's v0 Adroit files: the next observation is the following row."""
+  trajs = _trajectories(np.random.default_rng(1), [7, 5], terminal_last=(False, False))
+  _write_d4rl(tmp_path / 'door-human-v0.hdf5', trajs, with_next=False)
+  loaded, _ = demos.load(str(tmp_path / 'door-human-v0.hdf5'))
+  assert [len(t['actions']) for t in loaded] == [6, 4]
+  for got, src in zip(loaded, trajs):
+    np.testing.assert_array_equal(got['next_observations'], src['observations'][1:])
+    np.testing.assert_array_equal(got['actions'], src['actions'][:-1])
+    assert got['truncations'][-1] and not got['terminations'].any()
+
+
+def test_minari_dataset_matches_its_episodes(tmp_path, monkeypatch):
+  minari = pytest.importorskip('minari')
+  monkeypatch.setenv('MINARI_DATASETS_PATH', str(tmp_path))
+  env = minari.DataCollector(gym.make('InvertedPendulum-v5'))
+  rng = np.random.default_rng(0)
+  recorded = []
+  for i in range(3):
+    obs, done, traj = env.reset(seed=i)[0], False, {k: [] for k in demos.FIELDS}
+    while not done:
+      a = rng.uniform(-3, 3, size=1).astype(np.float32)
+      nxt, r, te, tr, _ = env.step(a)
+      for k, v in zip(demos.FIELDS, (obs, a, r, te, tr, nxt)):
+        traj[k].append(v)
+      obs, done = nxt, te or tr
+    recorded.append({k: np.asarray(v) for k, v in traj.items()})
+  env.create_dataset(dataset_id='ailgin/pendulum-test-v0', algorithm_name='uniform')
+  path = os.path.join(str(tmp_path), 'ailgin', 'pendulum-test-v0')
+  loaded, meta = demos.load(path, obs_dim=4, action_dim=1)
+  assert meta['dataset_id'] == 'ailgin/pendulum-test-v0' and len(loaded) == 3
+  for got, want in zip(loaded, recorded):
+    for k in ('observations', 'next_observations', 'rewards', 'terminations', 'truncations'):
+      np.testing.assert_allclose(got[k], want[k], rtol=1e-6, err_msg=k)
+    np.testing.assert_allclose(got['actions'], want['actions'], rtol=1e-6)
+
+
+def test_unknown_hdf5_layout_names_what_is_missing(tmp_path):
+  with h5py.File(tmp_path / 'x.h5', 'w') as f:
+    f['observations'] = np.zeros((3, 2))
+  with pytest.raises(demos.DemonstrationError, match="lacks \\['actions', 'rewards'"):
+    demos.load(str(tmp_path / 'x.h5'))
