@@ -30,17 +30,15 @@ class Agent:
   """Holds the learners and the pure, jitted update; no state of its own.
 
   Args:
-    rl: the RL learner (``SACLearner``).
+    rl: the RL learner (``SACLearner``...), which owns the discount (C6).
     discriminator: a ``DiscriminatorLearner``, or None to train on the environment reward.
     reward_fn: logits -> rewards (C30, C31).
-    discount: C6.
   """
 
-  def __init__(self, rl, discriminator, reward_fn, discount):
+  def __init__(self, rl, discriminator, reward_fn):
     self.rl = rl
     self.discriminator = discriminator
     self.reward_fn = reward_fn
-    self.discount = discount
     self.trace_count = 0  # Incremented when the update is traced; tests check it stays 1.
     self.update = jax.jit(self._update)
     self.act = jax.jit(self._act, static_argnums=(4,))
@@ -55,6 +53,15 @@ class Agent:
     key, sub = jax.random.split(key)
     obs = jnp.concatenate([obs, jnp.zeros(1, obs.dtype)])[None]  # Ordinary state: flag 0.
     return self._act(policy_params, stats, obs, sub, 'stochastic')[0], key
+
+  def rewards(self, disc_state, batch, logp_fn=None):
+    """The imitation reward of every transition of ``batch`` from the current discriminator.
+
+    D4PG's batches hold n-step windows [B, n, ...]: each step of a window gets its own reward.
+    """
+    flat = {k: batch[k].reshape(-1, batch[k].shape[-1]) for k in ('obs', 'action', 'next_obs')}
+    logits = self.discriminator.logits(disc_state, flat, logp_fn)
+    return self.reward_fn(logits).reshape(batch['reward'].shape)
 
   def _update(self, rl_state, disc_state, batches, stats, keys):
     """N fused updates; ``keys`` [N] are the per-update PRNG keys.
@@ -81,9 +88,7 @@ class Agent:
                    'key': jax.random.split(k_disc, k)}
         disc_state, disc_info = jax.lax.scan(disc_step, disc_state, disc_xs)
         info.update(_mean_info(disc_info))
-        logits = self.discriminator.logits(disc_state, rl_batch, logp_fn)
-        rl_batch['reward'] = self.reward_fn(logits)
-      rl_batch['discount'] = self.discount * (1.0 - rl_batch['terminal'])
+        rl_batch['reward'] = self.rewards(disc_state, rl_batch, logp_fn)
       rl_state, rl_info = self.rl.update(rl_state, rl_batch, k_rl)
       info.update(rl_info)
       info['reward_mean'] = rl_batch['reward'].mean()
@@ -96,7 +101,7 @@ class Agent:
 
 def bc_loss(rl, policy_params, batch):
   """MSE between the policy's mode and the demonstrated action."""
-  pred = rl.dist(policy_params, batch['obs']).mode()
+  pred = rl.mode(policy_params, batch['obs'])
   return jnp.mean(jnp.sum((pred - batch['action']) ** 2, axis=-1))
 
 

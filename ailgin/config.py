@@ -34,11 +34,12 @@ RUN_SETTINGS = {
     'subsampling': ('select.subsampling', 20, 'Keep every n-th demonstration transition.'),
 }
 
-CONFIGURABLE_MODULES = ('ailgin.networks', 'ailgin.sac', 'ailgin.discriminator',
+CONFIGURABLE_MODULES = ('ailgin.networks', 'ailgin.sac', 'ailgin.td3', 'ailgin.d4pg',
+                        'ailgin.discriminator',
                         'ailgin.rewards', 'ailgin.experiment', 'ailgin.envs', 'ailgin.demos')
 
 # RL algorithms whose learner is implemented in this version.
-AVAILABLE_ALGORITHMS = ('sac',)
+AVAILABLE_ALGORITHMS = ('sac', 'td3', 'd4pg')
 
 
 class _DropNoise(logging.Filter):

@@ -11,7 +11,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from ailgin import absorbing, agent as agent_lib, config, demos, discriminator, envs, evaluation
-from ailgin import networks, normalization, replay as replay_lib, rewards, runio, sac
+from ailgin import d4pg, networks, normalization, replay as replay_lib, rewards, runio, sac, td3
+
+# C8 -> (hyperparameter configurable, learner). PPO is on-policy and has a loop of its own.
+LEARNERS = {'sac': (sac.SAC, sac.SACLearner), 'td3': (td3.TD3, td3.TD3Learner),
+            'd4pg': (d4pg.D4PG, d4pg.D4PGLearner)}
 
 
 class NonFiniteLossError(RuntimeError):
@@ -81,23 +85,28 @@ class Experiment:
       self.expert = absorbing.process(kept['obs'], kept['action'], kept['next_obs'],
                                       kept['terminal'], self.explicit_absorbing_state)
       self.expert['reward'] = np.zeros(len(self.expert['obs']), np.float32)
+      self.expert['end'] = np.ones(len(self.expert['obs']), np.float32)  # Subsampled: no windows.
       self.demo_obs = kept['obs']
     self.rng = rng
     flag_dim = self.obs_dim + 1
-    self.rl = sac.SACLearner(sac.SAC(), networks.NetworkSpec(), flag_dim, self.action_dim)
+    if direct_rl_algorithm not in LEARNERS:
+      raise ValueError(f'direct_rl_algorithm={direct_rl_algorithm!r} has no learner in this '
+                       f'version; available: {sorted(LEARNERS)}')
+    config_cls, learner_cls = LEARNERS[direct_rl_algorithm]
+    self.rl = learner_cls(config_cls(), networks.NetworkSpec(), flag_dim, self.action_dim, discount)
     self.disc = None
     reward_fn = None
     if imitation:
       self.disc = discriminator.DiscriminatorLearner(
           discriminator.Discriminator(), flag_dim, self.action_dim, discount)
       reward_fn = rewards.make_reward_fn()
-    self.agent = agent_lib.Agent(self.rl, self.disc, reward_fn, discount)
+    self.agent = agent_lib.Agent(self.rl, self.disc, reward_fn)
     capacity = min(max(max_replay_size, gail_max_replay_size if imitation else 0),
                    2 * num_env_steps)
     self.replay = replay_lib.FifoReplay(capacity, {
         'obs': ((flag_dim,), np.float32), 'action': ((self.action_dim,), np.float32),
         'next_obs': ((flag_dim,), np.float32), 'terminal': ((), np.float32),
-        'reward': ((), np.float32)})
+        'reward': ((), np.float32), 'end': ((), np.float32)})
     self.running_stats = normalization.RunningStats(self.obs_dim)
     self.expert_rl = expert_batch_size(batch_size, expert_replay) if imitation else 0
     self._identity_stats = normalization.identity_stats(self.obs_dim)
@@ -134,12 +143,21 @@ class Experiment:
 
   def _sample_batches(self):
     n, b, k = self.grad_updates_per_batch, self.batch_size, self.discriminator_to_rl_updates_ratio
-    batches = {'rl': self.replay.sample(self.rng, (n, b - self.expert_rl), self.max_replay_size)}
+    window = self.rl.window
+    if window:
+      rl = self.replay.sample_sequences(self.rng, (n, b - self.expert_rl), self.max_replay_size,
+                                        window)
+    else:
+      rl = self.replay.sample(self.rng, (n, b - self.expert_rl), self.max_replay_size)
     if self.expert_rl:
       idx = self.rng.integers(0, len(self.expert['obs']), size=(n, self.expert_rl))
       expert = {key: v[idx] for key, v in self.expert.items()}
-      batches['rl'] = {key: np.concatenate([batches['rl'][key], expert[key]], axis=1)
-                       for key in expert}
+      if window:  # One-step windows: demonstrations are subsampled, not sequences.
+        pad = lambda x: np.concatenate([x[:, :, None], np.zeros(x.shape[:2] + (window - 1,) + x.shape[2:], x.dtype)], 2)
+        expert = {key: pad(v) for key, v in expert.items()}
+        expert['mask'] = pad(np.ones((n, self.expert_rl), np.float32))
+      rl = {key: np.concatenate([rl[key], expert[key]], axis=1) for key in rl}
+    batches = {'rl': rl}
     if self.imitation:
       idx = self.rng.integers(0, len(self.expert['obs']), size=(n, k, b))
       batches['expert'] = {key: v[idx] for key, v in self.expert.items()}
@@ -205,6 +223,8 @@ class Experiment:
       t = absorbing.process(obs[None], action[None], next_obs[None], [terminated], self.explicit_absorbing_state)
       t['reward'] = np.full(len(t['obs']), reward, np.float32)
       t['reward'][1:] = 0.0  # The absorbing->absorbing transition has no environment reward.
+      t['end'] = np.zeros(len(t['obs']), np.float32)
+      t['end'][-1] = float(terminated or truncated)  # Where n-step windows stop.
       self.replay.add(t)
       if self.obs_normalization == 'online':
         self.running_stats.update(next_obs[None])

@@ -38,7 +38,8 @@ def load_expert(workdir):
   task = gin.query_parameter('%task')
   env = envs.make_env(task)
   obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
-  learner = sac.SACLearner(sac.SAC(), networks.NetworkSpec(), obs_dim + 1, action_dim)
+  learner = sac.SACLearner(sac.SAC(), networks.NetworkSpec(), obs_dim + 1, action_dim,
+                            gin.query_parameter('%discount'))
   ckpt = runio.load_checkpoint(workdir)
   if ckpt is None:
     raise FileNotFoundError(f'No checkpoint in {workdir}.')

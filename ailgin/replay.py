@@ -34,6 +34,23 @@ class FifoReplay:
     idx = (self.next_index - 1 - offsets) % self.capacity
     return {k: v[idx] for k, v in self.data.items()}
 
+  def sample_sequences(self, rng, shape, window, n, end_key='end'):
+    """Windows of ``n`` consecutive transitions starting uniformly in the last ``window``.
+
+    Returns fields of shape ``shape + (n,) + field shape`` and ``mask``: true for the steps
+    before the window leaves its episode (the step carrying ``end_key`` is the last one kept)
+    or runs past the newest transition.
+    """
+    size = min(len(self), int(window))
+    if size == 0:
+      raise ValueError('cannot sample from an empty replay')
+    start = self.next_index - 1 - rng.integers(0, size, size=shape)
+    absolute = start[..., None] + np.arange(n)
+    out = {k: v[absolute % self.capacity] for k, v in self.data.items()}
+    ended_before = np.cumsum(out[end_key], axis=-1) - out[end_key] > 0
+    out['mask'] = ((absolute < self.next_index) & ~ended_before).astype(np.float32)
+    return out
+
   def state_dict(self):
     n = len(self)
     idx = (self.next_index - n + np.arange(n)) % self.capacity  # Oldest first.

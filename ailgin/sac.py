@@ -41,8 +41,10 @@ class SAC:
 class SACLearner:
   """Builds the networks of ``spec`` and exposes pure init / update / act functions."""
 
-  def __init__(self, config: SAC, spec: networks.NetworkSpec, obs_dim, action_dim):
+  def __init__(self, config: SAC, spec: networks.NetworkSpec, obs_dim, action_dim, discount):
     self.config = config
+    self.discount = discount
+    self.window = None  # One-step transitions.
     self.action_dim = action_dim
     self.obs_dim = obs_dim
     self.policy = networks.Policy(action_dim, spec)
@@ -64,6 +66,10 @@ class SACLearner:
   def dist(self, policy_params, obs):
     return networks.TanhGaussian(*self.policy.apply(policy_params, obs))
 
+  def mode(self, policy_params, obs):
+    """The deterministic action (the mode), what behavior cloning fits."""
+    return self.dist(policy_params, obs).mode()
+
   def log_prob(self, policy_params, obs, actions):
     return self.dist(policy_params, obs).log_prob(actions)
 
@@ -71,7 +77,8 @@ class SACLearner:
     alpha = jnp.exp(state.log_alpha)
     next_actions, next_logp = self.dist(state.policy_params, batch['next_obs']).sample_and_log_prob(key)
     next_q = self.critic.apply(state.target_critic_params, batch['next_obs'], next_actions).min(0)
-    target = batch['reward'] + batch['discount'] * (next_q - alpha * next_logp)
+    discount = self.discount * (1.0 - batch['terminal'])
+    target = batch['reward'] + discount * (next_q - alpha * next_logp)
     q = self.critic.apply(critic_params, batch['obs'], batch['action'])
     loss = jnp.mean((q - jax.lax.stop_gradient(target)[None]) ** 2)
     return loss, {'critic_loss': loss, 'q_mean': q.mean()}

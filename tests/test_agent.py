@@ -1,5 +1,6 @@
 import gin
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -18,9 +19,9 @@ def _batch(rng, shape):
 def _build():
   config.parse([], ['policy_layer_size = 16', 'critic_layer_size = 16', 'gail_mlp_num_width = 8',
                     "obs_normalization = 'none'"], finalize=False)
-  rl = sac.SACLearner(sac.SAC(), networks.NetworkSpec(), OBS, ACT)
+  rl = sac.SACLearner(sac.SAC(), networks.NetworkSpec(), OBS, ACT, 0.97)
   disc = discriminator.DiscriminatorLearner(discriminator.Discriminator(), OBS, ACT, 0.97)
-  return agent_lib.Agent(rl, disc, rewards.make_reward_fn(), 0.97)
+  return agent_lib.Agent(rl, disc, rewards.make_reward_fn())
 
 
 def _batches(rng, n=3, k=2, b=8):
@@ -80,3 +81,15 @@ def test_bc_pretraining_fits_the_demonstrations():
   start = float(agent_lib.bc_loss(agent.rl, params, expert))
   params, final = agent_lib.pretrain_bc(agent.rl, params, expert, stats, rng, num_steps=2000)
   assert final < 0.2 * start
+
+
+def test_every_step_of_an_n_step_window_gets_its_own_reward():
+  agent = _build()
+  d = agent.discriminator.init(jax.random.PRNGKey(1))
+  window = _batch(np.random.default_rng(0), (5, 3))
+  got = agent.rewards(d, window)
+  for k in range(3):
+    step = {key: v[:, k] for key, v in window.items()}
+    np.testing.assert_allclose(got[:, k], agent.reward_fn(agent.discriminator.logits(d, step)),
+                               rtol=1e-5, atol=1e-6)
+  assert float(jnp.std(got)) > 0

@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ailgin import choices as choices_cli, config, discriminator, networks, registry, rewards, sac
+from ailgin import choices as choices_cli, config, d4pg, discriminator, networks, registry, rewards, sac, td3
 
 REPO = config.REPO_ROOT
 NAMES = ('num_policy_layers policy_layer_size num_critic_layers critic_layer_size activation '
@@ -83,7 +83,8 @@ def _bindings(values):
 def _consumers(tmp_path):
   """Objects built by gin, keyed by configurable name."""
   from ailgin import experiment  # pylint: disable=import-outside-toplevel
-  return {'NetworkSpec': networks.NetworkSpec(), 'SAC': sac.SAC(),
+  return {'NetworkSpec': networks.NetworkSpec(), 'SAC': sac.SAC(), 'TD3': td3.TD3(),
+          'D4PG': d4pg.D4PG(),
           'Discriminator': discriminator.Discriminator(),
           'Experiment': experiment.Experiment(workdir=str(tmp_path), seed=0, progress=False)}
 
@@ -107,7 +108,7 @@ def test_every_binding_reaches_its_consumer(tmp_path):
       elif cls == 'make_reward_fn':
         continue  # Checked by test_reward_bindings_reach_make_reward_fn.
       else:
-        # TD3 / D4PG / PPO land with their issue; until then the macro is recorded, inactive.
+        # PPO lands with its learner; until then the macro is recorded, inactive.
         assert not config._registered(target)
         assert not config.is_active(c, resolved), c.name
 

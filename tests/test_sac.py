@@ -24,14 +24,14 @@ def test_tanh_gaussian_log_prob_by_hand():
 
 
 def test_target_entropy_is_action_dims_times_c16():
-  learner = sac.SACLearner(sac_config(target_entropy_per_dimension=-2.0), network_spec(), 4, 3)
+  learner = sac.SACLearner(sac_config(target_entropy_per_dimension=-2.0), network_spec(), 4, 3, 0.9)
   assert learner.target_entropy == -6.0
 
 
 def test_networks_follow_c1_to_c5():
   spec = network_spec(num_policy_layers=3, policy_layer_size=32, num_critic_layers=1,
                       critic_layer_size=16)
-  learner = sac.SACLearner(sac_config(), spec, 4, 2)
+  learner = sac.SACLearner(sac_config(), spec, 4, 2, 0.9)
   state = learner.init(jax.random.PRNGKey(0))
   policy = state.policy_params['params']['MLP_0']
   assert [policy[f'Dense_{i}']['kernel'].shape for i in range(4)] == [(4, 32), (32, 32), (32, 32), (32, 4)]
@@ -40,11 +40,11 @@ def test_networks_follow_c1_to_c5():
 
 
 def test_target_critic_polyak_with_tau():
-  learner = sac.SACLearner(sac_config(tau=0.25), network_spec(policy_layer_size=8, critic_layer_size=8), 3, 1)
+  learner = sac.SACLearner(sac_config(tau=0.25), network_spec(policy_layer_size=8, critic_layer_size=8), 3, 1, 0.9)
   state = learner.init(jax.random.PRNGKey(0))
   state = state.replace(target_critic_params=jax.tree.map(jnp.zeros_like, state.critic_params))
   b = {'obs': jnp.ones((4, 3)), 'action': jnp.zeros((4, 1)), 'next_obs': jnp.ones((4, 3)),
-       'reward': jnp.ones(4), 'discount': jnp.full(4, 0.9)}
+       'reward': jnp.ones(4), 'terminal': jnp.zeros(4)}
   new, info = learner.update(state, b, jax.random.PRNGKey(1))
   expected = jax.tree.map(lambda c: 0.25 * c, new.critic_params)
   jax.tree.map(lambda a, e: np.testing.assert_allclose(a, e, rtol=1e-5, atol=1e-7),
@@ -53,14 +53,14 @@ def test_target_critic_polyak_with_tau():
 
 
 def test_temperature_moves_towards_the_entropy_target():
-  learner = sac.SACLearner(sac_config(), network_spec(), 3, 1)
+  learner = sac.SACLearner(sac_config(), network_spec(), 3, 1, 0.9)
   # Entropy above the target: the temperature gradient is positive, so log alpha decreases.
   grad = jax.grad(learner.alpha_loss)(jnp.zeros(()), jnp.asarray(learner.target_entropy + 1.0))
   assert float(grad) > 0
 
 
 def test_average_behavior_is_the_mean_of_five_samples():
-  learner = sac.SACLearner(sac_config(), network_spec(policy_layer_size=8), 3, 2)
+  learner = sac.SACLearner(sac_config(), network_spec(policy_layer_size=8), 3, 2, 0.9)
   state = learner.init(jax.random.PRNGKey(0))
   obs = jnp.ones((1, 3))
   key = jax.random.PRNGKey(5)

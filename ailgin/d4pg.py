@@ -1,0 +1,143 @@
+"""D4PG (C21, C23-C26): a deterministic actor with a C51-style distributional critic.
+
+As in the paper: a single actor, uniform replay, n-step returns (C25) whose imitation reward
+is recomputed for every step of the window, and target networks copied in full every 100
+training batches.
+"""
+import dataclasses
+from typing import Any
+
+import flax
+import flax.linen as nn
+import gin
+import jax
+import jax.numpy as jnp
+import optax
+
+from ailgin import networks
+from ailgin.td3 import DeterministicPolicy, noisy_act
+
+TARGET_PERIOD = 100
+
+
+@flax.struct.dataclass
+class D4PGState:
+  policy_params: Any
+  target_policy_params: Any
+  critic_params: Any
+  target_critic_params: Any
+  policy_opt: Any
+  critic_opt: Any
+  step: jnp.ndarray
+
+
+@gin.configurable
+@dataclasses.dataclass(frozen=True)
+class D4PG:
+  """Attributes: learning_rate (C26, actor and critic), sigma (C21, exploration noise std),
+  num_atoms (C23), vmax (C24: atoms evenly spaced on [-vmax, vmax]), n_step (C25)."""
+  learning_rate: float
+  sigma: float
+  num_atoms: int
+  vmax: float
+  n_step: int
+
+
+class DistributionalCritic(nn.Module):
+  """Logits over ``num_atoms`` return atoms for Q(s, a)."""
+  spec: networks.NetworkSpec
+  num_atoms: int
+
+  @nn.compact
+  def __call__(self, obs, actions):
+    hidden = [self.spec.critic_layer_size] * self.spec.num_critic_layers
+    return networks.MLP(hidden, self.num_atoms, networks.activation_fn(self.spec.activation))(
+        jnp.concatenate([obs, actions], axis=-1))
+
+
+def categorical_projection(target_atoms, probs, support):
+  """Projects the distribution with mass ``probs`` [B, K] at ``target_atoms`` [B, K] onto the
+  evenly spaced ``support`` [K] (C51): each atom's mass is split linearly between its two
+  neighbouring support points; atoms beyond the edges give all their mass to the edge."""
+  vmin, vmax = support[0], support[-1]
+  delta = support[1] - support[0]
+  z = jnp.clip(target_atoms, vmin, vmax)
+  # Weight of each target atom j on each support point i: max(0, 1 - |z_j - s_i| / delta).
+  weights = jnp.clip(1.0 - jnp.abs(z[:, None, :] - support[None, :, None]) / delta, 0.0, 1.0)
+  return jnp.sum(weights * probs[:, None, :], axis=-1)
+
+
+def n_step_return(rewards, terminals, mask, discount):
+  """For windows [B, n]: (sum_k discount^k r_k over the valid steps, bootstrap discount).
+
+  ``mask`` marks the valid steps (a prefix: the window stops at an episode end). The bootstrap
+  discount is discount^m for m valid steps, zero if the last valid step terminated.
+  """
+  n = rewards.shape[1]
+  powers = discount ** jnp.arange(n)
+  ret = jnp.sum(powers * rewards * mask, axis=1)
+  m = jnp.sum(mask, axis=1)
+  last_terminal = jnp.take_along_axis(terminals, (m - 1).astype(jnp.int32)[:, None], axis=1)[:, 0]
+  return ret, (discount ** m) * (1.0 - last_terminal)
+
+
+class D4PGLearner:
+
+  def __init__(self, config: D4PG, spec: networks.NetworkSpec, obs_dim, action_dim, discount):
+    self.config, self.discount = config, discount
+    self.obs_dim, self.action_dim = obs_dim, action_dim
+    self.window = config.n_step  # The replay serves n-step windows (see FifoReplay).
+    self.policy = DeterministicPolicy(action_dim, spec)
+    self.critic = DistributionalCritic(spec, config.num_atoms)
+    self.support = jnp.linspace(-config.vmax, config.vmax, config.num_atoms)
+    self.optimizer = optax.adam(config.learning_rate)
+
+  def init(self, key):
+    k1, k2 = jax.random.split(key)
+    obs, act = jnp.zeros((1, self.obs_dim)), jnp.zeros((1, self.action_dim))
+    policy_params = self.policy.init(k1, obs)
+    critic_params = self.critic.init(k2, obs, act)
+    return D4PGState(policy_params, policy_params, critic_params, critic_params,
+                     self.optimizer.init(policy_params), self.optimizer.init(critic_params),
+                     jnp.zeros((), jnp.int32))
+
+  def mode(self, policy_params, obs):
+    return self.policy.apply(policy_params, obs)
+
+  def critic_loss(self, critic_params, state, batch):
+    """Cross-entropy to the projected n-step target. ``batch`` fields have a window axis n."""
+    ret, boot = n_step_return(batch['reward'], batch['terminal'], batch['mask'], self.discount)
+    m = jnp.sum(batch['mask'], axis=1).astype(jnp.int32)
+    last_next = jnp.take_along_axis(batch['next_obs'], (m - 1)[:, None, None], axis=1)[:, 0]
+    next_a = self.policy.apply(state.target_policy_params, last_next)
+    next_probs = jax.nn.softmax(self.critic.apply(state.target_critic_params, last_next, next_a))
+    target_atoms = ret[:, None] + boot[:, None] * self.support[None]
+    target = jax.lax.stop_gradient(categorical_projection(target_atoms, next_probs, self.support))
+    logits = self.critic.apply(critic_params, batch['obs'][:, 0], batch['action'][:, 0])
+    loss = -jnp.mean(jnp.sum(target * jax.nn.log_softmax(logits), axis=-1))
+    q = jnp.sum(jax.nn.softmax(logits) * self.support, axis=-1)
+    return loss, {'critic_loss': loss, 'q_mean': q.mean()}
+
+  def policy_loss(self, policy_params, critic_params, obs):
+    probs = jax.nn.softmax(self.critic.apply(critic_params, obs, self.policy.apply(policy_params, obs)))
+    return -jnp.mean(jnp.sum(probs * self.support, axis=-1))
+
+  def update(self, state: D4PGState, batch, key):
+    del key
+    grads, info = jax.grad(self.critic_loss, has_aux=True)(state.critic_params, state, batch)
+    updates, critic_opt = self.optimizer.update(grads, state.critic_opt)
+    critic_params = optax.apply_updates(state.critic_params, updates)
+    loss, g = jax.value_and_grad(self.policy_loss)(state.policy_params, critic_params,
+                                                   batch['obs'][:, 0])
+    upd, policy_opt = self.optimizer.update(g, state.policy_opt)
+    policy_params = optax.apply_updates(state.policy_params, upd)
+    step = state.step + 1
+    copy = step % TARGET_PERIOD == 0
+    pick = lambda new, old: jax.tree.map(lambda n, o: jnp.where(copy, n, o), new, old)
+    state = D4PGState(policy_params, pick(policy_params, state.target_policy_params),
+                      critic_params, pick(critic_params, state.target_critic_params),
+                      policy_opt, critic_opt, step)
+    return state, {**info, 'policy_loss': loss}
+
+  def act(self, policy_params, obs, key, behavior):
+    return noisy_act(self.policy.apply(policy_params, obs), key, behavior, self.config.sigma)

@@ -1,0 +1,147 @@
+"""TD3 (C19-C22): twin critics, target policy smoothing, delayed actor updates."""
+import dataclasses
+from typing import Any
+
+import flax
+import flax.linen as nn
+import gin
+import jax
+import jax.numpy as jnp
+import optax
+
+from ailgin import networks
+
+# TD3's target policy smoothing (Fujimoto et al., 2018): noise N(0, 0.2) clipped to +-0.5.
+TARGET_NOISE = 0.2
+TARGET_NOISE_CLIP = 0.5
+# Polyak coefficient of every target network, updated after each minibatch (App. C.1).
+TARGET_TAU = 0.005
+POLICY_DELAY = 2
+
+
+@flax.struct.dataclass
+class TD3State:
+  policy_params: Any
+  target_policy_params: Any
+  critic_params: Any
+  target_critic_params: Any
+  policy_opt: Any
+  critic_opt: Any
+  step: jnp.ndarray  # Minibatches seen; the actor learns on every other one.
+
+
+@gin.configurable
+@dataclasses.dataclass(frozen=True)
+class TD3:
+  """Attributes: policy_learning_rate (C19), critic_learning_rate (C20), sigma (C21, std of the
+  Gaussian exploration noise), gradient_clipping (C22, global-norm clip of the actor gradients;
+  inf: none)."""
+  policy_learning_rate: float
+  critic_learning_rate: float
+  sigma: float
+  gradient_clipping: float
+
+
+class DeterministicPolicy(nn.Module):
+  """a = tanh(MLP(s)), in [-1, 1]."""
+  action_dim: int
+  spec: networks.NetworkSpec
+
+  @nn.compact
+  def __call__(self, obs):
+    hidden = [self.spec.policy_layer_size] * self.spec.num_policy_layers
+    return jnp.tanh(networks.MLP(hidden, self.action_dim,
+                                 networks.activation_fn(self.spec.activation))(obs))
+
+
+def actor_optimizer(learning_rate, gradient_clipping):
+  clip = float(gradient_clipping)
+  adam = optax.adam(learning_rate)
+  return adam if clip == float('inf') else optax.chain(optax.clip_by_global_norm(clip), adam)
+
+
+def smoothed_target(reward, terminal, discount, next_q1, next_q2):
+  """r + discount * (1 - terminal) * min(Q1', Q2') at the smoothed target action."""
+  return reward + discount * (1.0 - terminal) * jnp.minimum(next_q1, next_q2)
+
+
+class TD3Learner:
+
+  def __init__(self, config: TD3, spec: networks.NetworkSpec, obs_dim, action_dim, discount):
+    self.config, self.discount = config, discount
+    self.window = None  # One-step transitions.
+    self.obs_dim, self.action_dim = obs_dim, action_dim
+    self.policy = DeterministicPolicy(action_dim, spec)
+    self.critic = networks.TwinCritic(spec)
+    self.policy_optimizer = actor_optimizer(config.policy_learning_rate, config.gradient_clipping)
+    self.critic_optimizer = optax.adam(config.critic_learning_rate)
+
+  def init(self, key):
+    k1, k2 = jax.random.split(key)
+    obs, act = jnp.zeros((1, self.obs_dim)), jnp.zeros((1, self.action_dim))
+    policy_params = self.policy.init(k1, obs)
+    critic_params = self.critic.init(k2, obs, act)
+    return TD3State(policy_params, policy_params, critic_params, critic_params,
+                    self.policy_optimizer.init(policy_params),
+                    self.critic_optimizer.init(critic_params), jnp.zeros((), jnp.int32))
+
+  def mode(self, policy_params, obs):
+    return self.policy.apply(policy_params, obs)
+
+  def target_action(self, state, next_obs, key):
+    noise = jnp.clip(TARGET_NOISE * jax.random.normal(key, (next_obs.shape[0], self.action_dim)),
+                     -TARGET_NOISE_CLIP, TARGET_NOISE_CLIP)
+    return jnp.clip(self.policy.apply(state.target_policy_params, next_obs) + noise, -1.0, 1.0)
+
+  def critic_loss(self, critic_params, state, batch, key):
+    next_a = self.target_action(state, batch['next_obs'], key)
+    q1n, q2n = self.critic.apply(state.target_critic_params, batch['next_obs'], next_a)
+    target = jax.lax.stop_gradient(
+        smoothed_target(batch['reward'], batch['terminal'], self.discount, q1n, q2n))
+    q = self.critic.apply(critic_params, batch['obs'], batch['action'])
+    loss = jnp.mean((q - target[None]) ** 2)
+    return loss, {'critic_loss': loss, 'q_mean': q.mean()}
+
+  def policy_loss(self, policy_params, critic_params, obs):
+    q1 = self.critic.apply(critic_params, obs, self.policy.apply(policy_params, obs))[0]
+    return -jnp.mean(q1)
+
+  def update(self, state: TD3State, batch, key):
+    grads, info = jax.grad(self.critic_loss, has_aux=True)(state.critic_params, state, batch, key)
+    updates, critic_opt = self.critic_optimizer.update(grads, state.critic_opt)
+    critic_params = optax.apply_updates(state.critic_params, updates)
+
+    def actor_step(_):
+      loss, g = jax.value_and_grad(self.policy_loss)(state.policy_params, critic_params,
+                                                      batch['obs'])
+      upd, opt = self.policy_optimizer.update(g, state.policy_opt, state.policy_params)
+      return optax.apply_updates(state.policy_params, upd), opt, loss
+
+    def skip(_):  # The loss is still reported, so logged means cover every minibatch.
+      return (state.policy_params, state.policy_opt,
+              self.policy_loss(state.policy_params, critic_params, batch['obs']))
+
+    update_actor = state.step % POLICY_DELAY == POLICY_DELAY - 1
+    policy_params, policy_opt, policy_loss = jax.lax.cond(update_actor, actor_step, skip, None)
+    state = TD3State(
+        policy_params,
+        optax.incremental_update(policy_params, state.target_policy_params, TARGET_TAU),
+        critic_params,
+        optax.incremental_update(critic_params, state.target_critic_params, TARGET_TAU),
+        policy_opt, critic_opt, state.step + 1)
+    return state, {**info, 'policy_loss': policy_loss}
+
+  def act(self, policy_params, obs, key, behavior):
+    return noisy_act(self.policy.apply(policy_params, obs), key, behavior, self.config.sigma)
+
+
+def noisy_act(action, key, behavior, sigma):
+  """Behaviour of a deterministic policy (TD3, D4PG): ``stochastic`` adds N(0, sigma) noise
+  (clipped to [-1, 1]); ``mode`` and ``average`` are the noise-free action, since the mode and
+  the mean of a deterministic policy are its action."""
+  if behavior == 'stochastic':
+    return jnp.clip(action + sigma * jax.random.normal(key, action.shape), -1.0, 1.0)
+  if behavior in ('mode', 'average'):
+    return action
+  raise ValueError(f'Unknown eval_behavior_policy_type {behavior!r}; '
+                   "allowed: 'stochastic', 'mode', 'average'")
