@@ -34,11 +34,12 @@ RUN_SETTINGS = {
     'subsampling': ('select.subsampling', 20, 'Keep every n-th demonstration transition.'),
 }
 
-CONFIGURABLE_MODULES = ('ailgin.networks', 'ailgin.sac', 'ailgin.td3', 'ailgin.d4pg',
-                        'ailgin.discriminator',
-                        'ailgin.rewards', 'ailgin.experiment', 'ailgin.envs', 'ailgin.demos')
+CONFIGURABLE_MODULES = ('ailgin.networks', 'ailgin.sac', 'ailgin.td3', 'ailgin.d4pg', 'ailgin.ppo',
+                        'ailgin.discriminator', 'ailgin.rewards', 'ailgin.experiment',
+                        'ailgin.envs', 'ailgin.demos')
 
-# RL algorithms whose learner is implemented in this version.
+# RL algorithms the training loop runs in this version (PPO's learner exists; its on-policy
+# loop does not yet).
 AVAILABLE_ALGORITHMS = ('sac', 'td3', 'd4pg')
 
 

@@ -79,6 +79,19 @@ class TanhGaussian:
     return jnp.tanh(self.mu)
 
 
+def tanh_gaussian_act(dist, key, behavior):
+  """C29: ``stochastic`` samples, ``mode`` is tanh(mu), ``average`` the mean of 5 samples."""
+  if behavior == 'mode':
+    return dist.mode()
+  if behavior == 'stochastic':
+    return dist.sample_and_log_prob(key)[0]
+  if behavior == 'average':
+    keys = jax.random.split(key, 5)
+    return jnp.mean(jnp.stack([dist.sample_and_log_prob(k)[0] for k in keys]), axis=0)
+  raise ValueError(f'Unknown eval_behavior_policy_type {behavior!r}; '
+                   "allowed: 'stochastic', 'mode', 'average'")
+
+
 class Policy(nn.Module):
   """Maps observations to (mu, rho) of a tanh-Gaussian over ``action_dim`` actions."""
   action_dim: int

@@ -117,13 +117,4 @@ class SACLearner:
 
   def act(self, policy_params, obs, key, behavior):
     """Actions for a batch of (normalized) observations; ``behavior`` is C29's value."""
-    dist = self.dist(policy_params, obs)
-    if behavior == 'mode':
-      return dist.mode()
-    if behavior == 'stochastic':
-      return dist.sample_and_log_prob(key)[0]
-    if behavior == 'average':
-      keys = jax.random.split(key, 5)
-      return jnp.mean(jnp.stack([dist.sample_and_log_prob(k)[0] for k in keys]), axis=0)
-    raise ValueError(f'Unknown eval_behavior_policy_type {behavior!r}; '
-                     "allowed: 'stochastic', 'mode', 'average'")
+    return networks.tanh_gaussian_act(self.dist(policy_params, obs), key, behavior)

@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ailgin import choices as choices_cli, config, d4pg, discriminator, networks, registry, rewards, sac, td3
+from ailgin import choices as choices_cli, config, d4pg, discriminator, networks, ppo, registry, rewards, sac, td3
 
 REPO = config.REPO_ROOT
 NAMES = ('num_policy_layers policy_layer_size num_critic_layers critic_layer_size activation '
@@ -84,7 +84,7 @@ def _consumers(tmp_path):
   """Objects built by gin, keyed by configurable name."""
   from ailgin import experiment  # pylint: disable=import-outside-toplevel
   return {'NetworkSpec': networks.NetworkSpec(), 'SAC': sac.SAC(), 'TD3': td3.TD3(),
-          'D4PG': d4pg.D4PG(),
+          'D4PG': d4pg.D4PG(), 'PPO': ppo.PPO(),
           'Discriminator': discriminator.Discriminator(),
           'Experiment': experiment.Experiment(workdir=str(tmp_path), seed=0, progress=False)}
 
@@ -105,12 +105,8 @@ def test_every_binding_reaches_its_consumer(tmp_path):
       if cls in objects:
         got = getattr(objects[cls], param)
         assert got == values[c.name] or float(got) == float(values[c.name]), (c.name, got)
-      elif cls == 'make_reward_fn':
-        continue  # Checked by test_reward_bindings_reach_make_reward_fn.
       else:
-        # PPO lands with its learner; until then the macro is recorded, inactive.
-        assert not config._registered(target)
-        assert not config.is_active(c, resolved), c.name
+        assert cls == 'make_reward_fn'  # Checked by test_reward_bindings_reach_make_reward_fn.
 
 
 def test_reward_bindings_reach_make_reward_fn():
