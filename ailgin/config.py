@@ -38,9 +38,8 @@ CONFIGURABLE_MODULES = ('ailgin.networks', 'ailgin.sac', 'ailgin.td3', 'ailgin.d
                         'ailgin.discriminator', 'ailgin.rewards', 'ailgin.experiment',
                         'ailgin.envs', 'ailgin.demos')
 
-# RL algorithms the training loop runs in this version (PPO's learner exists; its on-policy
-# loop does not yet).
-AVAILABLE_ALGORITHMS = ('sac', 'td3', 'd4pg')
+# RL algorithms the training loop runs.
+AVAILABLE_ALGORITHMS = ('sac', 'td3', 'd4pg', 'ppo')
 
 
 class _DropNoise(logging.Filter):

@@ -56,3 +56,32 @@ def make_env(task=gin.REQUIRED, seed=None):
   if seed is not None:
     env.action_space.seed(seed)
   return env
+
+
+def get_state(env):
+  """What a checkpoint needs to continue ``env`` mid-episode: the simulator state and the
+  time-limit counter (MuJoCo tasks: positions, velocities, actuator state, time and the model
+  fields their resets randomize; others: the unwrapped ``state``)."""
+  u = env.unwrapped
+  state = {'elapsed': env.get_wrapper_attr('_elapsed_steps')}
+  if hasattr(u, 'data') and hasattr(u, 'model'):
+    state['mujoco'] = {'qpos': u.data.qpos.copy(), 'qvel': u.data.qvel.copy(),
+                       'act': u.data.act.copy(), 'time': float(u.data.time)}
+    state['model'] = {k: getattr(u.model, k).copy()
+                      for k in ('body_pos', 'body_quat', 'site_pos', 'site_quat')}
+  else:
+    state['state'] = np.array(u.state, copy=True)
+  return state
+
+
+def set_state(env, state):
+  u = env.unwrapped
+  env.set_wrapper_attr('_elapsed_steps', state['elapsed'])
+  if 'mujoco' in state:
+    for k, v in state['model'].items():
+      getattr(u.model, k)[:] = v
+    u.set_state(state['mujoco']['qpos'], state['mujoco']['qvel'])
+    u.data.act[:] = state['mujoco']['act']
+    u.data.time = state['mujoco']['time']
+  else:
+    u.state = np.array(state['state'], copy=True)

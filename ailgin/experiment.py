@@ -11,11 +11,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from ailgin import absorbing, agent as agent_lib, config, demos, discriminator, envs, evaluation
-from ailgin import d4pg, networks, normalization, replay as replay_lib, rewards, runio, sac, td3
+from ailgin import d4pg, networks, normalization, onpolicy, ppo, replay as replay_lib, rewards
+from ailgin import runio, sac, td3
 
-# C8 -> (hyperparameter configurable, learner). PPO is on-policy and has a loop of its own.
+# C8 -> (hyperparameter configurable, learner). PPO is on-policy: ailgin.onpolicy runs it.
 LEARNERS = {'sac': (sac.SAC, sac.SACLearner), 'td3': (td3.TD3, td3.TD3Learner),
-            'd4pg': (d4pg.D4PG, d4pg.D4PGLearner)}
+            'd4pg': (d4pg.D4PG, d4pg.D4PGLearner), 'ppo': (ppo.PPO, ppo.PPOLearner)}
 
 
 class NonFiniteLossError(RuntimeError):
@@ -108,7 +109,11 @@ class Experiment:
         'next_obs': ((flag_dim,), np.float32), 'terminal': ((), np.float32),
         'reward': ((), np.float32), 'end': ((), np.float32)})
     self.running_stats = normalization.RunningStats(self.obs_dim)
-    self.expert_rl = expert_batch_size(batch_size, expert_replay) if imitation else 0
+    self.on_policy = direct_rl_algorithm == 'ppo'
+    # C33 applies to the off-policy algorithms only.
+    self.expert_rl = expert_batch_size(batch_size, expert_replay) if imitation and not self.on_policy else 0
+    if self.on_policy:
+      self.ppo_envs = [envs.make_env(task, seed=seed + 1 + i) for i in range(batch_size)]
     self._identity_stats = normalization.identity_stats(self.obs_dim)
     self._fixed_stats = normalization.stats_of(self.demo_obs) if imitation else None
     self.eval_steps = [int(round(k * num_env_steps / num_evaluations))
@@ -183,6 +188,8 @@ class Experiment:
             'normalized_return': evaluation.normalize(self.task, raw)}
 
   def _checkpoint(self, state):
+    if self.on_policy:
+      onpolicy.save_envs(self, state)
     runio.save_checkpoint(self.workdir, {
         'state': state, 'replay': self.replay.state_dict(),
         'running_stats': self.running_stats.state_dict(),
@@ -210,6 +217,15 @@ class Experiment:
     else:
       writer.truncate(state['step'])
     writer.tensorboard(purge_step=state['step'] + 1)
+    if self.on_policy:
+      self._run_on_policy(state, writer)
+    else:
+      self._run_off_policy(state, writer)
+    self._checkpoint(state)
+    writer.close()
+    return self.scores(state['evals'])
+
+  def _run_off_policy(self, state, writer):
     last_ckpt = state['step']
     obs = self._reset(state)
     ep_return = 0.0
@@ -235,11 +251,7 @@ class Experiment:
         state['credit'] += upe
         if state['credit'] >= self.grad_updates_per_batch:
           state['credit'] -= self.grad_updates_per_batch
-          first_update = not state['last_info']
-          state['last_info'] = self._update(state)
-          if first_update:  # Every configurable has been called by now (App. "per-run record").
-            runio.atomic_write(os.path.join(self.workdir, 'operative_config.gin'),
-                               gin.operative_config_str())
+          self._record_update(state, self._update(state))
       if state['step'] in self.eval_steps:
         result = self.evaluate(state, len(state['evals']))
         state['evals'].append(result)
@@ -247,12 +259,7 @@ class Experiment:
       if state['step'] % self.log_interval == 0:
         sps = (state['step'] - steps_log) / (time.time() - t_log)  # Over the last interval.
         t_log, steps_log = time.time(), state['step']
-        writer.write('train', {'step': state['step'], 'episode': state['episode'],
-                               'episode_return': state['last_return'], 'steps_per_sec': sps,
-                               **state['last_info']})
-        if self.progress and time.time() - last_print > 5:
-          last_print = time.time()
-          self._print_progress(state, sps)
+        last_print = self._log(state, writer, sps, last_print)
       if terminated or truncated:
         state['last_return'], ep_return = float(ep_return), 0.0
         state['episode'] += 1
@@ -260,9 +267,47 @@ class Experiment:
           self._checkpoint(state)
           last_ckpt = state['step']
         obs = self._reset(state)
-    self._checkpoint(state)
-    writer.close()
-    return self.scores(state['evals'])
+
+  def _run_on_policy(self, state, writer):
+    update, sample = onpolicy.make_update(self)
+    if 'envs' in state:
+      onpolicy.restore_envs(self, state)
+    else:
+      state['envs'] = onpolicy.fresh_env_state(self)
+    last_ckpt = state['step']
+    last_print, t_log, steps_log = 0.0, time.time(), state['step']
+    while state['step'] < self.num_env_steps:
+      rl_state, disc_state, info = onpolicy.iteration(self, state, update, sample)
+      self._check_finite(info, state['step'])
+      state['rl'], state['disc'] = rl_state, disc_state
+      self._record_update(state, info)
+      while (len(state['evals']) < len(self.eval_steps)
+             and state['step'] >= self.eval_steps[len(state['evals'])]):
+        result = self.evaluate(state, len(state['evals']))
+        state['evals'].append(result)
+        writer.write('eval', result)
+      sps = (state['step'] - steps_log) / (time.time() - t_log)
+      t_log, steps_log = time.time(), state['step']
+      last_print = self._log(state, writer, sps, last_print)
+      if state['step'] - last_ckpt >= self.checkpoint_interval:
+        self._checkpoint(state)
+        last_ckpt = state['step']
+
+  def _record_update(self, state, info):
+    first_update = not state['last_info']
+    state['last_info'] = info
+    if first_update:  # Every configurable has been called by now (the per-run record).
+      runio.atomic_write(os.path.join(self.workdir, 'operative_config.gin'),
+                         gin.operative_config_str())
+
+  def _log(self, state, writer, sps, last_print):
+    writer.write('train', {'step': state['step'], 'episode': state['episode'],
+                           'episode_return': state['last_return'], 'steps_per_sec': sps,
+                           **state['last_info']})
+    if self.progress and time.time() - last_print > 5:
+      self._print_progress(state, sps)
+      return time.time()
+    return last_print
 
   def _update(self, state):
     state['key'], key = jax.random.split(state['key'])
@@ -270,12 +315,15 @@ class Experiment:
         state['rl'], state['disc'], self._sample_batches(), self.stats(),
         jax.random.split(key, self.grad_updates_per_batch))
     info = {k: float(v) for k, v in info.items()}
-    bad = [k for k, v in info.items() if not math.isfinite(v)]
-    if bad:
-      raise NonFiniteLossError(f'Non-finite {", ".join(bad)} at env step {state["step"]}; the '
-                               f'last good checkpoint in {self.workdir} is kept.')
+    self._check_finite(info, state['step'])
     state['rl'], state['disc'] = rl_state, disc_state
     return info
+
+  def _check_finite(self, info, step):
+    bad = [k for k, v in info.items() if not math.isfinite(v)]
+    if bad:
+      raise NonFiniteLossError(f'Non-finite {", ".join(bad)} at env step {step}; the '
+                               f'last good checkpoint in {self.workdir} is kept.')
 
   def _reset(self, state):
     obs, _ = self.env.reset(seed=evaluation.episode_seed(self.seed, 0, state['episode']))

@@ -112,3 +112,48 @@ def test_non_finite_loss_stops_the_run_and_keeps_the_checkpoint(tmp_path, monkey
   ckpt = runio.load_checkpoint(str(tmp_path))
   assert ckpt is not None and 200 < ckpt['state']['step'] < 600
   assert all(np.isfinite(x).all() for x in jax.tree.leaves(ckpt['state']['rl'].critic_params))
+
+
+PPO_TINY = [b for b in TINY if not b.startswith(('batch_size', 'samples_per_insert'))] + [
+    "direct_rl_algorithm = 'ppo'", 'batch_size = 8', 'ppo_unroll_length = 8',
+    'ppo_num_minibatches = 4', 'ppo_num_epochs = 2', 'subtract_logp = True']
+
+
+def test_ppo_run_resumes_with_the_same_metrics(tmp_path, monkeypatch):
+  from ailgin import onpolicy  # pylint: disable=import-outside-toplevel
+  full = tmp_path / 'full'
+  train.run(str(full), 0, FILES, PPO_TINY, progress=False)
+  gin.clear_config()
+  resumed = tmp_path / 'resumed'
+  original = onpolicy.iteration
+  calls = []
+
+  def dying(*args):
+    calls.append(1)
+    if len(calls) == 7:
+      raise _Killed()
+    return original(*args)
+
+  monkeypatch.setattr(onpolicy, 'iteration', dying)
+  with pytest.raises(_Killed):
+    train.run(str(resumed), 0, FILES, PPO_TINY, progress=False)
+  assert 0 < runio.load_checkpoint(str(resumed))['state']['step'] < 600
+  monkeypatch.setattr(onpolicy, 'iteration', original)
+  gin.clear_config()
+  train.run(str(resumed), 0, FILES, PPO_TINY, progress=False)
+  for name in ('train', 'eval'):
+    assert (_drop_timing(runio.MetricsWriter(str(resumed)).read(name))
+            == _drop_timing(runio.MetricsWriter(str(full)).read(name))), name
+  rows = runio.MetricsWriter(str(full)).read('train')
+  assert {'disc_loss', 'policy_loss', 'value_loss', 'entropy'} <= set(rows[-1])
+
+
+@pytest.mark.parametrize('algo', ['td3', 'd4pg'])
+def test_deterministic_learners_run_end_to_end(tmp_path, algo):
+  scores = train.run(str(tmp_path), 0, FILES, TINY + [f"direct_rl_algorithm = '{algo}'",
+                                                      'expert_replay = 3.0', 'n_step = 3'],
+                     progress=False)
+  assert len(scores['evals']) == 2
+  choices = json.loads((tmp_path / 'choices.json').read_text())
+  assert choices['C8']['value'] == algo and not choices['C17']['active']
+  assert choices['C25']['active'] == (algo == 'd4pg') and choices['C33']['active']
