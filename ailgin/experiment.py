@@ -36,6 +36,16 @@ def expert_batch_size(batch_size, expert_replay):
   return max(1, int(round(batch_size / (ratio + 1.0))))
 
 
+def one_step_windows(batch, window):
+  """Demonstrations are subsampled, not sequences: as n-step windows they have one valid step."""
+  def pad(x):
+    return np.concatenate([x[:, :, None], np.zeros(x.shape[:2] + (window - 1,) + x.shape[2:],
+                                                   x.dtype)], axis=2)
+  out = {key: pad(v) for key, v in batch.items()}
+  out['mask'] = pad(np.ones(next(iter(batch.values())).shape[:2], np.float32))
+  return out
+
+
 @gin.configurable
 class Experiment:
   """One run. The choice arguments come from the registry through gin (see ailgin.config)."""
@@ -111,7 +121,8 @@ class Experiment:
     self.running_stats = normalization.RunningStats(self.obs_dim)
     self.on_policy = direct_rl_algorithm == 'ppo'
     # C33 applies to the off-policy algorithms only.
-    self.expert_rl = expert_batch_size(batch_size, expert_replay) if imitation and not self.on_policy else 0
+    self.expert_rl = (expert_batch_size(batch_size, expert_replay)
+                      if imitation and not self.on_policy else 0)
     if self.on_policy:
       self.ppo_envs = [envs.make_env(task, seed=seed + 1 + i) for i in range(batch_size)]
     self._identity_stats = normalization.identity_stats(self.obs_dim)
@@ -157,10 +168,8 @@ class Experiment:
     if self.expert_rl:
       idx = self.rng.integers(0, len(self.expert['obs']), size=(n, self.expert_rl))
       expert = {key: v[idx] for key, v in self.expert.items()}
-      if window:  # One-step windows: demonstrations are subsampled, not sequences.
-        pad = lambda x: np.concatenate([x[:, :, None], np.zeros(x.shape[:2] + (window - 1,) + x.shape[2:], x.dtype)], 2)
-        expert = {key: pad(v) for key, v in expert.items()}
-        expert['mask'] = pad(np.ones((n, self.expert_rl), np.float32))
+      if window:
+        expert = one_step_windows(expert, window)
       rl = {key: np.concatenate([rl[key], expert[key]], axis=1) for key in rl}
     batches = {'rl': rl}
     if self.imitation:
@@ -236,7 +245,8 @@ class Experiment:
                                                 obs.astype(np.float32), state['key'])
       action = np.asarray(action)
       next_obs, reward, terminated, truncated, _ = self.env.step(action)
-      t = absorbing.process(obs[None], action[None], next_obs[None], [terminated], self.explicit_absorbing_state)
+      t = absorbing.process(obs[None], action[None], next_obs[None], [terminated],
+                            self.explicit_absorbing_state)
       t['reward'] = np.full(len(t['obs']), reward, np.float32)
       t['reward'][1:] = 0.0  # The absorbing->absorbing transition has no environment reward.
       t['end'] = np.zeros(len(t['obs']), np.float32)
