@@ -38,9 +38,6 @@ CONFIGURABLE_MODULES = ('ailgin.networks', 'ailgin.sac', 'ailgin.td3', 'ailgin.d
                         'ailgin.discriminator', 'ailgin.rewards', 'ailgin.experiment',
                         'ailgin.envs', 'ailgin.demos')
 
-# RL algorithms the training loop runs.
-AVAILABLE_ALGORITHMS = ('sac', 'td3', 'd4pg', 'ppo')
-
 
 class _DropNoise(logging.Filter):
   """Hides gin's per-candidate 'Path not found' lines while it searches include paths, and
@@ -249,14 +246,11 @@ def validate(values):
 
 
 def check_runnable(values):
-  """What a run needs beyond valid values: a normalization mode and an available learner."""
-  algo = values['direct_rl_algorithm']
+  """What a run needs beyond valid values: a normalization mode (task dependent, C55)."""
   if values['obs_normalization'] is None:
     raise ConfigError('C55 obs_normalization is task dependent and no gin file set it: include '
-                      "a gin/env/<task>.gin fragment or bind obs_normalization='none'|'fixed'|'online'.")
-  if algo not in AVAILABLE_ALGORITHMS:
-    raise ConfigError(f'C8 direct_rl_algorithm={algo!r} is listed by the paper but its learner '
-                      f'is not in this version of ailgin yet; available: {AVAILABLE_ALGORITHMS}.')
+                      "a gin/env/<task>.gin fragment or bind obs_normalization='none'|'fixed'|"
+                      "'online'.")
 
 
 def record(values):

@@ -1,13 +1,17 @@
 """Throughput of the best configuration (App. D) on HalfCheetah-v5, against this machine's roofline.
 
-  python bench/throughput.py [--env_steps=6000] [--task=HalfCheetah-v5]
+  python bench/throughput.py [--algorithms=sac,td3,d4pg,ppo] [--env_steps=6000]
 
-Prints, after compilation:
-  * env steps/s of the full training loop (acting, replay, fused updates; evaluation excluded),
-  * the time of one fused update (C56 = 8 minibatches, each with C44 discriminator steps and one
-    SAC step),
-  * the fused update's FLOPs from XLA's cost analysis of the compiled step (N times the cost of
-    one step: the analysis counts a scan body once),
+For each RL algorithm (C8; everything else at the paper's best values)
+ prints, after compilation:
+  * env steps/s of the full training loop (acting, replay, updates; evaluation excluded),
+  * the time of one update call: for the off-policy algorithms one fused update (C56 = 8
+    minibatches, each with C44 discriminator steps and one RL step); for PPO one policy update
+    (C11 discriminator steps, GAE, C10 epochs of C11 minibatches),
+  * that call's FLOPs from XLA's cost analysis of the compiled step. The analysis counts a loop
+    body once, so the fused update's FLOPs are N times those of the same update compiled for one
+    step; for PPO they are those of one minibatch gradient step times C10 x C11 (the GAE and
+    discriminator parts are not counted, so its fractions are lower bounds),
   * the roofline: the FLOP rate of a float32 matmul of the update's own shapes
     (batch x width @ width x width, C7 x C2), timed in the same process,
   * the achieved FLOP rates of the fused update and of the full loop as fractions of it.
@@ -31,6 +35,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from ailgin import config, demos, envs, experiment, runio  # pylint: disable=wrong-import-position
 
 flags.DEFINE_string('task', 'HalfCheetah-v5', 'Task.')
+flags.DEFINE_list('algorithms', ['sac', 'td3', 'd4pg', 'ppo'], 'RL algorithms (C8) to measure.')
 flags.DEFINE_integer('env_steps', 6000, 'Env steps of the timed loop (after a 2,000-step warm-up).')
 flags.DEFINE_integer('repeats', 20, 'Timed calls of the fused update and of the matmul.')
 FLAGS = flags.FLAGS
@@ -56,40 +61,66 @@ def timed(fn, repeats):
   return (time.perf_counter() - start) / repeats
 
 
-def main(argv):
-  del argv
-  tmp = tempfile.mkdtemp()
-  demo_path = os.path.join(tmp, 'demos.h5')
-  synthetic_demos(demo_path, FLAGS.task)
-  warmup = 2000
+def cost_flops(lowered):
+  cost = lowered.compile().cost_analysis()
+  return float((cost[0] if isinstance(cost, (list, tuple)) else cost)['flops'])
+
+
+def update_cost(exp, state):
+  """(seconds per update call, FLOPs per call, env steps per call) of ``exp``'s learner."""
+  stats = exp.stats()
+  if exp.on_policy:
+    from ailgin import onpolicy  # pylint: disable=import-outside-toplevel
+    update, sample = onpolicy.make_update(exp)
+    roll = onpolicy.collect(exp, state, sample)
+    rollout, transitions = onpolicy.to_transitions(exp, roll)
+    exp.replay.add(transitions)
+    k, b = exp.rl.config.num_minibatches, exp.batch_size
+    idx = exp.rng.integers(0, len(exp.expert['obs']), size=(k, b))
+    disc = {'expert': {key: v[idx] for key, v in exp.expert.items()},
+            'policy': exp.replay.sample(exp.rng, (k, b), exp.gail_max_replay_size)}
+    key = jax.random.PRNGKey(0)
+    seconds = timed(lambda: update(state['rl'], state['disc'], rollout, disc, stats, key)[2],
+                    FLAGS.repeats)
+    cfg = exp.rl.config
+    n = exp.batch_size * cfg.unroll_length
+    size = n // cfg.num_minibatches
+    mb = {'obs': jnp.zeros((size, exp.obs_dim + 1)), 'pre_tanh': jnp.zeros((size, exp.action_dim)),
+          'logp': jnp.zeros(size), 'advantage': jnp.ones(size), 'return': jnp.zeros(size)}
+    params = (state['rl'].policy_params, state['rl'].value_params)
+    flops = cost_flops(jax.jit(jax.grad(lambda p: exp.rl.loss(p, mb)[0])).lower(params))
+    return seconds, flops * cfg.num_epochs * cfg.num_minibatches, n
+  batches = exp._sample_batches()  # pylint: disable=protected-access
+  n = exp.grad_updates_per_batch
+  keys = jax.random.split(jax.random.PRNGKey(0), n)
+  update_fn = jax.jit(exp.agent._update)  # pylint: disable=protected-access
+  compiled = update_fn.lower(state['rl'], state['disc'], batches, stats, keys).compile()
+  seconds = timed(lambda: compiled(state['rl'], state['disc'], batches, stats, keys)[2],
+                  FLAGS.repeats)
+  one = jax.tree.map(lambda x: x[:1], batches)
+  flops = n * cost_flops(update_fn.lower(state['rl'], state['disc'], one, stats, keys[:1]))
+  spe = experiment.updates_per_env_step(exp.samples_per_insert, exp.batch_size)
+  return seconds, flops, n / spe
+
+
+def measure(algorithm, demo_path, tmp):
+  warmup = 2000 if algorithm != 'ppo' else 8192
   choices = config.parse([], [f"task = '{FLAGS.task}'", f"demonstrations = '{demo_path}'",
-                              "obs_normalization = 'fixed'", f'num_env_steps = {warmup + FLAGS.env_steps}',
+                              "obs_normalization = 'fixed'", f"direct_rl_algorithm = '{algorithm}'",
+                              f'num_env_steps = {warmup + FLAGS.env_steps}',
                               'min_replay_size = 1000', 'bc_steps = 100', 'num_evaluations = 1',
                               'eval_episodes = 1', 'Experiment.log_interval = 1000'])
-  exp = experiment.Experiment(workdir=os.path.join(tmp, 'run'), seed=0, progress=False)
+  exp = experiment.Experiment(workdir=os.path.join(tmp, algorithm), seed=0, progress=False)
   exp.run()
   rows = runio.MetricsWriter(exp.workdir).read('train')
   # The last row's interval includes the final evaluation; the ones after the warm-up do not.
   timed_rows = [r for r in rows if warmup < r['step'] < warmup + FLAGS.env_steps]
   loop_sps = float(np.mean([r['steps_per_sec'] for r in timed_rows]))
-
-  # The fused update, compiled once, on batches drawn from the run's replay.
   state = runio.load_checkpoint(exp.workdir)['state']
-  batches = exp._sample_batches()  # pylint: disable=protected-access
-  n = exp.grad_updates_per_batch
-  keys = jax.random.split(jax.random.PRNGKey(0), n)
-  stats = exp.stats()
-  update_fn = jax.jit(exp.agent._update)  # pylint: disable=protected-access
-  compiled = update_fn.lower(state['rl'], state['disc'], batches, stats, keys).compile()
-  # XLA's cost analysis counts a loop body once, whatever its trip count, so the FLOPs of the
-  # N-step scan are N times those of the same update compiled for one step (trip count 1,
-  # which XLA inlines).
-  one = jax.tree.map(lambda x: x[:1], batches)
-  cost = update_fn.lower(state['rl'], state['disc'], one, stats, keys[:1]).compile().cost_analysis()
-  cost = cost[0] if isinstance(cost, (list, tuple)) else cost
-  flops = n * float(cost['flops'])
-  update_s = timed(lambda: compiled(state['rl'], state['disc'], batches, stats, keys)[2],
-                   FLAGS.repeats)
+  if exp.on_policy:
+    from ailgin import onpolicy  # pylint: disable=import-outside-toplevel
+    onpolicy.restore_envs(exp, state)
+  seconds, flops, steps_per_call = update_cost(exp, state)
 
   b, w = choices['batch_size'], choices['policy_layer_size']
   x = jax.random.normal(jax.random.PRNGKey(1), (b, w), jnp.float32)
@@ -97,23 +128,27 @@ def main(argv):
   mm = jax.jit(lambda x, y: x @ y)
   mm_s = timed(lambda: mm(x, y), FLAGS.repeats * 50)
   roofline = 2.0 * b * w * w / mm_s
-
-  updates_per_step = experiment.updates_per_env_step(choices['samples_per_insert'], b)
-  update_rate = flops / update_s
-  loop_rate = flops / n * updates_per_step * loop_sps
-  report = {
-      'task': FLAGS.task, 'device': jax.devices()[0].device_kind,
-      'env_steps_per_sec': round(loop_sps, 1),
-      'fused_update_ms': round(update_s * 1e3, 3), 'updates_per_fused_call': n,
-      'fused_update_gflop': round(flops / 1e9, 4),
+  update_rate = flops / seconds
+  loop_rate = flops / steps_per_call * loop_sps
+  gin.clear_config()
+  return {
+      'algorithm': algorithm, 'task': FLAGS.task, 'device': jax.devices()[0].device_kind,
+      'env_steps_per_sec': round(loop_sps, 1), 'update_call_ms': round(seconds * 1e3, 3),
+      'env_steps_per_update_call': steps_per_call, 'update_call_gflop': round(flops / 1e9, 4),
       'matmul_roofline_gflops': round(roofline / 1e9, 2), 'matmul_shape': f'{b}x{w} @ {w}x{w}',
       'update_gflops': round(update_rate / 1e9, 2),
       'update_fraction_of_roofline': round(update_rate / roofline, 3),
       'loop_gflops': round(loop_rate / 1e9, 2),
-      'loop_fraction_of_roofline': round(loop_rate / roofline, 3),
-  }
-  print(json.dumps(report, indent=2))
-  gin.clear_config()
+      'loop_fraction_of_roofline': round(loop_rate / roofline, 3)}
+
+
+def main(argv):
+  del argv
+  tmp = tempfile.mkdtemp()
+  demo_path = os.path.join(tmp, 'demos.h5')
+  synthetic_demos(demo_path, FLAGS.task)
+  for algorithm in FLAGS.algorithms:
+    print(json.dumps(measure(algorithm, demo_path, tmp), indent=2), flush=True)
 
 
 if __name__ == '__main__':

@@ -155,11 +155,6 @@ def test_subtract_logp_is_refused_for_deterministic_policies():
     config.parse([], ["direct_rl_algorithm = 'td3'", 'subtract_logp = True'], finalize=False)
 
 
-def test_unavailable_learner_is_refused_before_training():
-  with pytest.raises(config.ConfigError, match="'ppo' is listed by the paper"):
-    config.parse(['env/inverted_pendulum.gin'], ["direct_rl_algorithm = 'ppo'"])
-
-
 def test_missing_gin_file():
   with pytest.raises(config.ConfigError, match="Gin file 'nope.gin' does not exist"):
     config.parse(['nope.gin'], [])
