@@ -11,9 +11,12 @@ For each RL algorithm (C8; everything else at the paper's best values)
   * that call's FLOPs from XLA's cost analysis of the compiled step. The analysis counts a loop
     body once, so the fused update's FLOPs are N times those of the same update compiled for one
     step; for PPO they are those of one minibatch gradient step times C10 x C11 (the GAE and
-    discriminator parts are not counted, so its fractions are lower bounds),
+    discriminator parts are not counted, so its fractions are lower bounds). TD3's delayed actor
+    update is a ``lax.cond``; the analysis may count both of its branches, so TD3's FLOPs (and
+    fractions) may be overestimated,
   * the roofline: the FLOP rate of a float32 matmul of the update's own shapes
-    (batch x width @ width x width, C7 x C2), timed in the same process,
+    (batch x width @ width x width, C7 x C2), timed in the same process as a chain of 100
+    matmuls in one call (no dispatch overhead),
   * the achieved FLOP rates of the fused update and of the full loop as fractions of it.
 The demonstrations are synthetic (random transitions of the task's shapes): throughput does not
 depend on their content.
@@ -125,9 +128,9 @@ def measure(algorithm, demo_path, tmp):
   b, w = choices['batch_size'], choices['policy_layer_size']
   x = jax.random.normal(jax.random.PRNGKey(1), (b, w), jnp.float32)
   y = jax.random.normal(jax.random.PRNGKey(2), (w, w), jnp.float32)
-  mm = jax.jit(lambda x, y: x @ y)
-  mm_s = timed(lambda: mm(x, y), FLAGS.repeats * 50)
-  roofline = 2.0 * b * w * w / mm_s
+  # 100 dependent matmuls inside one call, so dispatch overhead does not lower the roofline.
+  chain = jax.jit(lambda x, y: jax.lax.fori_loop(0, 100, lambda i, a: (a @ y) * 0.01, x))
+  roofline = 100 * 2.0 * b * w * w / timed(lambda: chain(x, y), FLAGS.repeats)
   update_rate = flops / seconds
   loop_rate = flops / steps_per_call * loop_sps
   gin.clear_config()
