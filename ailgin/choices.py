@@ -108,7 +108,7 @@ def main(argv):
 
 
 def console_main():
-  app.run(main)
+  cli.run(main, __doc__, __name__)
 
 
 if __name__ == '__main__':

@@ -1,4 +1,7 @@
 """The gin flags shared by the command-line entry points."""
+import sys
+
+from absl import app
 from absl import flags
 
 GIN_FILES = flags.DEFINE_multi_string(
@@ -6,3 +9,13 @@ GIN_FILES = flags.DEFINE_multi_string(
 GIN_BINDINGS = flags.DEFINE_multi_string(
     'gin_bindings', [], 'Gin bindings applied after the files, e.g. "regularizer=\'gp\'" or '
     '"SAC.learning_rate=1e-3"; repeatable.')
+
+
+def run(main, doc, *flag_modules):
+  """``app.run(main)`` for a console script: ``--help`` shows ``doc`` and the flags defined in
+  ``flag_modules`` (absl lists only the main module's, which is pip's wrapper here)."""
+  sys.modules['__main__'].__doc__ = doc
+  for module in (__name__,) + flag_modules:
+    for flag in flags.FLAGS.get_flags_for_module(module):
+      flags.FLAGS.register_key_flag_for_module(sys.argv[0], flag)
+  app.run(main)

@@ -11,14 +11,14 @@ import json
 import os
 import sys
 
-from absl import app
 from absl import flags
 import gin
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ailgin import absorbing, cli, config, demos, envs, evaluation, networks, normalization, runio, sac
+from ailgin import absorbing, cli, config, demos, envs, evaluation, networks, normalization
+from ailgin import runio, sac
 
 flags.DEFINE_string('expert_workdir', None, 'Workdir of an ailgin-train run (imitation=False).',
                     required=True)
@@ -105,7 +105,7 @@ def main(argv):
 
 
 def console_main():
-  app.run(main)
+  cli.run(main, __doc__, __name__)
 
 
 if __name__ == '__main__':

@@ -60,11 +60,11 @@ def main(argv, extra_files=()):
 
 
 def console_main():
-  app.run(main)
+  cli.run(main, __doc__, __name__)
 
 
 def expert_console_main():
-  app.run(lambda argv: main(argv, (EXPERT_FRAGMENT,)))
+  cli.run(lambda argv: main(argv, (EXPERT_FRAGMENT,)), __doc__, __name__)
 
 
 if __name__ == '__main__':

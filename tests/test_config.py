@@ -193,3 +193,13 @@ def test_listing_command_runs():
                         "--gin_bindings=grad_updates_per_batch = 16"],
                        capture_output=True, text=True, check=True, cwd=REPO).stdout
   assert '| C56 | grad_updates_per_batch |' in out and '| 16 | yes |' in out
+
+
+@pytest.mark.parametrize('module,expected', [('ailgin.train', '--workdir'),
+                                             ('ailgin.choices', '--experiment'),
+                                             ('ailgin.make_demos', '--expert_workdir')])
+def test_entry_points_import_and_document_their_flags(module, expected):
+  out = subprocess.run([sys.executable, '-c', f'import sys; sys.argv = ["{module}", "--help"]; '
+                        f'import {module} as m; m.console_main()'],
+                       capture_output=True, text=True, cwd=REPO)
+  assert out.returncode == 0 and expected in out.stdout, out.stderr
