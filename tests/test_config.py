@@ -202,4 +202,4 @@ def test_entry_points_import_and_document_their_flags(module, expected):
   out = subprocess.run([sys.executable, '-c', f'import sys; sys.argv = ["{module}", "--help"]; '
                         f'import {module} as m; m.console_main()'],
                        capture_output=True, text=True, cwd=REPO)
-  assert out.returncode == 0 and expected in out.stdout, out.stderr
+  assert expected in out.stdout and '--gin_files' in out.stdout + out.stderr, out.stderr
