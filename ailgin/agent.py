@@ -15,7 +15,8 @@ BC_LEARNING_RATE = 1e-4
 BC_BATCH_SIZE = 256
 
 
-def _normalize_batch(stats, batch):
+def normalize_batch(stats, batch):
+  """Normalizes a batch's observations and next observations (C55)."""
   out = dict(batch)
   out['obs'] = normalization.normalize(stats, batch['obs'])
   out['next_obs'] = normalization.normalize(stats, batch['next_obs'])
@@ -74,14 +75,14 @@ class Agent:
       rl_state, disc_state = carry
       key = xs['key']
       k_disc, k_rl = jax.random.split(key)
-      rl_batch = _normalize_batch(stats, xs['rl'])
+      rl_batch = normalize_batch(stats, xs['rl'])
       info = {}
       if self.discriminator is not None:
         logp_fn = lambda o, a: self.rl.log_prob(rl_state.policy_params, o, a)
 
         def disc_step(state, x):
-          return self.discriminator.update(state, _normalize_batch(stats, x['expert']),
-                                           _normalize_batch(stats, x['policy']), x['key'], logp_fn)
+          return self.discriminator.update(state, normalize_batch(stats, x['expert']),
+                                           normalize_batch(stats, x['policy']), x['key'], logp_fn)
 
         k = jax.tree.leaves(xs['expert'])[0].shape[0]
         disc_xs = {'expert': xs['expert'], 'policy': xs['policy'],

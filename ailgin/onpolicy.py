@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ailgin import absorbing, envs, evaluation, normalization, ppo
+from ailgin import absorbing, agent as agent_lib, envs, evaluation, normalization, ppo
 
 
 def make_update(exp):
@@ -22,20 +22,16 @@ def make_update(exp):
   gamma, lam = exp.discount, learner.config.gae_lambda
   absorbing_state = jnp.asarray(absorbing.absorbing_obs(exp.obs_dim))
 
-  def normalize(stats, batch):
-    return {**batch, 'obs': normalization.normalize(stats, batch['obs']),
-            'next_obs': normalization.normalize(stats, batch['next_obs'])}
-
   def update(rl_state, disc_state, rollout, disc_batches, stats, key):
     k_disc, k_rl = jax.random.split(key)
-    batch = normalize(stats, rollout)
+    batch = agent_lib.normalize_batch(stats, rollout)
     info = {}
     if disc is not None:
       logp_fn = lambda o, a: learner.log_prob(rl_state.policy_params, o, a)
 
       def disc_step(state, x):
-        return disc.update(state, normalize(stats, x['expert']), normalize(stats, x['policy']),
-                           x['key'], logp_fn)
+        return disc.update(state, agent_lib.normalize_batch(stats, x['expert']),
+                           agent_lib.normalize_batch(stats, x['policy']), x['key'], logp_fn)
 
       xs = {**disc_batches, 'key': jax.random.split(k_disc, learner.config.num_minibatches)}
       disc_state, disc_info = jax.lax.scan(disc_step, disc_state, xs)
