@@ -47,6 +47,7 @@ def rows(patterns=(), experiments=registry.EXPERIMENTS, resolved=None):
                   and e in experiments}
     if per_parent:
       row['values_by_parent'] = per_parent
+      row['values_parent'] = c.parent
     if c.default_note:
       row['default_note'] = c.default_note
     if resolved is not None:

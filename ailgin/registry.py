@@ -27,6 +27,14 @@ class Choice:
   values: dict = dataclasses.field(default_factory=dict)  # experiment -> list | {parent: list}.
   default_note: str = ''  # How a default of None is resolved.
   allows_inf: bool = False
+  values_parent: Optional[str] = None  # Keys of per-parent value sets (default: the condition's).
+
+  @property
+  def parent(self):
+    """The choice whose value selects this one's per-parent value set, if any."""
+    if self.values_parent:
+      return self.values_parent
+    return self.condition[0] if self.condition else None
 
   def sweep_values(self, experiment):
     """The union of the experiment's value sets, or None where it does not sweep the choice."""
@@ -95,7 +103,8 @@ CHOICES = (
     Choice(7, 'batch_size', ('Experiment.batch_size',), int, 256,
            'Minibatch size (for PPO: experience fragments per policy update).',
            values=dict(wide={'sac': [256], 'd4pg': [256], 'td3': [256], 'ppo': [64, 128, 256]},
-                       main=[256], tradeoffs=[64, 128, 256, 512, 1024])),
+                       main=[256], tradeoffs=[64, 128, 256, 512, 1024]),
+           values_parent='direct_rl_algorithm'),
     Choice(8, 'direct_rl_algorithm', ('Experiment.direct_rl_algorithm',), str, 'sac',
            'RL algorithm training the policy.', options=('sac', 'td3', 'd4pg', 'ppo'),
            values=dict(wide=['d4pg', 'ppo', 'sac', 'td3'], main=['d4pg', 'sac', 'td3'],

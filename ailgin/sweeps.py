@@ -1,0 +1,126 @@
+"""Sweeps as data: the paper's experiment designs sampled from the C1-C56 registry.
+
+A sweep file (TOML, under ``launch/sweeps/``) holds:
+
+  experiment = "main"      # the registry's value sets to sample (wide, main or tradeoffs)
+  tasks = ["hopper", ...]  # launch/<task>.gin of each env-dataset pair
+  num_configs = 25334      # configurations, each trained on every task (paired comparisons)
+  seeds = [0]              # training seeds per (configuration, task)
+  sampler_seed = 0         # which configurations are drawn
+  gin_files = []           # gin files bound after each task's launch file
+  exclude = []             # choices of the experiment not to sample (they keep their defaults)
+  [values]                 # value sets that replace the experiment's, e.g. expert_replay = [...]
+  [bindings]               # fixed overrides, e.g. num_env_steps = 1000000
+
+Every choice with a value set is drawn independently and uniformly; a sub-choice only where its
+condition holds (given the sampled or fixed value of its parent), from the set of that parent
+value where the appendix lists sets per parent, and it is absent otherwise. Configuration k of a
+sweep depends only on (sampler_seed, k): the draw of a choice hashes (sampler_seed, k, name), so
+it is the same on every machine, numpy version and re-run.
+"""
+import dataclasses
+import hashlib
+import tomllib
+
+from ailgin import config, registry
+
+
+class SweepError(ValueError):
+  """A sweep file that cannot be sampled."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Sweep:
+  path: str
+  experiment: str
+  tasks: tuple
+  num_configs: int
+  seeds: tuple
+  sampler_seed: int
+  gin_files: tuple
+  value_sets: dict  # choice name -> list | {parent value: list}, the choices sampled.
+  bindings: dict    # fixed overrides: name -> value.
+
+
+def _depth(choice):
+  return 0 if choice.parent is None else 1 + _depth(registry.BY_NAME[choice.parent])
+
+
+def load(path):
+  """Reads and checks a sweep file."""
+  try:
+    with open(path, 'rb') as f:
+      data = tomllib.load(f)
+  except FileNotFoundError as e:
+    raise SweepError(f'Sweep file {path!r} does not exist.') from e
+  except tomllib.TOMLDecodeError as e:
+    raise SweepError(f'Sweep file {path!r} is not valid TOML: {e}') from e
+  known = {'experiment', 'tasks', 'num_configs', 'seeds', 'sampler_seed', 'gin_files', 'exclude',
+           'values', 'bindings'}
+  unknown = set(data) - known
+  if unknown:
+    raise SweepError(f'{path!r}: unknown keys {sorted(unknown)}; allowed: {sorted(known)}.')
+  experiment = data.get('experiment')
+  if experiment not in registry.EXPERIMENTS:
+    raise SweepError(f'{path!r}: experiment must be one of {registry.EXPERIMENTS}, '
+                     f'got {experiment!r}.')
+  for task in data.get('tasks', []):
+    config.find_gin_file(f'{task}.gin')  # launch/<task>.gin must exist.
+  names = [n for n in list(data.get('exclude', [])) + list(data.get('values', {}))
+           + list(data.get('bindings', {}))
+           if n not in registry.BY_NAME and n not in config.RUN_SETTINGS]
+  if names:
+    raise SweepError(f'{path!r}: unknown choices {names}; see ailgin-choices.')
+  value_sets = {c.name: c.values[experiment] for c in registry.CHOICES
+                if experiment in c.values and c.name not in data.get('exclude', [])}
+  for name, values in data.get('values', {}).items():
+    value_sets[name] = [_from_toml(v) for v in values]
+  for name in data.get('bindings', {}):
+    value_sets.pop(name, None)
+  return Sweep(path, experiment, tuple(data.get('tasks', [])), int(data.get('num_configs', 1)),
+               tuple(data.get('seeds', [0])), int(data.get('sampler_seed', 0)),
+               tuple(data.get('gin_files', [])), value_sets,
+               {k: _from_toml(v) for k, v in data.get('bindings', {}).items()})
+
+
+def _from_toml(value):
+  return float('inf') if value == 'inf' else value
+
+
+def _draw(sampler_seed, k, name, n):
+  digest = hashlib.sha256(f'{sampler_seed}/{k}/{name}'.encode()).digest()
+  return int.from_bytes(digest[:8], 'big') % n
+
+
+def sample(sweep, k):
+  """Configuration ``k``: choice name -> value for every sampled choice active in it."""
+  context = {c.name: c.default for c in registry.CHOICES}
+  context.update(sweep.bindings)
+  out = {}
+  order = sorted((registry.BY_NAME[n] for n in sweep.value_sets), key=lambda c: (_depth(c), c.cnum))
+  for c in order:
+    if not config.is_active(c, context):
+      continue
+    spec = sweep.value_sets[c.name]
+    if isinstance(spec, dict):
+      spec = spec.get(context[c.parent])
+      if spec is None:  # Not sampled under this parent value.
+        continue
+    value = spec[_draw(sweep.sampler_seed, k, c.name, len(spec))]
+    out[c.name] = context[c.name] = value
+  return out
+
+
+def gin_bindings(sweep, sampled):
+  """The gin bindings of one configuration: fixed overrides, then the sampled choices."""
+  return [f'{n} = {config.gin_literal(v)}' for n, v in {**sweep.bindings, **sampled}.items()]
+
+
+def runs(sweep):
+  """Every (config id, task, seed, gin files, gin bindings) of the sweep, config-major."""
+  for k in range(sweep.num_configs):
+    bindings = gin_bindings(sweep, sample(sweep, k))
+    for task in sweep.tasks:
+      for seed in sweep.seeds:
+        yield k, task, seed, [f'{task}.gin', *sweep.gin_files], bindings
+

@@ -1,0 +1,88 @@
+import collections
+import glob
+import os
+
+import gin
+import pytest
+
+from ailgin import config, registry, sweeps
+
+SWEEPS = sorted(glob.glob(os.path.join(config.REPO_ROOT, 'launch', 'sweeps', '*.toml')))
+
+
+def _draws(name, n):
+  sweep = sweeps.load(os.path.join(config.REPO_ROOT, 'launch', 'sweeps', f'{name}.toml'))
+  return sweep, [sweeps.sample(sweep, k) for k in range(n)]
+
+
+def test_sampling_is_deterministic_per_config():
+  sweep, draws = _draws('main', 20)
+  assert [sweeps.sample(sweep, k) for k in range(20)] == draws
+  assert draws[0] != draws[1]
+
+
+def test_marginals_are_uniform_over_the_experiment_sets():
+  _, draws = _draws('main', 6000)
+  for name in ('direct_rl_algorithm', 'regularizer', 'gail_mlp_num_width', 'obs_normalization'):
+    values = registry.BY_NAME[name].sweep_values('main')
+    counts = collections.Counter(d[name] for d in draws)
+    assert set(counts) == set(values), name
+    for v in values:
+      assert abs(counts[v] / len(draws) - 1 / len(values)) < 0.025, (name, v)
+
+
+def test_sub_choices_only_where_their_parent_is_active():
+  _, draws = _draws('main', 3000)
+  for d in draws:
+    assert ('sac_learning_rate' in d) == (d['direct_rl_algorithm'] == 'sac')
+    assert ('rl_sigma' in d) == (d['direct_rl_algorithm'] in ('td3', 'd4pg'))
+    assert ('num_atoms' in d) == (d['direct_rl_algorithm'] == 'd4pg')
+    assert ('gp_coef' in d) == ('gp_target' in d) == (d['regularizer'] == 'gp')
+    assert ('mixup_alpha' in d) == (d['regularizer'] == 'mixup')
+    assert 'ppo_num_epochs' not in d and 'subtract_logp' not in d
+  gp = [d['gp_coef'] for d in draws if 'gp_coef' in d]
+  assert set(gp) == {0.1, 1.0, 10.0}
+
+
+def test_per_parent_value_sets():
+  _, draws = _draws('wide', 3000)
+  by_algo = collections.defaultdict(set)
+  for d in draws:
+    by_algo[d['direct_rl_algorithm']].add(d['batch_size'])
+    assert ('subtract_logp' in d) == (d['direct_rl_algorithm'] in ('sac', 'ppo'))
+  assert by_algo['ppo'] == {64, 128, 256}
+  assert by_algo['sac'] == by_algo['td3'] == by_algo['d4pg'] == {256}
+
+
+def test_overridden_value_sets_and_fixed_bindings():
+  sweep, draws = _draws('expert_replay', 500)
+  assert {d['expert_replay'] for d in draws if 'expert_replay' in d} == {1.0, 4.0, 16.0, 64.0,
+                                                                         256.0, float('inf')}
+  smoke, _ = _draws('smoke', 1)
+  assert smoke.bindings['num_env_steps'] == 400 and 'max_replay_size' not in smoke.value_sets
+
+
+@pytest.mark.parametrize('path', SWEEPS, ids=os.path.basename)
+def test_every_sweep_loads_and_its_points_parse_as_gin(path):
+  sweep = sweeps.load(path)
+  assert sweep.tasks and sweep.num_configs >= 1
+  for i, (k, task, seed, files, bindings) in enumerate(sweeps.runs(sweep)):
+    if i >= 12:
+      break
+    choices = config.parse(files, bindings, finalize=False)
+    sampled = sweeps.sample(sweep, k)
+    for name, value in sampled.items():
+      assert choices[name] == value
+    gin.clear_config()
+
+
+def test_bad_sweep_files(tmp_path):
+  bad = tmp_path / 'bad.toml'
+  bad.write_text('experiment = "huge"\n')
+  with pytest.raises(sweeps.SweepError, match='experiment must be one of'):
+    sweeps.load(str(bad))
+  bad.write_text('experiment = "main"\n[values]\nsac_lr = [1.0]\n')
+  with pytest.raises(sweeps.SweepError, match="unknown choices \\['sac_lr'\\]"):
+    sweeps.load(str(bad))
+  with pytest.raises(sweeps.SweepError, match='does not exist'):
+    sweeps.load(str(tmp_path / 'none.toml'))
