@@ -1,0 +1,205 @@
+"""ailgin-sweep: run a sweep's (configuration, task, seed) runs, each as its own process.
+
+  ailgin-sweep --sweep=launch/sweeps/smoke.toml --workdir=DIR [--workers=2]
+  ailgin-sweep --sweep=... --workdir=DIR --dry_run      # print the commands only
+  ailgin-sweep --workdir=DIR --status                   # summary of the index
+  ailgin-sweep --workdir=DIR --export=results.csv       # the analysis input
+
+Runs are separate processes (gin state is global) launched by the local executor, a pool of
+``--workers`` concurrent subprocesses. The driver is the only writer of the sweep index,
+DIR/index.sqlite (run id, configuration, task, seed, status, error, times, scores). Re-running
+the same command skips finished runs and re-queues failed and unfinished ones, which resume from
+their own checkpoints (DIR/runs/<run id>/).
+"""
+import concurrent.futures
+import csv
+import json
+import os
+import shlex
+import sqlite3
+import subprocess
+import sys
+import threading
+import time
+
+from absl import app
+from absl import flags
+
+from ailgin import cli, config, sweeps
+
+flags.DEFINE_string('sweep', None, 'Sweep file (TOML, e.g. launch/sweeps/main.toml).')
+flags.DEFINE_string('workdir', None, 'Sweep directory: index.sqlite and runs/.', required=True)
+flags.DEFINE_integer('workers', 1, 'Runs at once (local executor).')
+flags.DEFINE_integer('max_runs', None, 'Stop after queueing this many runs (for trying a sweep).')
+flags.DEFINE_boolean('dry_run', False, 'Print the commands of the pending runs and exit.')
+flags.DEFINE_boolean('status', False, 'Print the index summary and exit.')
+flags.DEFINE_string('export', None, 'Write the results table (CSV) to this file and exit.')
+FLAGS = flags.FLAGS
+
+SCHEMA = """CREATE TABLE IF NOT EXISTS runs (
+  run_id TEXT PRIMARY KEY, config_id INTEGER, task TEXT, seed INTEGER, config TEXT,
+  status TEXT, error TEXT, started REAL, ended REAL, result TEXT)"""
+
+
+class Index:
+  """The sweep index; only the driver process writes it (its threads through one lock)."""
+
+  def __init__(self, workdir):
+    os.makedirs(workdir, exist_ok=True)
+    self.db = sqlite3.connect(os.path.join(workdir, 'index.sqlite'), check_same_thread=False)
+    self.lock = threading.Lock()
+    self.db.execute(SCHEMA)
+    self.db.commit()
+
+  def add(self, run_id, config_id, task, seed, sampled):
+    self.db.execute('INSERT OR IGNORE INTO runs (run_id, config_id, task, seed, config, status) '
+                    "VALUES (?, ?, ?, ?, ?, 'pending')",
+                    (run_id, config_id, task, seed, json.dumps(sampled)))
+
+  def set(self, run_id, **fields):
+    cols = ', '.join(f'{k} = ?' for k in fields)
+    with self.lock:
+      self.db.execute(f'UPDATE runs SET {cols} WHERE run_id = ?', (*fields.values(), run_id))
+      self.db.commit()
+
+  def rows(self):
+    with self.lock:
+      cur = self.db.execute('SELECT run_id, config_id, task, seed, config, status, error, started, '
+                            'ended, result FROM runs ORDER BY config_id, task, seed')
+      keys = [d[0] for d in cur.description]
+      return [dict(zip(keys, r)) for r in cur.fetchall()]
+
+  def commit(self):
+    self.db.commit()
+
+
+def run_id(config_id, task, seed):
+  return f'c{config_id:06d}-{task}-s{seed}'
+
+
+def command(workdir, rid, seed, files, bindings):
+  return ([sys.executable, '-m', 'ailgin.train', f'--workdir={os.path.join(workdir, "runs", rid)}',
+           f'--seed={seed}', '--noprogress'] + [f'--gin_files={f}' for f in files]
+          + [f'--gin_bindings={b}' for b in bindings])
+
+
+def _execute(index, rid, cmd, log_path):
+  index.set(rid, status='running', started=time.time(), error=None)
+  with open(log_path, 'a') as log:
+    proc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=config.REPO_ROOT)
+  if proc.returncode != 0:
+    with open(log_path) as f:
+      tail = f.read()[-2000:]
+    lines = tail.strip().splitlines() or ['']
+    # The entry point's own one-line error if it printed one, else the last line.
+    message = next((l for l in reversed(lines) if l.startswith('ailgin-train:')), lines[-1])
+    raise RuntimeError(f'exit code {proc.returncode}: {message}')
+
+
+def summary(rows):
+  counts = {}
+  for r in rows:
+    counts[r['status']] = counts.get(r['status'], 0) + 1
+  return ', '.join(f'{k}: {v}' for k, v in sorted(counts.items())) or 'no runs'
+
+
+def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.stderr):
+  """Queues every unfinished run of ``sweep`` and runs them; returns the index rows."""
+  index = Index(workdir)
+  todo = []
+  for k, task, seed, files, bindings in sweeps.runs(sweep):
+    rid = run_id(k, task, seed)
+    index.add(rid, k, task, seed, sweeps.sample(sweep, k))
+    todo.append((rid, seed, files, bindings))
+    if max_runs is not None and len(todo) >= max_runs:
+      break
+  index.commit()
+  status = {r['run_id']: r['status'] for r in index.rows()}
+  todo = [t for t in todo if status[t[0]] != 'done']
+  if dry_run:
+    for rid, seed, files, bindings in todo:
+      print(shlex.join(command(workdir, rid, seed, files, bindings)))
+    return index.rows()
+  os.makedirs(os.path.join(workdir, 'runs'), exist_ok=True)
+  start, done = time.time(), 0
+  with concurrent.futures.ThreadPoolExecutor(max_workers=workers) as pool:
+    futures = {}
+    for rid, seed, files, bindings in todo:
+      os.makedirs(os.path.join(workdir, 'runs', rid), exist_ok=True)
+      log = os.path.join(workdir, 'runs', rid, 'log.txt')
+      cmd = command(workdir, rid, seed, files, bindings)
+      futures[pool.submit(_execute, index, rid, cmd, log)] = rid
+    for future in concurrent.futures.as_completed(futures):
+      rid = futures[future]
+      try:
+        future.result()
+        with open(os.path.join(workdir, 'runs', rid, 'result.json')) as f:
+          index.set(rid, status='done', ended=time.time(), result=f.read())
+      except Exception as e:  # A failed run is recorded and does not stop the sweep.
+        index.set(rid, status='failed', ended=time.time(), error=str(e))
+      done += 1
+      rate = done / (time.time() - start) * 3600
+      left = (len(todo) - done) / max(rate, 1e-9) * 3600
+      print(f'[sweep] {summary(index.rows())} | {rate:.1f} runs/h | ~{left / 60:.0f} min left',
+            file=out, flush=True)
+  return index.rows()
+
+
+def export(rows, path):
+  """The analysis table: one row per run, one column per sampled choice, evaluations, scores."""
+  if not path.endswith('.csv'):
+    raise ValueError(f'Export to {path!r}: only .csv is supported.')
+  choice_names = []
+  num_evals = 0
+  for r in rows:
+    choice_names += [n for n in json.loads(r['config']) if n not in choice_names]
+    if r['result']:
+      num_evals = max(num_evals, len(json.loads(r['result'])['evals']))
+  order = {c.name: c.cnum for c in sweeps.registry.CHOICES}
+  choice_names.sort(key=order.get)
+  header = (['run_id', 'config_id', 'task', 'seed'] + choice_names
+            + [f'eval_{i}' for i in range(num_evals)] + [f'norm_eval_{i}' for i in range(num_evals)]
+            + ['avg', 'final', 'status'])
+  with open(path, 'w', newline='') as f:
+    writer = csv.writer(f)
+    writer.writerow(header)
+    for r in rows:
+      sampled = json.loads(r['config'])
+      res = json.loads(r['result']) if r['result'] else {}
+      evals = res.get('evals') or []
+      norm = res.get('normalized_evals') or []
+      pad = lambda xs: list(xs) + [''] * (num_evals - len(xs))
+      writer.writerow([r['run_id'], r['config_id'], r['task'], r['seed']]
+                      + [sampled.get(n, '') for n in choice_names] + pad(evals) + pad(norm)
+                      + [res.get('normalized_avg', ''), res.get('normalized_final', ''),
+                         r['status']])
+
+
+def main(argv):
+  if len(argv) > 1:
+    raise app.UsageError(f'Unexpected arguments: {argv[1:]}')
+  if FLAGS.status or FLAGS.export:
+    rows = Index(FLAGS.workdir).rows()
+    if FLAGS.export:
+      export(rows, FLAGS.export)
+      print(f'wrote {len(rows)} runs to {FLAGS.export}')
+    else:
+      print(summary(rows))
+    return
+  if not FLAGS.sweep:
+    raise app.UsageError('--sweep is required (unless --status or --export).')
+  try:
+    sweep = sweeps.load(FLAGS.sweep)
+  except (sweeps.SweepError, config.ConfigError) as e:
+    sys.exit(f'ailgin-sweep: {e}')
+  rows = run_sweep(sweep, FLAGS.workdir, FLAGS.workers, FLAGS.max_runs, FLAGS.dry_run)
+  if not FLAGS.dry_run:
+    print(summary(rows))
+
+
+def console_main():
+  cli.run(main, __doc__, __name__)
+
+
+if __name__ == '__main__':
+  console_main()
