@@ -6,9 +6,18 @@ from absl import flags
 
 GIN_FILES = flags.DEFINE_multi_string(
     'gin_files', [], 'Gin files to compose, in order (a path, or relative to gin/ or launch/).')
+WORKDIR = flags.DEFINE_string(
+    'workdir', None, 'ailgin-train / ailgin-expert: the run directory (config, metrics, '
+    'checkpoints); ailgin-sweep: the sweep directory (index.sqlite, runs/).')
 GIN_BINDINGS = flags.DEFINE_multi_string(
     'gin_bindings', [], 'Gin bindings applied after the files, e.g. "regularizer=\'gp\'" or '
     '"SAC.learning_rate=1e-3"; repeatable.')
+
+
+def require_workdir():
+  if not WORKDIR.value:
+    raise app.UsageError('--workdir is required.')
+  return WORKDIR.value
 
 
 def run(main, doc, *flag_modules):

@@ -92,6 +92,24 @@ def tanh_gaussian_act(dist, key, behavior):
                    "allowed: 'stochastic', 'mode', 'average'")
 
 
+class TanhGaussianPolicy:
+  """The policy side of a learner whose ``self.policy`` is a ``Policy`` (SAC, PPO)."""
+
+  def dist(self, policy_params, obs):
+    return TanhGaussian(*self.policy.apply(policy_params, obs))
+
+  def mode(self, policy_params, obs):
+    """The deterministic action (the mode), what behavior cloning fits."""
+    return self.dist(policy_params, obs).mode()
+
+  def log_prob(self, policy_params, obs, actions):
+    return self.dist(policy_params, obs).log_prob(actions)
+
+  def act(self, policy_params, obs, key, behavior):
+    """Actions for a batch of (normalized) observations; ``behavior`` is C29's value."""
+    return tanh_gaussian_act(self.dist(policy_params, obs), key, behavior)
+
+
 class Policy(nn.Module):
   """Maps observations to (mu, rho) of a tanh-Gaussian over ``action_dim`` actions."""
   action_dim: int

@@ -61,7 +61,7 @@ def clipped_surrogate(ratio, advantages, epsilon):
                                jnp.clip(ratio, 1.0 - epsilon, 1.0 + epsilon) * advantages))
 
 
-class PPOLearner:
+class PPOLearner(networks.TanhGaussianPolicy):
 
   def __init__(self, config: PPO, spec: networks.NetworkSpec, obs_dim, action_dim, discount):
     self.config, self.discount = config, discount
@@ -77,15 +77,6 @@ class PPOLearner:
     obs = jnp.zeros((1, self.obs_dim))
     params = (self.policy.init(k1, obs), self.value.init(k2, obs))
     return PPOState(params[0], params[1], self.optimizer.init(params))
-
-  def dist(self, policy_params, obs):
-    return networks.TanhGaussian(*self.policy.apply(policy_params, obs))
-
-  def mode(self, policy_params, obs):
-    return self.dist(policy_params, obs).mode()
-
-  def log_prob(self, policy_params, obs, actions):
-    return self.dist(policy_params, obs).log_prob(actions)
 
   def values(self, value_params, obs):
     return self.value.apply(value_params, obs)[..., 0]
@@ -131,6 +122,3 @@ class PPOLearner:
     (params, opt_state), infos = jax.lax.scan(
         epoch, carry, jax.random.split(key, self.config.num_epochs))
     return PPOState(params[0], params[1], opt_state), jax.tree.map(jnp.mean, infos)
-
-  def act(self, policy_params, obs, key, behavior):
-    return networks.tanh_gaussian_act(self.dist(policy_params, obs), key, behavior)

@@ -38,7 +38,7 @@ class SAC:
   tau: float
 
 
-class SACLearner:
+class SACLearner(networks.TanhGaussianPolicy):
   """Builds the networks of ``spec`` and exposes pure init / update / act functions."""
 
   def __init__(self, config: SAC, spec: networks.NetworkSpec, obs_dim, action_dim, discount):
@@ -62,16 +62,6 @@ class SACLearner:
     return SACState(policy_params, critic_params, critic_params, log_alpha,
                     self.optimizer.init(policy_params), self.optimizer.init(critic_params),
                     self.optimizer.init(log_alpha))
-
-  def dist(self, policy_params, obs):
-    return networks.TanhGaussian(*self.policy.apply(policy_params, obs))
-
-  def mode(self, policy_params, obs):
-    """The deterministic action (the mode), what behavior cloning fits."""
-    return self.dist(policy_params, obs).mode()
-
-  def log_prob(self, policy_params, obs, actions):
-    return self.dist(policy_params, obs).log_prob(actions)
 
   def critic_loss(self, critic_params, state, batch, key):
     alpha = jnp.exp(state.log_alpha)
@@ -114,7 +104,3 @@ class SACLearner:
     state = state.replace(policy_params=policy_params, policy_opt=policy_opt, log_alpha=log_alpha,
                           alpha_opt=alpha_opt, target_critic_params=target)
     return state, {**info, **p_info, 'alpha': jnp.exp(log_alpha)}
-
-  def act(self, policy_params, obs, key, behavior):
-    """Actions for a batch of (normalized) observations; ``behavior`` is C29's value."""
-    return networks.tanh_gaussian_act(self.dist(policy_params, obs), key, behavior)

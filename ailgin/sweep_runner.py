@@ -28,7 +28,6 @@ from absl import flags
 from ailgin import cli, config, sweeps
 
 flags.DEFINE_string('sweep', None, 'Sweep file (TOML, e.g. launch/sweeps/main.toml).')
-flags.DEFINE_string('workdir', None, 'Sweep directory: index.sqlite and runs/.', required=True)
 flags.DEFINE_integer('workers', 1, 'Runs at once (local executor).')
 flags.DEFINE_integer('max_runs', None, 'Stop after queueing this many runs (for trying a sweep).')
 flags.DEFINE_boolean('dry_run', False, 'Print the commands of the pending runs and exit.')
@@ -178,8 +177,9 @@ def export(rows, path):
 def main(argv):
   if len(argv) > 1:
     raise app.UsageError(f'Unexpected arguments: {argv[1:]}')
+  workdir = cli.require_workdir()
   if FLAGS.status or FLAGS.export:
-    rows = Index(FLAGS.workdir).rows()
+    rows = Index(workdir).rows()
     if FLAGS.export:
       export(rows, FLAGS.export)
       print(f'wrote {len(rows)} runs to {FLAGS.export}')
@@ -192,7 +192,7 @@ def main(argv):
     sweep = sweeps.load(FLAGS.sweep)
   except (sweeps.SweepError, config.ConfigError) as e:
     sys.exit(f'ailgin-sweep: {e}')
-  rows = run_sweep(sweep, FLAGS.workdir, FLAGS.workers, FLAGS.max_runs, FLAGS.dry_run)
+  rows = run_sweep(sweep, workdir, FLAGS.workers, FLAGS.max_runs, FLAGS.dry_run)
   if not FLAGS.dry_run:
     print(summary(rows))
 

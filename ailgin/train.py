@@ -18,7 +18,6 @@ import gin
 
 from ailgin import cli, config, demos, runio
 
-flags.DEFINE_string('workdir', None, 'Run directory (config, metrics, checkpoints).', required=True)
 flags.DEFINE_integer('seed', 0, 'Seed of the run.')
 flags.DEFINE_boolean('progress', True, 'Print a progress line every few seconds.')
 FLAGS = flags.FLAGS
@@ -50,7 +49,7 @@ def main(argv, extra_files=()):
   if len(argv) > 1:
     raise app.UsageError(f'Unexpected arguments: {argv[1:]}')
   try:
-    scores = run(FLAGS.workdir, FLAGS.seed, cli.GIN_FILES.value + list(extra_files),
+    scores = run(cli.require_workdir(), FLAGS.seed, cli.GIN_FILES.value + list(extra_files),
                  cli.GIN_BINDINGS.value, FLAGS.progress)
   except config.ConfigError as e:
     sys.exit(f'ailgin-train: configuration error: {e}')

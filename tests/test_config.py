@@ -197,9 +197,15 @@ def test_listing_command_runs():
 
 @pytest.mark.parametrize('module,expected', [('ailgin.train', '--workdir'),
                                              ('ailgin.choices', '--experiment'),
-                                             ('ailgin.make_demos', '--expert_workdir')])
+                                             ('ailgin.make_demos', '--expert_workdir'),
+                                             ('ailgin.sweep_runner', '--dry_run')])
 def test_entry_points_import_and_document_their_flags(module, expected):
   out = subprocess.run([sys.executable, '-c', f'import sys; sys.argv = ["{module}", "--help"]; '
                         f'import {module} as m; m.console_main()'],
                        capture_output=True, text=True, cwd=REPO)
   assert expected in out.stdout and '--gin_files' in out.stdout + out.stderr, out.stderr
+
+
+def test_all_entry_points_import_together():
+  # absl flags are process-global: two modules defining one flag would fail here.
+  import ailgin.choices, ailgin.make_demos, ailgin.sweep_runner, ailgin.train  # pylint: disable=import-outside-toplevel,unused-import,multiple-imports
