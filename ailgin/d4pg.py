@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import optax
 
 from ailgin import networks
+from ailgin import td3
 from ailgin.td3 import DeterministicPolicy, noisy_act
 
 TARGET_PERIOD = 100
@@ -93,10 +94,8 @@ class D4PGLearner:
     self.optimizer = optax.adam(config.learning_rate)
 
   def init(self, key):
-    k1, k2 = jax.random.split(key)
-    obs, act = jnp.zeros((1, self.obs_dim)), jnp.zeros((1, self.action_dim))
-    policy_params = self.policy.init(k1, obs)
-    critic_params = self.critic.init(k2, obs, act)
+    policy_params, critic_params = td3.init_actor_critic(self.policy, self.critic, key,
+                                                         self.obs_dim, self.action_dim)
     return D4PGState(policy_params, policy_params, critic_params, critic_params,
                      self.optimizer.init(policy_params), self.optimizer.init(critic_params),
                      jnp.zeros((), jnp.int32))

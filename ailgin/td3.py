@@ -54,6 +54,13 @@ class DeterministicPolicy(nn.Module):
                                  networks.activation_fn(self.spec.activation))(obs))
 
 
+def init_actor_critic(policy, critic, key, obs_dim, action_dim):
+  """Initial (policy params, critic params) of a deterministic actor and its critic."""
+  k1, k2 = jax.random.split(key)
+  obs, act = jnp.zeros((1, obs_dim)), jnp.zeros((1, action_dim))
+  return policy.init(k1, obs), critic.init(k2, obs, act)
+
+
 def actor_optimizer(learning_rate, gradient_clipping):
   clip = float(gradient_clipping)
   adam = optax.adam(learning_rate)
@@ -77,10 +84,8 @@ class TD3Learner:
     self.critic_optimizer = optax.adam(config.critic_learning_rate)
 
   def init(self, key):
-    k1, k2 = jax.random.split(key)
-    obs, act = jnp.zeros((1, self.obs_dim)), jnp.zeros((1, self.action_dim))
-    policy_params = self.policy.init(k1, obs)
-    critic_params = self.critic.init(k2, obs, act)
+    policy_params, critic_params = init_actor_critic(self.policy, self.critic, key, self.obs_dim,
+                                                     self.action_dim)
     return TD3State(policy_params, policy_params, critic_params, critic_params,
                     self.policy_optimizer.init(policy_params),
                     self.critic_optimizer.init(critic_params), jnp.zeros((), jnp.int32))
