@@ -69,15 +69,19 @@ def fresh_env_state(exp):
   return {'obs': obs, 'next_episode': n, 'returns': np.zeros(n), 'sims': None}
 
 
-def collect(exp, state, sample):
-  """C9 steps of every environment with the current policy; returns [T, B] arrays."""
+def collect(exp, state, sample, stats):
+  """C9 steps of every environment with the current policy; returns [T, B] arrays.
+
+  Actions are sampled with the normalization ``stats`` the update will use too (online
+  statistics keep accumulating meanwhile, for the next iteration).
+  """
   envs_, es = exp.ppo_envs, state['envs']
   T = exp.rl.config.unroll_length
   keys = ['obs', 'action', 'pre_tanh', 'logp', 'next_obs', 'terminated', 'truncated', 'reward']
   out = {k: [] for k in keys}
   for _ in range(T):
     state['key'], k = jax.random.split(state['key'])
-    a, u, logp = (np.asarray(x) for x in sample(state['rl'].policy_params, exp.stats(),
+    a, u, logp = (np.asarray(x) for x in sample(state['rl'].policy_params, stats,
                                                   jnp.asarray(absorbing.add_flag(es['obs'])), k))
     step = [env.step(a[i]) for i, env in enumerate(envs_)]
     nxt = np.stack([s[0] for s in step])
@@ -123,7 +127,8 @@ def to_transitions(exp, roll):
 
 
 def iteration(exp, state, update, sample):
-  roll = collect(exp, state, sample)
+  stats = exp.stats()
+  roll = collect(exp, state, sample, stats)
   rollout, transitions = to_transitions(exp, roll)
   exp.replay.add(transitions)
   disc_batches = {}
@@ -134,7 +139,7 @@ def iteration(exp, state, update, sample):
                     'policy': exp.replay.sample(exp.rng, (k, b), exp.gail_max_replay_size)}
   state['key'], key = jax.random.split(state['key'])
   rl_state, disc_state, info = update(state['rl'], state['disc'], rollout, disc_batches,
-                                      exp.stats(), key)
+                                      stats, key)
   return rl_state, disc_state, {k: float(v) for k, v in info.items()}
 
 

@@ -75,7 +75,7 @@ def update_cost(exp, state):
   if exp.on_policy:
     from ailgin import onpolicy  # pylint: disable=import-outside-toplevel
     update, sample = onpolicy.make_update(exp)
-    roll = onpolicy.collect(exp, state, sample)
+    roll = onpolicy.collect(exp, state, sample, stats)
     rollout, transitions = onpolicy.to_transitions(exp, roll)
     exp.replay.add(transitions)
     k, b = exp.rl.config.num_minibatches, exp.batch_size
