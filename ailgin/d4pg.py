@@ -5,31 +5,16 @@ is recomputed for every step of the window, and target networks copied in full e
 training batches.
 """
 import dataclasses
-from typing import Any
-
-import flax
 import flax.linen as nn
 import gin
 import jax
 import jax.numpy as jnp
 import optax
 
-from ailgin import networks
-from ailgin import td3
+from ailgin import networks, td3
 from ailgin.td3 import DeterministicPolicy, noisy_act
 
 TARGET_PERIOD = 100
-
-
-@flax.struct.dataclass
-class D4PGState:
-  policy_params: Any
-  target_policy_params: Any
-  critic_params: Any
-  target_critic_params: Any
-  policy_opt: Any
-  critic_opt: Any
-  step: jnp.ndarray
 
 
 @gin.configurable
@@ -96,7 +81,7 @@ class D4PGLearner:
   def init(self, key):
     policy_params, critic_params = td3.init_actor_critic(self.policy, self.critic, key,
                                                          self.obs_dim, self.action_dim)
-    return D4PGState(policy_params, policy_params, critic_params, critic_params,
+    return td3.ActorCriticState(policy_params, policy_params, critic_params, critic_params,
                      self.optimizer.init(policy_params), self.optimizer.init(critic_params),
                      jnp.zeros((), jnp.int32))
 
@@ -121,7 +106,7 @@ class D4PGLearner:
     probs = jax.nn.softmax(self.critic.apply(critic_params, obs, self.policy.apply(policy_params, obs)))
     return -jnp.mean(jnp.sum(probs * self.support, axis=-1))
 
-  def update(self, state: D4PGState, batch, key):
+  def update(self, state: td3.ActorCriticState, batch, key):
     del key
     grads, info = jax.grad(self.critic_loss, has_aux=True)(state.critic_params, state, batch)
     updates, critic_opt = self.optimizer.update(grads, state.critic_opt)
@@ -133,7 +118,7 @@ class D4PGLearner:
     step = state.step + 1
     copy = step % TARGET_PERIOD == 0
     pick = lambda new, old: jax.tree.map(lambda n, o: jnp.where(copy, n, o), new, old)
-    state = D4PGState(policy_params, pick(policy_params, state.target_policy_params),
+    state = td3.ActorCriticState(policy_params, pick(policy_params, state.target_policy_params),
                       critic_params, pick(critic_params, state.target_critic_params),
                       policy_opt, critic_opt, step)
     return state, {**info, 'policy_loss': loss}

@@ -20,14 +20,15 @@ POLICY_DELAY = 2
 
 
 @flax.struct.dataclass
-class TD3State:
+class ActorCriticState:
+  """State of a deterministic actor and its critic with target copies (TD3, D4PG)."""
   policy_params: Any
   target_policy_params: Any
   critic_params: Any
   target_critic_params: Any
   policy_opt: Any
   critic_opt: Any
-  step: jnp.ndarray  # Minibatches seen; the actor learns on every other one.
+  step: jnp.ndarray  # Minibatches seen (TD3's actor learns on every other one).
 
 
 @gin.configurable
@@ -86,7 +87,7 @@ class TD3Learner:
   def init(self, key):
     policy_params, critic_params = init_actor_critic(self.policy, self.critic, key, self.obs_dim,
                                                      self.action_dim)
-    return TD3State(policy_params, policy_params, critic_params, critic_params,
+    return ActorCriticState(policy_params, policy_params, critic_params, critic_params,
                     self.policy_optimizer.init(policy_params),
                     self.critic_optimizer.init(critic_params), jnp.zeros((), jnp.int32))
 
@@ -111,7 +112,7 @@ class TD3Learner:
     q1 = self.critic.apply(critic_params, obs, self.policy.apply(policy_params, obs))[0]
     return -jnp.mean(q1)
 
-  def update(self, state: TD3State, batch, key):
+  def update(self, state: ActorCriticState, batch, key):
     grads, info = jax.grad(self.critic_loss, has_aux=True)(state.critic_params, state, batch, key)
     updates, critic_opt = self.critic_optimizer.update(grads, state.critic_opt)
     critic_params = optax.apply_updates(state.critic_params, updates)
@@ -128,7 +129,7 @@ class TD3Learner:
 
     update_actor = state.step % POLICY_DELAY == POLICY_DELAY - 1
     policy_params, policy_opt, policy_loss = jax.lax.cond(update_actor, actor_step, skip, None)
-    state = TD3State(
+    state = ActorCriticState(
         policy_params,
         optax.incremental_update(policy_params, state.target_policy_params, TARGET_TAU),
         critic_params,
