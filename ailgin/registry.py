@@ -7,7 +7,7 @@ appendix samples the choice separately under each value of its parent (the condi
 choice). Gin defaults, listings and sweeps all derive from this table.
 """
 import dataclasses
-from typing import Any, Optional, Union
+from typing import Any, Optional
 
 INF = float('inf')
 EXPERIMENTS = ('wide', 'main', 'tradeoffs')
