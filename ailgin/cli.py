@@ -20,11 +20,12 @@ def require_workdir():
   return WORKDIR.value
 
 
-def run(main, doc, *flag_modules):
+def run(main, doc, *flag_modules, gin_flags=True):
   """``app.run(main)`` for a console script: ``--help`` shows ``doc`` and the flags defined in
-  ``flag_modules`` (absl lists only the main module's, which is pip's wrapper here)."""
+  ``flag_modules`` (absl lists only the main module's, which is pip's wrapper here), and the
+  shared gin/workdir flags with ``gin_flags``."""
   sys.modules['__main__'].__doc__ = doc
-  for module in (__name__,) + flag_modules:
+  for module in ((__name__,) if gin_flags else ()) + flag_modules:
     for flag in flags.FLAGS.get_flags_for_module(module):
       flags.FLAGS.register_key_flag_for_module(sys.argv[0], flag)
   app.run(main)

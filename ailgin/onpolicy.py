@@ -1,9 +1,10 @@
 """The on-policy loop of PPO (C8 = 'ppo'): fragments from C7 parallel environments.
 
 Each iteration steps C7 environments for C9 steps, adds the transitions to the
-discriminator's replay of policy transitions (C43), trains the discriminator for C11 steps
-(each on C7 expert + C7 policy transitions), recomputes every reward from it, and runs PPO's
-C10 epochs of C11 minibatches on the fragments.
+discriminator's replay of policy transitions (C43), trains the discriminator for C44 steps per
+RL gradient step of the iteration (C44 x C10 x C11 steps, each on C7 expert + C7 policy
+transitions, all before the RL update as in App. C), recomputes every reward from it, and runs
+PPO's C10 epochs of C11 minibatches on the fragments.
 
 Absorbing state (C32) under PPO: a terminal step leads into the absorbing state, whose value is
 that of staying there forever, r_abs / (1 - discount), with r_abs the reward of the
@@ -33,7 +34,8 @@ def make_update(exp):
         return disc.update(state, agent_lib.normalize_batch(stats, x['expert']),
                            agent_lib.normalize_batch(stats, x['policy']), x['key'], logp_fn)
 
-      xs = {**disc_batches, 'key': jax.random.split(k_disc, learner.config.num_minibatches)}
+      num_steps = jax.tree.leaves(disc_batches)[0].shape[0]
+      xs = {**disc_batches, 'key': jax.random.split(k_disc, num_steps)}
       disc_state, disc_info = jax.lax.scan(disc_step, disc_state, xs)
       info.update(jax.tree.map(jnp.mean, disc_info))
       rewards = agent.rewards(disc_state, batch, logp_fn)
@@ -53,11 +55,18 @@ def make_update(exp):
     rl_state, rl_info = learner.update(rl_state, flat, k_rl)
     info.update(rl_info)
     info['reward_mean'] = rewards.mean()
+    info['absorbing_reward'] = r_abs
     return rl_state, disc_state, info
 
   sample = jax.jit(lambda params, stats, obs, key: learner.sample(
       params, normalization.normalize(stats, obs), key))
   return jax.jit(update), sample
+
+
+def disc_steps_per_iteration(exp):
+  """C44 discriminator steps per RL gradient step; PPO takes C10 x C11 of those."""
+  cfg = exp.rl.config
+  return exp.discriminator_to_rl_updates_ratio * cfg.num_epochs * cfg.num_minibatches
 
 
 def fresh_env_state(exp):
@@ -133,7 +142,7 @@ def iteration(exp, state, update, sample):
   exp.replay.add(transitions)
   disc_batches = {}
   if exp.imitation:
-    k, b = exp.rl.config.num_minibatches, exp.batch_size
+    k, b = disc_steps_per_iteration(exp), exp.batch_size
     idx = exp.rng.integers(0, len(exp.expert['obs']), size=(k, b))
     disc_batches = {'expert': {key: v[idx] for key, v in exp.expert.items()},
                     'policy': exp.replay.sample(exp.rng, (k, b), exp.gail_max_replay_size)}

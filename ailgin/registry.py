@@ -218,7 +218,7 @@ CHOICES = (
     Choice(43, 'gail_max_replay_size', ('Experiment.gail_max_replay_size',), int, 3000000,
            'FIFO replay of policy transitions for the discriminator.', values=_same(_REPLAY)),
     Choice(44, 'discriminator_to_rl_updates_ratio', ('Experiment.discriminator_to_rl_updates_ratio',),
-           int, 1, 'Discriminator steps before each RL step.', condition=_cond(_ALGO, *OFF_POLICY),
+           int, 1, 'Discriminator steps before each RL step.',
            values=dict(wide=[1], main=[1], tradeoffs=[1, 2])),
     Choice(45, 'regularizer', ('Discriminator.regularizer',), str, 'spectral_norm',
            'Discriminator regularizer.', options=tuple(

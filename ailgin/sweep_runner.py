@@ -3,7 +3,7 @@
   ailgin-sweep --sweep=launch/sweeps/smoke.toml --workdir=DIR [--workers=2]
   ailgin-sweep --sweep=... --workdir=DIR --dry_run      # print the commands only
   ailgin-sweep --workdir=DIR --status                   # summary of the index
-  ailgin-sweep --workdir=DIR --export=results.csv       # the analysis input
+  ailgin-sweep --workdir=DIR --export=results.csv       # the analysis input (or .parquet)
 
 Runs are separate processes (gin state is global) launched by the local executor, a pool of
 ``--workers`` concurrent subprocesses. The driver is the only writer of the sweep index,
@@ -12,7 +12,6 @@ the same command skips finished runs and re-queues failed and unfinished ones, w
 their own checkpoints (DIR/runs/<run id>/).
 """
 import concurrent.futures
-import csv
 import json
 import os
 import shlex
@@ -32,7 +31,7 @@ flags.DEFINE_integer('workers', 1, 'Runs at once (local executor).')
 flags.DEFINE_integer('max_runs', None, 'Stop after queueing this many runs (for trying a sweep).')
 flags.DEFINE_boolean('dry_run', False, 'Print the commands of the pending runs and exit.')
 flags.DEFINE_boolean('status', False, 'Print the index summary and exit.')
-flags.DEFINE_string('export', None, 'Write the results table (CSV) to this file and exit.')
+flags.DEFINE_string('export', None, 'Write the results table to this file (.csv or .parquet) and exit.')
 FLAGS = flags.FLAGS
 
 SCHEMA = """CREATE TABLE IF NOT EXISTS runs (
@@ -145,9 +144,11 @@ def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.s
 
 
 def export(rows, path):
-  """The analysis table: one row per run, one column per sampled choice, evaluations, scores."""
-  if not path.endswith('.csv'):
-    raise ValueError(f'Export to {path!r}: only .csv is supported.')
+  """The analysis table (CSV or Parquet by extension): one row per run, one column per sampled
+  choice (its value as text, empty where inactive), evaluations, normalized scores, status."""
+  import pandas as pd  # pylint: disable=import-outside-toplevel
+  if not path.endswith(('.csv', '.parquet')):
+    raise ValueError(f'Export to {path!r}: the extension must be .csv or .parquet.')
   choice_names = []
   num_evals = 0
   for r in rows:
@@ -156,22 +157,34 @@ def export(rows, path):
       num_evals = max(num_evals, len(json.loads(r['result'])['evals']))
   order = {c.name: c.cnum for c in sweeps.registry.CHOICES}
   choice_names.sort(key=order.get)
-  header = (['run_id', 'config_id', 'task', 'seed'] + choice_names
-            + [f'eval_{i}' for i in range(num_evals)] + [f'norm_eval_{i}' for i in range(num_evals)]
-            + ['avg', 'final', 'status'])
-  with open(path, 'w', newline='') as f:
-    writer = csv.writer(f)
-    writer.writerow(header)
-    for r in rows:
-      sampled = json.loads(r['config'])
-      res = json.loads(r['result']) if r['result'] else {}
-      evals = res.get('evals') or []
-      norm = res.get('normalized_evals') or []
-      pad = lambda xs: list(xs) + [''] * (num_evals - len(xs))
-      writer.writerow([r['run_id'], r['config_id'], r['task'], r['seed']]
-                      + [sampled.get(n, '') for n in choice_names] + pad(evals) + pad(norm)
-                      + [res.get('normalized_avg', ''), res.get('normalized_final', ''),
-                         r['status']])
+  records = []
+  for r in rows:
+    sampled = json.loads(r['config'])
+    res = json.loads(r['result']) if r['result'] else {}
+    pad = lambda xs: list(xs or []) + [None] * (num_evals - len(xs or []))
+    evals, norm = pad(res.get('evals')), pad(res.get('normalized_evals'))
+    records.append({'run_id': r['run_id'], 'config_id': r['config_id'], 'task': r['task'],
+                    'seed': r['seed'],
+                    **{n: str(sampled[n]) if n in sampled else '' for n in choice_names},
+                    **{f'eval_{i}': v for i, v in enumerate(evals)},
+                    **{f'norm_eval_{i}': v for i, v in enumerate(norm)},
+                    'avg': res.get('normalized_avg'), 'final': res.get('normalized_final'),
+                    'status': r['status']})
+  df = pd.DataFrame.from_records(records, columns=(
+      ['run_id', 'config_id', 'task', 'seed'] + choice_names
+      + [f'eval_{i}' for i in range(num_evals)] + [f'norm_eval_{i}' for i in range(num_evals)]
+      + ['avg', 'final', 'status']))
+  for c in df.columns[4 + len(choice_names):-1]:
+    df[c] = pd.to_numeric(df[c])
+  tmp = path + '.tmp'
+  if path.endswith('.csv'):
+    df.to_csv(tmp, index=False)
+  else:
+    try:
+      df.to_parquet(tmp, engine='pyarrow', index=False)
+    except ImportError as e:
+      raise ValueError('Parquet export needs pyarrow: pip install -e .[parquet]') from e
+  os.replace(tmp, path)
 
 
 def main(argv):

@@ -2,7 +2,9 @@ import csv
 import json
 import os
 
-from ailgin import config, sweep_runner, sweeps
+import pandas as pd
+
+from ailgin import analysis, analyze, config, sweep_runner, sweeps
 
 SMOKE = os.path.join(config.REPO_ROOT, 'launch', 'sweeps', 'smoke.toml')
 
@@ -38,6 +40,14 @@ def test_interrupted_sweep_finishes_every_run_exactly_once_and_exports(tmp_path)
     assert (row['sac_learning_rate'] != '') == ('sac_learning_rate' in sampled)
     choices = json.load(open(os.path.join(workdir, 'runs', row['run_id'], 'choices.json')))
     assert choices['C8']['value'] == sampled['direct_rl_algorithm']
+  sweep_runner.export(rows, str(tmp_path / 'results.parquet'))
+  parquet = analysis.read_results(str(tmp_path / 'results.parquet'))
+  pd.testing.assert_frame_equal(parquet, analysis.read_results(str(out)))
+  # The export is the analysis input: the tables come out of it without figures.
+  tables, summary = analyze.analyze(str(out), str(tmp_path / 'analysis'), num_halves=2,
+                                    bootstrap_reps=10, figures=False)
+  assert summary['counts']['analysed'] == 3 and summary['tasks'] == ['quickstart']
+  assert set(tables['percentiles']['choice']) == set(analysis.choice_columns(parquet))
 
 
 def test_a_failing_run_is_recorded_and_does_not_stop_the_sweep(tmp_path):

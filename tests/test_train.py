@@ -157,3 +157,12 @@ def test_deterministic_learners_run_end_to_end(tmp_path, algo):
   choices = json.loads((tmp_path / 'choices.json').read_text())
   assert choices['C8']['value'] == algo and not choices['C17']['active']
   assert choices['C25']['active'] == (algo == 'd4pg') and choices['C33']['active']
+
+
+def test_ppo_discriminator_takes_c44_steps_per_rl_gradient_step(tmp_path):
+  # One iteration: 8 fragments of 8 steps; 2 epochs x 4 minibatches = 8 RL gradient steps.
+  bindings = PPO_TINY + ['num_env_steps = 64', 'discriminator_to_rl_updates_ratio = 3']
+  train.run(str(tmp_path), 0, FILES, bindings, progress=False)
+  disc_opt = runio.load_checkpoint(str(tmp_path))['state']['disc'].opt_state
+  counts = [int(x) for x in jax.tree.leaves(disc_opt) if np.ndim(x) == 0]
+  assert counts and set(counts) == {3 * 2 * 4}

@@ -1,0 +1,564 @@
+"""The paper's analysis of a sweep (Sec. 3 "Analysis", App. F-H) and more, as a library.
+
+Input: the table of ``ailgin-sweep --export`` (CSV or Parquet): one row per run with
+``run_id, config_id, task, seed``, one column per sampled choice (empty where inactive),
+``eval_*``/``norm_eval_*``, ``avg`` and ``final`` (normalized: 0 = random policy, 1 = expert,
+not clipped) and ``status``. A table with ``avg``/``final`` and no evaluations is valid too.
+
+All statistics work per task on the runs where a choice is active, then average per-task
+figures over task groups (GROUPS). Everything random (halves, bootstrap) is seeded.
+
+- ``conditional_percentile``: the 95th percentile (linear interpolation) of the score per value,
+  on all runs (``p95_all``) and on ``num_halves`` random halves of each task's runs (mean, std).
+- ``top_ratio``: frequency of a value among the top 5% of a task's active runs over its
+  frequency among all of them. The top 5% are the runs scoring at least the k-th best score,
+  k = ceil(0.05 n), so runs tied with the k-th best are all in.
+- ``quantile_table``: 90/95/99% quantiles and max of ``final`` and ``avg`` per task.
+- ``interaction``: the conditional percentile of choice A x choice B.
+- Beyond the paper: ``iqm`` (interquartile mean, the 25% trimmed mean of rliable, with a
+  stratified bootstrap interval: runs resampled within each task), ``expected_best`` (expected
+  maximum score of k configurations drawn at random), ``importance`` (spread of the
+  conditional percentile across values) and ``strongest_interactions`` (departure from
+  additivity of the two-choice percentile table).
+"""
+import math
+import os
+import warnings
+
+import numpy as np
+import pandas as pd
+
+GYM = ('hopper', 'half_cheetah', 'walker2d', 'ant', 'humanoid')
+ADROIT_EXPERT = ('door_expert', 'hammer_expert')
+ADROIT_HUMAN = ('door_human', 'hammer_human')
+GROUPS = {'Gym': GYM, 'Adroit': ('pen_expert',) + ADROIT_EXPERT + ADROIT_HUMAN,
+          'Adroit-expert': ADROIT_EXPERT, 'Adroit-human': ADROIT_HUMAN}
+RESERVED = ('run_id', 'config_id', 'task', 'seed', 'avg', 'final', 'status')
+SCORES = ('avg', 'final')
+FAILED = ('exclude', 'zero')
+
+
+class ResultsError(ValueError):
+  """A results table that cannot be analysed."""
+
+
+def _is_eval_column(name):
+  return name.startswith(('eval_', 'norm_eval_'))
+
+
+def read_results(path):
+  """Reads an export (.csv or .parquet); choice columns become strings, '' where inactive."""
+  if not os.path.exists(path):
+    raise ResultsError(f'Results file {path!r} does not exist.')
+  if path.endswith('.parquet'):
+    df = pd.read_parquet(path)
+  elif path.endswith('.csv'):
+    df = pd.read_csv(path, dtype={'run_id': str, 'task': str, 'status': str},
+                     keep_default_na=False, na_values={c: [''] for c in SCORES})
+  else:
+    raise ResultsError(f'Results file {path!r}: the extension must be .csv or .parquet.')
+  return clean(df, path)
+
+
+def clean(df, source='the results table'):
+  """Checks the columns and normalizes their types (choices as strings, scores as floats)."""
+  missing = [c for c in ('task', 'status') + SCORES if c not in df.columns]
+  if missing:
+    raise ResultsError(f'{source} lacks the column(s) {missing}; an ailgin-sweep export has '
+                       f'{list(RESERVED)}, one column per choice and eval_*/norm_eval_*.')
+  df = df.copy()
+  for c in choice_columns(df):
+    col = df[c].astype(object)
+    df[c] = col.where(col.notna(), '').astype(str)
+  for c in SCORES + tuple(c for c in df.columns if _is_eval_column(c)):
+    df[c] = pd.to_numeric(df[c], errors='coerce')
+  df['task'] = df['task'].astype(str)
+  df['status'] = df['status'].astype(str)
+  return df
+
+
+def choice_columns(df):
+  return [c for c in df.columns if c not in RESERVED and not _is_eval_column(c)]
+
+
+def select_runs(df, score='avg', failed='exclude'):
+  """The runs analysed and a count of what was left out.
+
+  ``failed``: 'exclude' drops runs whose status is not 'done'; 'zero' scores them 0 (the
+  random policy). Finished runs without a normalized score (a task missing from the score
+  table) are always dropped and counted.
+  """
+  if score not in SCORES:
+    raise ResultsError(f'Unknown score {score!r}; allowed: {SCORES}')
+  if failed not in FAILED:
+    raise ResultsError(f'Unknown failed-run treatment {failed!r}; allowed: {FAILED}')
+  done = df['status'] == 'done'
+  out = df.copy()
+  if failed == 'zero':
+    out.loc[~done, score] = 0.0
+  else:
+    out = out[done]
+  unscored = out[score].isna()
+  counts = {'runs': len(df), 'not_done': int((~done).sum()), 'unscored': int(unscored.sum()),
+            'analysed': int((~unscored).sum()), 'failed_treatment': failed}
+  return out[~unscored].reset_index(drop=True), counts
+
+
+def task_groups(tasks):
+  """Group name -> tasks present: 'all', then the paper's groups that have a task here."""
+  groups = {'all': tuple(tasks)}
+  for name, members in GROUPS.items():
+    present = tuple(t for t in members if t in tasks)
+    if present:
+      groups[name] = present
+  return groups
+
+
+def _value_order(values):
+  try:
+    return sorted(values, key=float)
+  except ValueError:
+    return sorted(values)
+
+
+def interpolated_quantile(sorted_scores, q):
+  """Quantile ``q`` of ascending scores by linear interpolation (numpy's default method)."""
+  n = len(sorted_scores)
+  if n == 0:
+    return math.nan
+  h = (n - 1) * q
+  lo = int(math.floor(h))
+  hi = min(lo + 1, n - 1)
+  return float(sorted_scores[lo] + (h - lo) * (sorted_scores[hi] - sorted_scores[lo]))
+
+
+class Prepared:
+  """Per task: scores in ascending order and the choice values of those runs as codes.
+
+  ``codes[task]`` is [n, num_choices] int16, -1 where the choice is inactive; ``values[j]``
+  lists the value strings of choice j in order (numeric order where they are numbers).
+  """
+
+  def __init__(self, runs, score, choices=None):
+    self.score = score
+    self.choices = list(choices if choices is not None else choice_columns(runs))
+    unknown = [c for c in self.choices if c not in runs.columns]
+    if unknown:
+      raise ResultsError(f'No column {unknown} in the results; choices: {choice_columns(runs)}')
+    self.values = []
+    for c in self.choices:
+      present = set(runs[c].unique()) - {''}
+      self.values.append(_value_order(present))
+    self.tasks = sorted(runs['task'].unique())
+    self.groups = task_groups(self.tasks)
+    self.scores, self.codes, self.run_index = {}, {}, {}
+    for task, sub in runs.groupby('task', sort=True):
+      order = np.argsort(sub[score].to_numpy(), kind='stable')
+      sub = sub.iloc[order]
+      self.scores[task] = sub[score].to_numpy(np.float64)
+      self.run_index[task] = sub.index.to_numpy()
+      codes = np.full((len(sub), len(self.choices)), -1, np.int16)
+      for j, c in enumerate(self.choices):
+        lookup = {v: i for i, v in enumerate(self.values[j])}
+        col = sub[c].to_numpy()
+        codes[:, j] = [lookup.get(v, -1) for v in col]
+      self.codes[task] = codes
+
+  def column(self, task, j):
+    return self.codes[task][:, j]
+
+  def combined(self, task, ja, jb):
+    """Codes of the pair (A, B) as one choice: a * len(B) + b where both are active."""
+    a, b = self.codes[task][:, ja].astype(np.int32), self.codes[task][:, jb].astype(np.int32)
+    return np.where((a >= 0) & (b >= 0), a * len(self.values[jb]) + b, -1)
+
+
+def grouped_quantiles(scores, codes, num_values, q, order=None):
+  """Quantile ``q`` of ``scores`` (ascending) per code 0..num_values-1 and the counts.
+
+  ``order`` may be a precomputed stable argsort of ``codes``; the scores within each code
+  then stay ascending, so each quantile is read off by position.
+  """
+  if order is None:
+    order = np.argsort(codes, kind='stable')
+  c = codes[order]
+  s = scores[order]
+  keep = c >= 0
+  c, s = c[keep], s[keep]
+  counts = np.bincount(c, minlength=num_values)[:num_values]
+  start = np.concatenate([[0], np.cumsum(counts)[:-1]])
+  h = (counts - 1) * q
+  lo = np.floor(np.maximum(h, 0)).astype(np.int64)
+  hi = np.minimum(lo + 1, np.maximum(counts - 1, 0))
+  out = np.full(num_values, np.nan)
+  ok = counts > 0
+  a, b = s[(start + lo)[ok]], s[(start + hi)[ok]]
+  out[ok] = a + (h[ok] - lo[ok]) * (b - a)
+  return out, counts
+
+
+def _halves(prep, num_halves, seed):
+  """``num_halves`` masks per task, each keeping floor(n / 2) of its runs at random."""
+  rng = np.random.default_rng(seed)
+  masks = {t: [] for t in prep.tasks}
+  for _ in range(num_halves):
+    for t in prep.tasks:
+      n = len(prep.scores[t])
+      m = np.zeros(n, bool)
+      m[rng.choice(n, n // 2, replace=False)] = True
+      masks[t].append(m)
+  return masks
+
+
+def _nanmean(x, axis=0):
+  """Mean ignoring nan, nan (without a warning) where all are nan."""
+  with warnings.catch_warnings():
+    warnings.simplefilter('ignore', RuntimeWarning)
+    return np.nanmean(x, axis=axis)
+
+
+def _percentile_rows(prep, num_values, codes_fn, q, masks, min_runs):
+  """Rows of the conditional percentile for one (possibly combined) choice.
+
+  ``codes_fn(task)`` gives the codes of the runs of ``task``; returns per-value arrays
+  {group: (p_all [V], p_halves [H, V], n [V], few [V])}.
+  """
+  per_task = {}
+  for t in prep.tasks:
+    codes = codes_fn(t)
+    order = np.argsort(codes, kind='stable')
+    p_all, n = grouped_quantiles(prep.scores[t], codes, num_values, q, order)
+    halves = []
+    for m in masks[t]:
+      sub_order = order[m[order]]
+      remap = np.cumsum(m) - 1  # Positions of the kept runs in the masked arrays.
+      halves.append(grouped_quantiles(prep.scores[t][m], codes[m], num_values, q,
+                                      remap[sub_order])[0])
+    per_task[t] = (p_all, np.array(halves).reshape(len(masks[t]), num_values), n)
+  out = {t: (p_all, halves, n, n < min_runs) for t, (p_all, halves, n) in per_task.items()}
+  for g, members in prep.groups.items():
+    p_all = _nanmean(np.array([per_task[t][0] for t in members]))
+    halves = _nanmean(np.array([per_task[t][1] for t in members]))
+    n = np.sum([per_task[t][2] for t in members], axis=0)
+    few = np.any([per_task[t][2] < min_runs for t in members], axis=0)
+    out[g] = (p_all, halves, n, few)
+  return out
+
+
+def _nanmean_std(halves):
+  with warnings.catch_warnings():
+    warnings.simplefilter('ignore', RuntimeWarning)
+    return np.nanmean(halves, axis=0), np.nanstd(halves, axis=0)
+
+
+def conditional_percentile(prep, q=0.95, num_halves=20, seed=0, min_runs=20, progress=None):
+  """The paper's conditional 95th percentile of every choice.
+
+  Columns: choice, value, group (a task or a task group), p95_all (all runs), p95_mean and
+  p95_std (over ``num_halves`` random halves of each task's runs), n_runs, few_runs (some task
+  of the cell has fewer than ``min_runs`` runs).
+  """
+  masks = _halves(prep, num_halves, seed)
+  rows = []
+  for j, name in enumerate(prep.choices):
+    nv = len(prep.values[j])
+    res = _percentile_rows(prep, nv, lambda t: prep.column(t, j), q, masks, min_runs)
+    for g, (p_all, halves, n, few) in res.items():
+      mean, std = _nanmean_std(halves)
+      for v in range(nv):
+        rows.append((name, prep.values[j][v], g, p_all[v], mean[v], std[v], int(n[v]),
+                     bool(few[v])))
+    if progress:
+      progress('conditional percentile', j + 1, len(prep.choices))
+  return pd.DataFrame(rows, columns=['choice', 'value', 'group', 'p95_all', 'p95_mean',
+                                     'p95_std', 'n_runs', 'few_runs'])
+
+
+def interaction(prep, choice_a, choice_b, q=0.95, num_halves=20, seed=0, min_runs=20):
+  """Conditional percentile of choice A (panels) x choice B (bars), on runs with both active.
+
+  Columns: choice_a, value_a, choice_b, value_b, group, p95_all, p95_mean, p95_std, n_runs,
+  few_runs.
+  """
+  ja, jb = _index(prep, choice_a), _index(prep, choice_b)
+  na, nb = len(prep.values[ja]), len(prep.values[jb])
+  masks = _halves(prep, num_halves, seed)
+  res = _percentile_rows(prep, na * nb,
+                         lambda t: prep.combined(t, ja, jb), q, masks, min_runs)
+  rows = []
+  for g, (p_all, halves, n, few) in res.items():
+    mean, std = _nanmean_std(halves)
+    for code in range(na * nb):
+      if n[code] == 0:
+        continue
+      a, b = divmod(code, nb)
+      rows.append((choice_a, prep.values[ja][a], choice_b, prep.values[jb][b], g, p_all[code],
+                   mean[code], std[code], int(n[code]), bool(few[code])))
+  return pd.DataFrame(rows, columns=['choice_a', 'value_a', 'choice_b', 'value_b', 'group',
+                                     'p95_all', 'p95_mean', 'p95_std', 'n_runs', 'few_runs'])
+
+
+def _index(prep, choice):
+  if choice not in prep.choices:
+    raise ResultsError(f'No choice {choice!r} in the results; choices: {prep.choices}')
+  return prep.choices.index(choice)
+
+
+def top_ratio(prep, fraction=0.05):
+  """Per task: frequency of each value among the top ``fraction`` of the runs where the choice
+  is active, over its frequency among all those runs. Columns: choice, value, task,
+  top5_ratio, n_top, n_runs."""
+  rows = []
+  for j, name in enumerate(prep.choices):
+    nv = len(prep.values[j])
+    for t in prep.tasks:
+      codes = prep.column(t, j)
+      active = codes >= 0
+      n = int(active.sum())
+      if n == 0:
+        continue
+      c, s = codes[active], prep.scores[t][active]  # Scores ascending.
+      k = max(1, math.ceil(fraction * n))
+      top = s >= s[n - k]
+      all_counts = np.bincount(c, minlength=nv)
+      top_counts = np.bincount(c[top], minlength=nv)
+      for v in range(nv):
+        if all_counts[v] == 0:
+          continue
+        ratio = (top_counts[v] / top.sum()) / (all_counts[v] / n)
+        rows.append((name, prep.values[j][v], t, ratio, int(top_counts[v]), int(all_counts[v])))
+  return pd.DataFrame(rows, columns=['choice', 'value', 'task', 'top5_ratio', 'n_top', 'n_runs'])
+
+
+def quantile_table(runs):
+  """The appendix tables: per task and score (final, avg), the 90/95/99% quantiles and max."""
+  rows = []
+  for task, sub in runs.groupby('task', sort=True):
+    for score in ('final', 'avg'):
+      s = np.sort(sub[score].dropna().to_numpy(np.float64))
+      rows.append((task, score) + tuple(interpolated_quantile(s, q) for q in (0.9, 0.95, 0.99))
+                  + (float(s[-1]) if len(s) else math.nan, len(s)))
+  return pd.DataFrame(rows, columns=['task', 'score', 'q90', 'q95', 'q99', 'max', 'n_runs'])
+
+
+def importance(percentiles, group='all'):
+  """Choices ranked by the spread (max - min) of ``p95_all`` across their values in ``group``.
+
+  Columns: choice, importance, best_value, best_p95, worst_value, worst_p95, num_values.
+  """
+  rows = []
+  sub = percentiles[(percentiles['group'] == group) & percentiles['p95_all'].notna()]
+  for name, g in sub.groupby('choice', sort=False):
+    if len(g) < 2:
+      continue
+    best, worst = g.loc[g['p95_all'].idxmax()], g.loc[g['p95_all'].idxmin()]
+    rows.append((name, best['p95_all'] - worst['p95_all'], best['value'], best['p95_all'],
+                 worst['value'], worst['p95_all'], len(g)))
+  out = pd.DataFrame(rows, columns=['choice', 'importance', 'best_value', 'best_p95',
+                                    'worst_value', 'worst_p95', 'num_values'])
+  return out.sort_values('importance', ascending=False, kind='stable').reset_index(drop=True)
+
+
+def interaction_strength(table):
+  """Departure from additivity of a two-way table [A, B] of percentiles: the largest
+  |P[a, b] - row mean - column mean + grand mean| over the cells (nan where < 2 x 2)."""
+  table = np.asarray(table, np.float64)
+  rows = ~np.all(np.isnan(table), axis=1)
+  cols = ~np.all(np.isnan(table), axis=0)
+  table = table[rows][:, cols]
+  if table.shape[0] < 2 or table.shape[1] < 2 or np.isnan(table).any():
+    return math.nan
+  resid = (table - table.mean(1, keepdims=True) - table.mean(0, keepdims=True) + table.mean())
+  return float(np.abs(resid).max())
+
+
+def strongest_interactions(prep, top=5, q=0.95, group='all', candidates=None, progress=None):
+  """Pairs of choices ranked by ``interaction_strength`` of their point-estimate table in
+  ``group``; pairs whose full grid of values is not observed are skipped. Columns:
+  choice_a, choice_b, strength."""
+  names = candidates if candidates is not None else prep.choices
+  idx = [_index(prep, c) for c in names if len(prep.values[_index(prep, c)]) >= 2]
+  members = prep.groups[group]
+  pairs = [(a, b) for i, a in enumerate(idx) for b in idx[i + 1:]]
+  rows = []
+  for done, (ja, jb) in enumerate(pairs):
+    na, nb = len(prep.values[ja]), len(prep.values[jb])
+    per_task = [grouped_quantiles(prep.scores[t], prep.combined(t, ja, jb), na * nb, q)[0]
+                for t in members]
+    table = _nanmean(np.array(per_task)).reshape(na, nb)
+    strength = interaction_strength(table)
+    if not math.isnan(strength):
+      rows.append((prep.choices[ja], prep.choices[jb], strength))
+    if progress:
+      progress('interactions', done + 1, len(pairs))
+  out = pd.DataFrame(rows, columns=['choice_a', 'choice_b', 'strength'])
+  return out.sort_values('strength', ascending=False, kind='stable').head(top).reset_index(drop=True)
+
+
+def weighted_trimmed_mean(values, counts, proportion=0.25):
+  """scipy.stats.trim_mean of the sample holding ``counts[i]`` copies of ``values[i]``
+  (``values`` ascending; ``counts`` may be [reps, n] for many samples at once): floor(p N)
+  items are cut from each end, N = sum of counts."""
+  counts = np.asarray(counts, np.float64)
+  total = counts.sum(-1, keepdims=True)
+  cut = np.floor(proportion * total)
+  hi_edge = np.cumsum(counts, axis=-1)
+  lo_edge = hi_edge - counts
+  kept = np.clip(np.minimum(hi_edge, total - cut) - np.maximum(lo_edge, cut), 0, None)
+  return (kept * values).sum(-1) / (total[..., 0] - 2 * cut[..., 0])
+
+
+def _atoms(scores, max_atoms):
+  """Atom values and sizes of ascending ``scores``: one atom per run up to ``max_atoms`` runs
+  (the bootstrap is then exact), else ``max_atoms`` consecutive equal-count bins at their mean
+  (each bin is redrawn as a whole: the within-bin spread, under 1/max_atoms of the quantile
+  range, is left out of the interval)."""
+  if len(scores) <= max_atoms:
+    return scores, np.ones(len(scores))
+  sizes = np.full(max_atoms, len(scores) // max_atoms)
+  sizes[:len(scores) % max_atoms] += 1  # As np.array_split.
+  starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+  return np.add.reduceat(scores, starts) / sizes, sizes.astype(np.float64)
+
+
+def _bootstrap_counts(scores, reps, rng, max_atoms):
+  """(atom values, [reps, atoms] counts) of ``reps`` resamples with replacement of ``scores``."""
+  values, sizes = _atoms(scores, max_atoms)
+  return values, rng.multinomial(len(scores), sizes / sizes.sum(), size=reps)
+
+
+def _iqm_interval(strata_counts, reps, ci):
+  """Stratified bootstrap: each sample pools one resample of every stratum."""
+  values = np.concatenate([v for v, _ in strata_counts])
+  counts = np.concatenate([c for _, c in strata_counts], axis=1).reshape(reps, -1)
+  order = np.argsort(values, kind='stable')
+  samples = weighted_trimmed_mean(values[order], counts[:, order])
+  alpha = (1 - ci) / 2
+  return tuple(float(x) for x in np.quantile(samples, [alpha, 1 - alpha]))
+
+
+def stratified_bootstrap_iqm(strata, reps=1000, seed=0, max_atoms=50, ci=0.95):
+  """IQM of the pooled runs and its percentile interval from a stratified bootstrap.
+
+  ``strata``: one array of scores per task; each bootstrap sample redraws every task's runs
+  with replacement (rliable's stratified bootstrap). Returns (iqm, low, high).
+  """
+  strata = [np.sort(np.asarray(s, np.float64)) for s in strata if len(s)]
+  if not strata:
+    return math.nan, math.nan, math.nan
+  pooled = np.sort(np.concatenate(strata))
+  rng = np.random.default_rng(seed)
+  low, high = _iqm_interval([_bootstrap_counts(s, reps, rng, max_atoms) for s in strata], reps, ci)
+  return float(weighted_trimmed_mean(pooled, np.ones(len(pooled)))), low, high
+
+
+def iqm(prep, reps=1000, seed=0, max_atoms=50, ci=0.95, progress=None):
+  """Interquartile mean per choice value and task group with stratified-bootstrap intervals.
+
+  A task's resamples are drawn once per value and shared by every group holding the task.
+  Columns: choice, value, group, iqm, ci_low, ci_high, n_runs.
+  """
+  rows = []
+  for j, name in enumerate(prep.choices):
+    for v, label in enumerate(prep.values[j]):
+      rng = np.random.default_rng([seed, j, v])
+      per_task = {}
+      for t in prep.tasks:
+        s = prep.scores[t][prep.column(t, j) == v]
+        if len(s):
+          per_task[t] = (s, _bootstrap_counts(s, reps, rng, max_atoms))
+      for g, members in prep.groups.items():
+        present = [per_task[t] for t in members if t in per_task]
+        if not present:
+          continue
+        pooled = np.sort(np.concatenate([s for s, _ in present]))
+        point = float(weighted_trimmed_mean(pooled, np.ones(len(pooled))))
+        low, high = _iqm_interval([c for _, c in present], reps, ci)
+        rows.append((name, label, g, point, low, high, len(pooled)))
+    if progress:
+      progress('iqm', j + 1, len(prep.choices))
+  return pd.DataFrame(rows, columns=['choice', 'value', 'group', 'iqm', 'ci_low', 'ci_high',
+                                     'n_runs'])
+
+
+def expected_max(sorted_scores, k):
+  """E[max of k draws with replacement] from the empirical distribution of ascending scores:
+  sum_i s_(i) ((i / n)^k - ((i - 1) / n)^k)."""
+  n = len(sorted_scores)
+  if n == 0:
+    return math.nan
+  i = np.arange(1, n + 1)
+  return float(np.sum(sorted_scores * ((i / n) ** k - ((i - 1) / n) ** k)))
+
+
+def expected_best(prep, budgets=(1, 2, 4, 8, 16, 32, 64), groups=None):
+  """Expected best score of k configurations drawn at random with each value, per task,
+  averaged over the tasks of each group. Columns: choice, value, group, k, expected_best."""
+  groups = groups or list(prep.groups)
+  rows = []
+  for j, name in enumerate(prep.choices):
+    for v, label in enumerate(prep.values[j]):
+      per_task = {t: prep.scores[t][prep.column(t, j) == v] for t in prep.tasks}
+      for g in groups:
+        present = [per_task[t] for t in prep.groups[g] if len(per_task[t])]
+        if not present:
+          continue
+        for k in budgets:
+          rows.append((name, label, g, k, float(np.mean([expected_max(s, k) for s in present]))))
+  return pd.DataFrame(rows, columns=['choice', 'value', 'group', 'k', 'expected_best'])
+
+
+def top_configurations(runs, num=5, score='avg'):
+  """Per task, the ``num`` configurations with the best mean ``score`` over seeds, with their
+  mean normalized evaluation curve. Returns {task: [(config_id, score, curve array)]}."""
+  curve_cols = sorted((c for c in runs.columns if c.startswith('norm_eval_')),
+                      key=lambda c: int(c.rsplit('_', 1)[1]))
+  out = {}
+  if 'config_id' not in runs.columns:
+    return out
+  for task, sub in runs.groupby('task', sort=True):
+    means = sub.groupby('config_id')[[score] + curve_cols].mean()
+    best = means.sort_values(score, ascending=False, kind='stable').head(num)
+    out[task] = [(cid, row[score], row[curve_cols].to_numpy(np.float64))
+                 for cid, row in best.iterrows()]
+  return out
+
+
+def synthetic_results(sweep, num_configs, effects=None, noise=0.1, num_evals=10, seed=0,
+                      failed_fraction=0.0):
+  """A results table shaped like an export of ``sweep`` (its tasks and sampled choices, every
+  configuration on every task) whose scores hold planted effects, for tests and benchmarks.
+
+  ``effects``: choice -> {value string: shift of the normalized score}, or (choice, choice) ->
+  {(value, value): shift} for an interaction; each run scores 0.3 + the shifts of its
+  configuration + N(0, noise), its curve rising linearly to that score.
+  """
+  from ailgin import sweeps  # pylint: disable=import-outside-toplevel
+  rng = np.random.default_rng(seed)
+  configs = [sweeps.sample(sweep, k) for k in range(num_configs)]
+  names = sorted({n for c in configs for n in c},
+                 key=lambda n: sweeps.registry.BY_NAME[n].cnum)
+  columns = {n: np.array([str(c.get(n, '')) for c in configs], dtype=object) for n in names}
+  shift = np.zeros(num_configs)
+  for names_, by_value in (effects or {}).items():
+    names_ = names_ if isinstance(names_, tuple) else (names_,)
+    for values, delta in by_value.items():
+      values = values if isinstance(values, tuple) else (values,)
+      shift += delta * np.all([columns[n] == v for n, v in zip(names_, values)], axis=0)
+  tasks = list(sweep.tasks)
+  n = num_configs * len(tasks)
+  config_id = np.tile(np.arange(num_configs), len(tasks))
+  score = 0.3 + shift[config_id] + rng.normal(0.0, noise, n)
+  df = pd.DataFrame({'run_id': [f'c{k:06d}-{t}-s0' for t in tasks for k in range(num_configs)],
+                     'config_id': config_id, 'task': np.repeat(tasks, num_configs),
+                     'seed': 0, **{nm: col[config_id] for nm, col in columns.items()}})
+  ramp = np.arange(1, num_evals + 1) / num_evals
+  curves = score[:, None] * ramp[None]
+  for i in range(num_evals):
+    df[f'norm_eval_{i}'] = curves[:, i]
+  df['avg'] = curves.mean(1)
+  df['final'] = curves[:, -1]
+  status = np.where(rng.random(n) < failed_fraction, 'failed', 'done')
+  df['status'] = status
+  df.loc[status != 'done', ['avg', 'final']] = np.nan
+  return df

@@ -1,0 +1,146 @@
+"""ailgin-analyze: the paper's tables, figures and a report from a sweep's results.
+
+  ailgin-sweep --workdir=/tmp/sweep --export=/tmp/sweep/results.csv
+  ailgin-analyze --results=/tmp/sweep/results.csv --out=/tmp/sweep/analysis
+
+Writes to --out:
+  percentiles.csv   choice, value, group, p95_all, p95_mean, p95_std, n_runs, few_runs
+  top5.csv          choice, value, task, top5_ratio, n_top, n_runs
+  quantiles.csv     task, score, q90, q95, q99, max, n_runs
+  importance.csv    choice, importance, best_value, best_p95, worst_value, worst_p95, num_values
+  interactions.csv  choice_a, value_a, choice_b, value_b, group, p95_all, p95_mean, p95_std,
+                    n_runs, few_runs (the pairs of --pairs and the strongest found)
+  iqm.csv           choice, value, group, iqm, ci_low, ci_high, n_runs
+  budget.csv        choice, value, group, k, expected_best
+  summary.json      run counts, settings
+  figures/*.png, report.md, report.html
+
+``group`` is a task or a task group (all, Gym, Adroit, Adroit-expert, Adroit-human). Scores are
+normalized (0 = random policy, 1 = expert); ``--score`` picks avg (the area under the curve,
+the paper's measure) or final. Cells where a task has fewer than --min_runs runs are flagged
+(few_runs) and hatched in the figures.
+"""
+import os
+import sys
+import time
+
+from absl import app
+from absl import flags
+
+from ailgin import analysis, cli, runio
+
+flags.DEFINE_string('results', None, 'The results table of ailgin-sweep --export (.csv or .parquet).')
+flags.DEFINE_string('out', None, 'Output directory of the tables, figures and report.')
+flags.DEFINE_enum('score', 'avg', list(analysis.SCORES), 'Score analysed: avg (mean of the '
+                  'evaluations, the paper\'s) or final (last evaluation).')
+flags.DEFINE_enum('failed', 'exclude', list(analysis.FAILED), 'Runs not done: exclude, or '
+                  'score them 0 (the random policy).')
+flags.DEFINE_list('choices', [], 'Choices to analyse (default: every choice column).')
+flags.DEFINE_list('pairs', ['regularizer:gail_discriminator_learning_rate'],
+                  'Two-choice analyses A:B (A panels, B bars); pairs absent from the results '
+                  'are skipped.')
+flags.DEFINE_integer('num_interactions', 3, 'How many of the strongest interactions to add.')
+flags.DEFINE_integer('num_halves', 20, 'Random halves for the percentile error bars.')
+flags.DEFINE_integer('bootstrap_reps', 1000, 'Stratified bootstrap samples of the IQM.')
+flags.DEFINE_integer('min_runs', 20, 'Cells where a task has fewer runs are flagged.')
+flags.DEFINE_integer('num_curves', 5, 'Top configurations per task in the training curves.')
+flags.DEFINE_integer('seed', 0, 'Seed of the halves and the bootstrap.')
+flags.DEFINE_boolean('figures', True, 'Write the PNG figures and the report.')
+FLAGS = flags.FLAGS
+
+
+class Progress:
+  """One line per stage on stderr, rewritten at most twice a second."""
+
+  def __init__(self, stream=sys.stderr):
+    self.stream, self.last = stream, 0.0
+
+  def __call__(self, stage, done, total):
+    now = time.time()
+    if done == total or now - self.last > 0.5:
+      end = '\n' if done == total else '\r'
+      self.stream.write(f'[analyze] {stage}: {done}/{total}{end}')
+      self.stream.flush()
+      self.last = now
+
+
+def _write_csv(df, path):
+  runio.atomic_write(path, df.to_csv(index=False))
+
+
+def parse_pairs(pairs):
+  out = []
+  for p in pairs:
+    a, sep, b = p.partition(':')
+    if not sep or not a or not b:
+      raise app.UsageError(f'--pairs: {p!r} is not of the form choice_a:choice_b')
+    out.append((a, b))
+  return out
+
+
+def analyze(results, out, score='avg', failed='exclude', choices=None, pairs=(),
+            num_interactions=3, num_halves=20, bootstrap_reps=1000, min_runs=20, num_curves=5,
+            seed=0, figures=True, progress=None):
+  """Runs every analysis of ``results`` (a path or a DataFrame) into directory ``out``."""
+  df = analysis.read_results(results) if isinstance(results, str) else analysis.clean(results)
+  runs, counts = analysis.select_runs(df, score, failed)
+  if not len(runs):
+    raise analysis.ResultsError(f'No run to analyse: {counts}')
+  prep = analysis.Prepared(runs, score, choices or None)
+  os.makedirs(out, exist_ok=True)
+  say = progress or (lambda *a: None)
+  tables = {'percentiles': analysis.conditional_percentile(prep, 0.95, num_halves, seed,
+                                                           min_runs, say)}
+  tables['top5'] = analysis.top_ratio(prep)
+  tables['quantiles'] = analysis.quantile_table(runs)
+  tables['importance'] = analysis.importance(tables['percentiles'])
+  strongest = analysis.strongest_interactions(prep, num_interactions, progress=say)
+  chosen = [(a, b) for a, b in pairs if a in prep.choices and b in prep.choices]
+  chosen += [p for p in zip(strongest['choice_a'], strongest['choice_b']) if p not in chosen]
+  inter = [analysis.interaction(prep, a, b, 0.95, num_halves, seed, min_runs) for a, b in chosen]
+  tables['interactions'] = (analysis.pd.concat(inter, ignore_index=True) if inter else
+                            analysis.pd.DataFrame(columns=['choice_a', 'value_a', 'choice_b',
+                                                           'value_b', 'group', 'p95_all']))
+  tables['iqm'] = analysis.iqm(prep, bootstrap_reps, seed, progress=say)
+  tables['budget'] = analysis.expected_best(prep)
+  for name, table in tables.items():
+    _write_csv(table, os.path.join(out, f'{name}.csv'))
+  summary = {'results': results if isinstance(results, str) else None, 'score': score,
+             'counts': counts, 'tasks': prep.tasks, 'groups': {g: list(t) for g, t in
+                                                               prep.groups.items()},
+             'choices': prep.choices, 'pairs': [list(p) for p in chosen],
+             'strongest_interactions': strongest.to_dict('records'),
+             'num_halves': num_halves, 'bootstrap_reps': bootstrap_reps, 'min_runs': min_runs,
+             'seed': seed}
+  runio.write_json(os.path.join(out, 'summary.json'), summary)
+  if figures:
+    from ailgin import report  # pylint: disable=import-outside-toplevel
+    curves = analysis.top_configurations(runs, num_curves, score)
+    report.write(out, prep, tables, chosen, curves, summary, say)
+  return tables, summary
+
+
+def main(argv):
+  if len(argv) > 1:
+    raise app.UsageError(f'Unexpected arguments: {argv[1:]}')
+  if not FLAGS.results or not FLAGS.out:
+    raise app.UsageError('--results and --out are required.')
+  try:
+    _, summary = analyze(FLAGS.results, FLAGS.out, FLAGS.score, FLAGS.failed, FLAGS.choices,
+                         parse_pairs(FLAGS.pairs), FLAGS.num_interactions, FLAGS.num_halves,
+                         FLAGS.bootstrap_reps, FLAGS.min_runs, FLAGS.num_curves, FLAGS.seed,
+                         FLAGS.figures, Progress())
+  except analysis.ResultsError as e:
+    sys.exit(f'ailgin-analyze: {e}')
+  c = summary['counts']
+  treated = 'excluded' if c['failed_treatment'] == 'exclude' else 'scored 0'
+  print(f'analysed {c["analysed"]} of {c["runs"]} runs ({c["not_done"]} not done, {treated}; '
+        f'{c["unscored"]} without a normalized score) -> {FLAGS.out}/report.html')
+
+
+def console_main():
+  cli.run(main, __doc__, __name__, gin_flags=False)
+
+
+if __name__ == '__main__':
+  console_main()

@@ -1,0 +1,264 @@
+"""Figures (PNG, the paper's style) and the report page (Markdown and HTML) of an analysis."""
+import html
+import math
+import os
+
+import matplotlib
+
+matplotlib.use('Agg')
+import matplotlib.pyplot as plt  # pylint: disable=wrong-import-position
+import numpy as np  # pylint: disable=wrong-import-position
+
+from ailgin import runio  # pylint: disable=wrong-import-position
+
+PANEL_W, PANEL_H = 2.4, 2.2
+COLORS = plt.get_cmap('tab10').colors
+
+
+def _color(i):
+  return COLORS[i % len(COLORS)]
+
+
+def _bars(ax, heights, errors, few, title, expert_line):
+  """Bars in the values' colors (the figure's legend names them), hatched where ``few``."""
+  x = np.arange(len(heights))
+  bars = ax.bar(x, np.nan_to_num(heights), yerr=None if errors is None else np.nan_to_num(errors),
+                color=[_color(i) for i in x], capsize=2)
+  for bar, flag in zip(bars, few):
+    if flag:
+      bar.set_hatch('//')
+  if expert_line:
+    ax.axhline(1.0, color='k', linestyle='--', linewidth=0.8)
+  ax.set_title(title, fontsize=8)
+  ax.set_xticks([])
+  ax.tick_params(axis='y', labelsize=7)
+
+
+def _legend(fig, labels, title):
+  handles = [matplotlib.patches.Patch(color=_color(i), label=str(v)) for i, v in enumerate(labels)]
+  fig.legend(handles=handles, title=title, loc='upper right', fontsize=7, title_fontsize=8)
+
+
+def _grid(num_panels, cols=5):
+  """A figure of ``num_panels`` panels wrapped in rows of ``cols`` (flat list of axes)."""
+  cols = max(1, min(cols, num_panels))
+  rows = max(1, math.ceil(num_panels / cols))
+  width = PANEL_W * cols + 1.5
+  fig, axes = plt.subplots(rows, cols, figsize=(width, PANEL_H * rows + 0.6), squeeze=False)
+  fig.subplots_adjust(left=0.5 / width, right=1 - 1.5 / width, top=1 - 0.5 / (PANEL_H * rows + 0.6),
+                      bottom=0.04, wspace=0.25, hspace=0.35)
+  flat = list(axes.ravel())
+  for ax in flat[num_panels:]:
+    ax.axis('off')
+  return fig, flat[:num_panels]
+
+
+def _same_ylim(axes, tops):
+  top = max([1.05] + [t for t in tops if np.isfinite(t)])
+  for ax in axes:
+    ax.set_ylim(0 if top > 0 else None, top * 1.05)
+
+
+def _save(fig, path):
+  tmp = path + '.tmp.png'
+  fig.savefig(tmp, dpi=90)
+  plt.close(fig)
+  os.replace(tmp, path)
+
+
+def choice_figure(path, choice, values, percentiles, top5, groups, tasks, cols=5):
+  """Conditional 95th percentile (mean of the halves, std error bars) per group and task, then
+  the top-5% ratio per task (dashed line: 1 = expert, resp. no over-representation)."""
+  p_panels = list(groups) + list(tasks)
+  p_rows = math.ceil(len(p_panels) / cols)
+  fig, axes = _grid(p_rows * cols + len(tasks), cols)
+  p = percentiles[percentiles['choice'] == choice]
+  tops = []
+  for ax, g in zip(axes, p_panels):
+    cell = p[p['group'] == g].set_index('value').reindex(values)
+    mean, std = cell['p95_mean'].to_numpy(float), cell['p95_std'].to_numpy(float)
+    _bars(ax, mean, std, cell['few_runs'].fillna(True).to_numpy(bool), f'p95 {g}', True)
+    tops.append(np.nanmax(mean + std) if np.isfinite(mean).any() else np.nan)
+  for ax in axes[len(p_panels):p_rows * cols]:
+    ax.axis('off')
+  _same_ylim(axes[:len(p_panels)], tops)
+  t = top5[top5['choice'] == choice]
+  ratio_axes, tops = axes[p_rows * cols:], []
+  for ax, task in zip(ratio_axes, tasks):
+    ratio = t[t['task'] == task].set_index('value').reindex(values)['top5_ratio'].to_numpy(float)
+    _bars(ax, ratio, None, [False] * len(values), f'top 5% ratio {task}', True)
+    tops.append(np.nanmax(ratio) if np.isfinite(ratio).any() else np.nan)
+  _same_ylim(ratio_axes, tops)
+  _legend(fig, values, choice)
+  _save(fig, path)
+
+
+def interaction_figure(path, table, choice_a, choice_b, values_a, values_b, groups):
+  """One panel per (group, value of A); bars: values of B."""
+  fig, axes = _grid(len(groups) * len(values_a), len(values_a))
+  tops = []
+  for r, g in enumerate(groups):
+    sub = table[(table['choice_a'] == choice_a) & (table['choice_b'] == choice_b)
+                & (table['group'] == g)]
+    for c, va in enumerate(values_a):
+      cell = sub[sub['value_a'] == va].set_index('value_b').reindex(values_b)
+      mean, std = cell['p95_mean'].to_numpy(float), cell['p95_std'].to_numpy(float)
+      _bars(axes[r * len(values_a) + c], mean, std,
+            cell['few_runs'].fillna(True).to_numpy(bool), f'{g}: {choice_a}={va}', True)
+      tops.append(np.nanmax(mean + std) if np.isfinite(mean).any() else np.nan)
+  _same_ylim(axes, tops)
+  _legend(fig, values_b, choice_b)
+  _save(fig, path)
+
+
+def curves_figure(path, curves):
+  tasks = sorted(curves)
+  fig, axes = _grid(len(tasks))
+  for ax, task in zip(axes, tasks):
+    for cid, score, curve in curves[task]:
+      ax.plot(np.arange(1, len(curve) + 1), curve, marker='.', label=f'config {cid} ({score:.2f})')
+    ax.axhline(1.0, color='k', linestyle='--', linewidth=0.8)
+    ax.set_title(task, fontsize=8)
+    ax.set_xlabel('evaluation', fontsize=7)
+    ax.legend(fontsize=5)
+  axes[0].set_ylabel('normalized return', fontsize=8)
+  _save(fig, path)
+
+
+def importance_figure(path, importance):
+  labels = list(importance['choice'])
+  fig, ax = plt.subplots(figsize=(6, 0.18 * len(labels) + 1))
+  y = np.arange(len(labels))[::-1]
+  ax.barh(y, importance['importance'].to_numpy(float), color=_color(0))
+  ax.set_yticks(y)
+  ax.set_yticklabels(labels, fontsize=6)
+  ax.set_xlabel('max - min of the 95th percentile over values (all tasks)', fontsize=8)
+  fig.tight_layout()
+  _save(fig, path)
+
+
+def budget_figure(path, budget, choices, group='all'):
+  fig, axes = _grid(len(choices))
+  for ax, choice in zip(axes, choices):
+    sub = budget[(budget['choice'] == choice) & (budget['group'] == group)]
+    for value, g in sub.groupby('value', sort=False):
+      ax.plot(g['k'], g['expected_best'], marker='.', label=str(value))
+    ax.set_xscale('log', base=2)
+    ax.axhline(1.0, color='k', linestyle='--', linewidth=0.8)
+    ax.set_title(choice, fontsize=8)
+    ax.set_xlabel('configurations k', fontsize=7)
+    ax.legend(fontsize=5)
+  axes[0].set_ylabel(f'expected best ({group})', fontsize=8)
+  _save(fig, path)
+
+
+def _md_table(df, columns, digits=3):
+  def fmt(v):
+    if isinstance(v, float):
+      return '' if math.isnan(v) else f'{v:.{digits}f}'
+    return str(v)
+  lines = ['| ' + ' | '.join(columns) + ' |', '|' + '---|' * len(columns)]
+  lines += ['| ' + ' | '.join(fmt(v) for v in row) + ' |' for row in df[columns].itertuples(index=False)]
+  return '\n'.join(lines)
+
+
+def _slug(name):
+  return ''.join(ch if ch.isalnum() or ch in '-_' else '_' for ch in name)
+
+
+def write(out, prep, tables, pairs, curves, summary, progress):
+  """Writes figures/ and report.md / report.html into ``out``."""
+  fig_dir = os.path.join(out, 'figures')
+  os.makedirs(fig_dir, exist_ok=True)
+  figures = {}
+  for j, choice in enumerate(prep.choices):
+    name = f'choice_{_slug(choice)}.png'
+    choice_figure(os.path.join(fig_dir, name), choice, prep.values[j], tables['percentiles'],
+                  tables['top5'], list(prep.groups), prep.tasks)
+    figures[choice] = name
+    progress('figures', j + 1, len(prep.choices))
+  inter_figs = []
+  groups = list(prep.groups)
+  for a, b in pairs:
+    name = f'interaction_{_slug(a)}__{_slug(b)}.png'
+    interaction_figure(os.path.join(fig_dir, name), tables['interactions'], a, b,
+                       prep.values[prep.choices.index(a)], prep.values[prep.choices.index(b)],
+                       groups)
+    inter_figs.append((a, b, name))
+  imp = tables['importance']
+  importance_figure(os.path.join(fig_dir, 'importance.png'), imp)
+  top_choices = list(imp['choice'][:6])
+  if top_choices:
+    budget_figure(os.path.join(fig_dir, 'budget.png'), tables['budget'], top_choices)
+  if curves:
+    curves_figure(os.path.join(fig_dir, 'curves.png'), curves)
+
+  c = summary['counts']
+  md = ['# ailgin analysis', '',
+        f'Score: `{summary["score"]}` (normalized: 0 = random policy, 1 = expert). '
+        f'{c["analysed"]} runs analysed of {c["runs"]}; {c["not_done"]} not done '
+        f'({"excluded" if c["failed_treatment"] == "exclude" else "scored 0"}), '
+        f'{c["unscored"]} without a normalized score. Tasks: {", ".join(prep.tasks)}. '
+        f'Error bars: mean ± std over {summary["num_halves"]} random halves of each task\'s runs; '
+        f'hatched bars: a task with fewer than {summary["min_runs"]} runs.', '',
+        '## Choices by importance', '',
+        'Spread of the conditional 95th percentile across a choice\'s values (all tasks).', '',
+        '![importance](figures/importance.png)', '',
+        _md_table(imp, ['choice', 'importance', 'best_value', 'best_p95', 'worst_value',
+                        'worst_p95']), '',
+        '## Score quantiles per task', '',
+        _md_table(tables['quantiles'], ['task', 'score', 'q90', 'q95', 'q99', 'max', 'n_runs']), '']
+  if curves:
+    md += ['## Training curves of the top configurations', '', '![curves](figures/curves.png)', '']
+  if top_choices:
+    md += ['## Expected best score of k random configurations', '',
+           '![budget](figures/budget.png)', '']
+  if inter_figs:
+    md += ['## Two-choice analyses', '']
+    strongest = {(s['choice_a'], s['choice_b']): s['strength']
+                 for s in summary['strongest_interactions']}
+    for a, b, name in inter_figs:
+      note = (f' (interaction strength {strongest[(a, b)]:.3f})' if (a, b) in strongest else '')
+      md += [f'### {a} × {b}{note}', '', f'![{a} x {b}](figures/{name})', '']
+  md += ['## Interquartile mean (stratified bootstrap 95% CI), all tasks', '']
+  iqm_all = tables['iqm'][tables['iqm']['group'] == 'all']
+  md += [_md_table(iqm_all, ['choice', 'value', 'iqm', 'ci_low', 'ci_high', 'n_runs']), '']
+  md += ['## Per choice', '']
+  for choice in prep.choices:
+    md += [f'### {choice}', '', f'![{choice}](figures/{figures[choice]})', '']
+  text = '\n'.join(md) + '\n'
+  runio.atomic_write(os.path.join(out, 'report.md'), text)
+  runio.atomic_write(os.path.join(out, 'report.html'), markdown_to_html(text))
+
+
+def markdown_to_html(text):
+  """The report's small Markdown subset (headings, images, pipe tables, paragraphs) as HTML."""
+  body, table = [], []
+
+  def flush_table():
+    if table:
+      head, rows = table[0], table[2:]
+      cells = lambda r, tag: ''.join(f'<{tag}>{html.escape(c.strip())}</{tag}>'
+                                     for c in r.strip('|').split('|'))
+      body.append('<table><tr>' + cells(head, 'th') + '</tr>'
+                  + ''.join('<tr>' + cells(r, 'td') + '</tr>' for r in rows) + '</table>')
+      table.clear()
+
+  for line in text.splitlines():
+    if line.startswith('|'):
+      table.append(line)
+      continue
+    flush_table()
+    if line.startswith('#'):
+      level = len(line) - len(line.lstrip('#'))
+      body.append(f'<h{level}>{html.escape(line[level:].strip())}</h{level}>')
+    elif line.startswith('!['):
+      alt, _, src = line[2:].partition('](')
+      body.append(f'<p><img src="{html.escape(src.rstrip(")"))}" alt="{html.escape(alt)}"></p>')
+    elif line.strip():
+      body.append(f'<p>{html.escape(line).replace("`", "")}</p>')
+  flush_table()
+  style = ('body{font-family:sans-serif;max-width:1200px;margin:auto}img{max-width:100%}'
+           'table{border-collapse:collapse;font-size:12px}td,th{border:1px solid #ccc;padding:2px 6px}')
+  return ('<!DOCTYPE html><html><head><meta charset="utf-8"><title>ailgin analysis</title>'
+          f'<style>{style}</style></head><body>\n' + '\n'.join(body) + '\n</body></html>\n')

@@ -1,0 +1,215 @@
+"""The analysis library and ailgin-analyze: hand-computed statistics on small tables."""
+import math
+import os
+
+import matplotlib.image
+import numpy as np
+import pandas as pd
+import pytest
+import scipy.stats
+
+from ailgin import analysis, analyze, sweeps
+
+
+def table(rows, choices):
+  """rows: (task, score, {choice: value}); returns an export-like DataFrame."""
+  out = []
+  for i, (task, score, values) in enumerate(rows):
+    out.append({'run_id': f'r{i}', 'config_id': i, 'task': task, 'seed': 0,
+                **{c: values.get(c, '') for c in choices}, 'avg': score, 'final': score,
+                'status': 'done'})
+  return analysis.clean(pd.DataFrame(out))
+
+
+def prepared(rows, choices):
+  return analysis.Prepared(analysis.select_runs(table(rows, choices))[0], 'avg')
+
+
+def test_grouped_quantiles_interpolate_linearly_per_value():
+  scores = np.array([0.0, 1.0, 2.0, 3.0, 4.0])
+  codes = np.array([0, 1, 0, 1, -1])
+  q, n = analysis.grouped_quantiles(scores, codes, 3, 0.95)
+  # Value 0: [0, 2] -> 0 + 0.95 * 2 = 1.9; value 1: [1, 3] -> 2.9; value 2: no run.
+  np.testing.assert_allclose(q[:2], [1.9, 2.9])
+  assert math.isnan(q[2]) and list(n) == [2, 2, 0]
+  assert analysis.interpolated_quantile(np.array([0.0, 2.0, 4.0]), 0.95) == pytest.approx(3.8)
+
+
+def test_conditional_percentile_uses_active_runs_and_averages_groups():
+  rows = ([('hopper', s, {'algo': 'sac', 'lr': '0.1'}) for s in (0.0, 1.0)]
+          + [('hopper', s, {'algo': 'ppo'}) for s in (5.0, 5.0)]  # lr inactive under ppo.
+          + [('ant', s, {'algo': 'sac', 'lr': '0.1'}) for s in (2.0, 4.0)]
+          + [('ant', 3.0, {'algo': 'ppo'})])
+  prep = prepared(rows, ['algo', 'lr'])
+  p = analysis.conditional_percentile(prep, num_halves=4, min_runs=2).set_index(
+      ['choice', 'value', 'group'])
+  assert p.loc[('lr', '0.1', 'hopper'), 'p95_all'] == pytest.approx(0.95)
+  assert p.loc[('lr', '0.1', 'ant'), 'p95_all'] == pytest.approx(3.9)
+  # Groups average the per-task percentiles: (0.95 + 3.9) / 2.
+  assert p.loc[('lr', '0.1', 'Gym'), 'p95_all'] == pytest.approx(2.425)
+  assert p.loc[('lr', '0.1', 'all'), 'n_runs'] == 4
+  assert p.loc[('algo', 'ppo', 'ant'), 'few_runs'] and not p.loc[('algo', 'ppo', 'hopper'), 'few_runs']
+  assert set(p.reset_index()['group']) == {'all', 'Gym', 'ant', 'hopper'}
+
+
+def test_halves_are_half_of_each_task_and_match_a_brute_force():
+  rng = np.random.default_rng(3)
+  rows = [(t, float(rng.random()), {'c': str(rng.integers(3))}) for t in ('hopper', 'ant')
+          for _ in range(11)]
+  prep = prepared(rows, ['c'])
+  p = analysis.conditional_percentile(prep, num_halves=5, seed=7).set_index(['value', 'group'])
+  masks = analysis._halves(prep, 5, 7)  # pylint: disable=protected-access
+  for t in prep.tasks:
+    assert all(m.sum() == 5 for m in masks[t])
+    for v, label in enumerate(prep.values[0]):
+      per_half = []
+      for m in masks[t]:
+        s = prep.scores[t][m][prep.column(t, 0)[m] == v]
+        per_half.append(np.percentile(s, 95) if len(s) else np.nan)
+      assert p.loc[(label, t), 'p95_mean'] == pytest.approx(np.nanmean(per_half))
+      assert p.loc[(label, t), 'p95_std'] == pytest.approx(np.nanstd(per_half))
+
+
+def test_a_value_set_that_differs_between_parents_counts_only_its_runs():
+  rows = ([('hopper', 1.0, {'algo': 'ppo', 'batch_size': '64'})] * 2
+          + [('hopper', 0.5, {'algo': 'ppo', 'batch_size': '256'})]
+          + [('hopper', 0.0, {'algo': 'sac', 'batch_size': '256'})] * 3)
+  p = analysis.conditional_percentile(prepared(rows, ['algo', 'batch_size']), num_halves=2)
+  cell = p[(p['choice'] == 'batch_size') & (p['group'] == 'hopper')].set_index('value')
+  assert list(cell.index) == ['64', '256']  # Numeric order.
+  assert cell.loc['64', 'n_runs'] == 2 and cell.loc['256', 'n_runs'] == 4
+
+
+def test_top_ratio_includes_runs_tied_with_the_kth_best():
+  # 20 active runs: the top 5% is k = 1 run, but two runs tie for the best score.
+  rows = ([('hopper', 0.9, {'c': 'a'}), ('hopper', 0.9, {'c': 'b'})]
+          + [('hopper', 0.1 * i / 18, {'c': 'b'}) for i in range(18)]
+          + [('hopper', 2.0, {})])  # Inactive: not part of the analysis of c.
+  r = analysis.top_ratio(prepared(rows, ['c'])).set_index('value')
+  # a: (1/2) / (1/20) = 10; b: (1/2) / (19/20) = 10/19.
+  assert r.loc['a', 'top5_ratio'] == pytest.approx(10.0)
+  assert r.loc['b', 'top5_ratio'] == pytest.approx(10 / 19)
+  assert r.loc['a', 'n_runs'] == 1 and r.loc['b', 'n_top'] == 1
+
+
+def test_quantile_table_matches_numpy():
+  scores = np.linspace(0, 1, 37) ** 2
+  rows = [('ant', float(s), {'c': 'x'}) for s in scores]
+  q = analysis.quantile_table(analysis.select_runs(table(rows, ['c']))[0]).set_index('score')
+  for col, level in (('q90', 90), ('q95', 95), ('q99', 99)):
+    assert q.loc['avg', col] == pytest.approx(np.percentile(scores, level))
+  assert q.loc['final', 'max'] == 1.0 and list(q['task']) == ['ant', 'ant']
+
+
+def test_failed_runs_are_excluded_or_scored_zero():
+  df = table([('ant', 0.5, {'c': 'x'}), ('ant', 0.7, {'c': 'x'})], ['c'])
+  df.loc[1, 'status'] = 'failed'
+  df.loc[1, 'avg'] = np.nan
+  runs, counts = analysis.select_runs(df)
+  assert len(runs) == 1 and counts['not_done'] == 1
+  runs, _ = analysis.select_runs(df, failed='zero')
+  assert sorted(runs['avg']) == [0.0, 0.5]
+  with pytest.raises(analysis.ResultsError, match="Unknown score 'auc'.*allowed"):
+    analysis.select_runs(df, score='auc')
+
+
+def test_weighted_trimmed_mean_is_scipy_trim_mean_of_the_repeated_sample():
+  values = np.array([0.0, 1.0, 2.0, 5.0, 9.0])
+  counts = np.array([[2, 1, 3, 1, 2], [1, 1, 1, 1, 1]])
+  got = analysis.weighted_trimmed_mean(values, counts)
+  for row, g in zip(counts, got):
+    assert g == pytest.approx(scipy.stats.trim_mean(np.repeat(values, row), 0.25))
+
+
+def test_iqm_point_and_bootstrap_interval():
+  rng = np.random.default_rng(0)
+  strata = [rng.normal(0, 1, 40), rng.normal(3, 1, 25)]
+  point, low, high = analysis.stratified_bootstrap_iqm(strata, reps=500, seed=1)
+  assert point == pytest.approx(scipy.stats.trim_mean(np.concatenate(strata), 0.25))
+  assert low < point < high
+  assert analysis.stratified_bootstrap_iqm(strata, reps=500, seed=1) == (point, low, high)
+  # Constant strata: every resample has the same IQM.
+  assert analysis.stratified_bootstrap_iqm([np.full(7, 0.5), np.full(200, 0.5)], 50) == (
+      pytest.approx(0.5), pytest.approx(0.5), pytest.approx(0.5))
+
+
+def test_binned_bootstrap_keeps_the_interval_of_the_exact_one():
+  scores = np.random.default_rng(2).normal(0, 1, 3000)
+  exact = analysis.stratified_bootstrap_iqm([scores], reps=2000, seed=0, max_atoms=5000)
+  binned = analysis.stratified_bootstrap_iqm([scores], reps=2000, seed=0, max_atoms=50)
+  assert exact[0] == binned[0]
+  width = exact[2] - exact[1]
+  assert abs((binned[2] - binned[1]) - width) < 0.15 * width
+
+
+def test_expected_max_of_k_draws():
+  assert analysis.expected_max(np.array([0.0, 1.0]), 2) == pytest.approx(0.75)
+  assert analysis.expected_max(np.array([0.0, 1.0, 2.0]), 1) == pytest.approx(1.0)
+  # P(max = 2) = 1 - (2/3)^2 = 5/9, P(max = 1) = (2/3)^2 - (1/3)^2 = 3/9.
+  assert analysis.expected_max(np.array([0.0, 1.0, 2.0]), 2) == pytest.approx(13 / 9)
+
+
+def test_interaction_strength_is_the_departure_from_additivity():
+  assert analysis.interaction_strength([[0, 0], [0, 1]]) == pytest.approx(0.25)
+  assert analysis.interaction_strength([[0, 1], [2, 3]]) == pytest.approx(0.0)
+  assert math.isnan(analysis.interaction_strength([[0, np.nan], [1, 2]]))
+
+
+def test_interaction_table_crosses_two_choices():
+  rows = [('hopper', float(a == 'x' and b == 'y'), {'a': a, 'b': b})
+          for a in 'xz' for b in 'yw' for _ in range(3)]
+  t = analysis.interaction(prepared(rows, ['a', 'b']), 'a', 'b', num_halves=2)
+  cell = t[t['group'] == 'hopper'].set_index(['value_a', 'value_b'])
+  assert cell.loc[('x', 'y'), 'p95_all'] == 1.0 and cell.loc[('z', 'y'), 'p95_all'] == 0.0
+  assert cell.loc[('x', 'w'), 'n_runs'] == 3
+
+
+def test_read_results_round_trips_csv_and_parquet(tmp_path):
+  df = table([('ant', 0.5, {'c': 'True'}), ('ant', 0.25, {})], ['c'])
+  df.to_csv(tmp_path / 'r.csv', index=False)
+  df.to_parquet(tmp_path / 'r.parquet')
+  for name in ('r.csv', 'r.parquet'):
+    back = analysis.read_results(str(tmp_path / name))
+    assert list(back['c']) == ['True', ''] and list(back['avg']) == [0.5, 0.25]
+  df.drop(columns=['final']).to_csv(tmp_path / 'bad.csv', index=False)
+  with pytest.raises(analysis.ResultsError, match=r"bad.csv lacks the column\(s\) \['final'\]"):
+    analysis.read_results(str(tmp_path / 'bad.csv'))
+  with pytest.raises(analysis.ResultsError, match='does not exist'):
+    analysis.read_results(str(tmp_path / 'missing.csv'))
+
+
+@pytest.fixture(scope='module')
+def planted(tmp_path_factory):
+  """A main-design table with a planted main effect and a planted interaction."""
+  sweep = sweeps.load(os.path.join(os.path.dirname(__file__), '..', 'launch', 'sweeps',
+                                   'main.toml'))
+  effects = {'regularizer': {'gp': 0.4},
+             ('gail_input', 'gail_reward'): {('s', 'log_d'): 0.3}}
+  df = analysis.synthetic_results(sweep, 400, effects, noise=0.05, failed_fraction=0.02)
+  path = str(tmp_path_factory.mktemp('results') / 'results.csv')
+  df.to_csv(path, index=False)
+  return path
+
+
+def test_analyze_recovers_planted_effects_and_writes_the_report(planted, tmp_path):
+  out = str(tmp_path / 'analysis')
+  choices = ['regularizer', 'gail_input', 'gail_reward', 'discount', 'batch_size']
+  tables, summary = analyze.analyze(planted, out, choices=choices, num_halves=4,
+                                    bootstrap_reps=50, num_interactions=1,
+                                    pairs=[('regularizer', 'discount')])
+  imp = tables['importance']
+  assert imp.iloc[0]['choice'] == 'regularizer' and imp.iloc[0]['best_value'] == 'gp'
+  assert imp.iloc[0]['importance'] > 0.2 > imp.iloc[1]['importance']  # 0.4 x 0.55 (a ramp's avg).
+  top = summary['strongest_interactions'][0]
+  assert {top['choice_a'], top['choice_b']} == {'gail_input', 'gail_reward'}
+  assert summary['counts']['not_done'] > 0 and summary['pairs'][0] == ['regularizer', 'discount']
+  for name in ('percentiles', 'top5', 'quantiles', 'importance', 'interactions', 'iqm',
+               'budget'):
+    assert os.path.getsize(os.path.join(out, f'{name}.csv')) > 0
+  header = open(os.path.join(out, 'percentiles.csv')).readline().strip()
+  assert header == 'choice,value,group,p95_all,p95_mean,p95_std,n_runs,few_runs'
+  html = open(os.path.join(out, 'report.html')).read()
+  images = [part.split('"')[0] for part in html.split('<img src="')[1:]]
+  assert 'figures/choice_regularizer.png' in images and len(images) >= len(choices) + 3
+  for image in images:
+    assert matplotlib.image.imread(os.path.join(out, image)).shape[0] > 100
