@@ -1,4 +1,7 @@
 """The gin flags shared by the command-line entry points."""
+import ctypes
+import os
+import signal
 import sys
 
 from absl import app
@@ -12,6 +15,21 @@ WORKDIR = flags.DEFINE_string(
 GIN_BINDINGS = flags.DEFINE_multi_string(
     'gin_bindings', [], 'Gin bindings applied after the files, e.g. "regularizer=\'gp\'" or '
     '"SAC.learning_rate=1e-3"; repeatable.')
+
+
+PARENT_PID_ENV = 'AILGIN_PARENT_PID'
+
+
+def die_with_parent():
+  """Where the environment names a parent process (sweep runs): on Linux, ask for SIGTERM when
+  it dies, so a killed sweep driver or worker leaves no orphan run behind to collide with its
+  re-run; exit at once if it is already gone."""
+  parent = os.environ.get(PARENT_PID_ENV)
+  if parent is None or not sys.platform.startswith('linux'):
+    return
+  ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+  if os.getppid() != int(parent):
+    sys.exit('ailgin-train: the sweep process that started this run is gone.')
 
 
 def require_workdir():

@@ -5,8 +5,13 @@
   ailgin-sweep --workdir=DIR --status                   # summary of the index
   ailgin-sweep --workdir=DIR --export=results.csv       # the analysis input (or .parquet)
 
-Runs are separate processes (gin state is global) launched by the local executor, a pool of
-``--workers`` concurrent subprocesses. The driver is the only writer of the sweep index,
+  ailgin-sweep --sweep=... --workdir=DIR --backend=ray [--ray_address=auto]
+
+Runs are separate processes (gin state is global) launched by an executor: the local one, a
+pool of ``--workers`` concurrent subprocesses, or the Ray one, a Ray task per run (on this
+machine, or on a cluster with --ray_address; DIR must then be on storage every node sees).
+A run's process is killed with the driver (or Ray worker) that started it. The driver is the
+only writer of the sweep index,
 DIR/index.sqlite (run id, configuration, task, seed, status, error, times, scores). Re-running
 the same command skips finished runs and re-queues failed and unfinished ones, which resume from
 their own checkpoints (DIR/runs/<run id>/).
@@ -27,7 +32,14 @@ from absl import flags
 from ailgin import cli, config, sweeps
 
 flags.DEFINE_string('sweep', None, 'Sweep file (TOML, e.g. launch/sweeps/main.toml).')
-flags.DEFINE_integer('workers', 1, 'Runs at once (local executor).')
+flags.DEFINE_integer('workers', 1, 'Runs at once (local backend).')
+flags.DEFINE_enum('backend', 'local', ['local', 'ray'], 'local: a pool of --workers subprocesses; '
+                  'ray: one Ray task per run (pip install -e .[ray]).')
+flags.DEFINE_string('ray_address', None, 'Ray cluster to join (e.g. "auto" or "ray://host:10001"); '
+                    'default: start Ray on this machine.')
+flags.DEFINE_float('ray_cpus_per_run', 1, 'CPUs Ray reserves for each run.')
+flags.DEFINE_float('ray_gpus_per_run', 0, 'GPUs Ray reserves for each run.')
+flags.DEFINE_integer('ray_max_retries', 3, 'Retries of a run whose Ray worker or node dies.')
 flags.DEFINE_integer('max_runs', None, 'Stop after queueing this many runs (for trying a sweep).')
 flags.DEFINE_boolean('dry_run', False, 'Print the commands of the pending runs and exit.')
 flags.DEFINE_boolean('status', False, 'Print the index summary and exit.')
@@ -75,16 +87,20 @@ def run_id(config_id, task, seed):
   return f'c{config_id:06d}-{task}-s{seed}'
 
 
-def command(workdir, rid, seed, files, bindings):
-  return ([sys.executable, '-m', 'ailgin.train', f'--workdir={os.path.join(workdir, "runs", rid)}',
-           f'--seed={seed}', '--noprogress'] + [f'--gin_files={f}' for f in files]
-          + [f'--gin_bindings={b}' for b in bindings])
+def train_args(workdir, rid, seed, files, bindings):
+  """The ailgin.train arguments of one run (its directory is DIR/runs/<run id>)."""
+  return ([f'--workdir={os.path.join(workdir, "runs", rid)}', f'--seed={seed}', '--noprogress']
+          + [f'--gin_files={f}' for f in files] + [f'--gin_bindings={b}' for b in bindings])
 
 
-def _execute(index, rid, cmd, log_path):
-  index.set(rid, status='running', started=time.time(), error=None)
+def execute_run(args, log_path):
+  """Runs ``python -m ailgin.train args`` with this process's Python, appending its output to
+  ``log_path``; raises RuntimeError with the run's own error line when it fails. Every executor
+  calls this (the Ray one on a cluster node, with that node's Python and checkout)."""
+  cmd = [sys.executable, '-m', 'ailgin.train', *args]
+  env = {**os.environ, cli.PARENT_PID_ENV: str(os.getpid())}  # The run dies with this process.
   with open(log_path, 'a') as log:
-    proc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=config.REPO_ROOT)
+    proc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=config.REPO_ROOT, env=env)
   if proc.returncode != 0:
     with open(log_path) as f:
       tail = f.read()[-2000:]
@@ -94,6 +110,51 @@ def _execute(index, rid, cmd, log_path):
     raise RuntimeError(f'exit code {proc.returncode}: {message}')
 
 
+class LocalExecutor:
+  """Up to ``workers`` runs at once, each a subprocess of this machine."""
+
+  def __init__(self, index, workers):
+    self.index = index
+    self.pool = concurrent.futures.ThreadPoolExecutor(max_workers=workers)
+
+  def submit(self, rid, args, log_path):
+    def job():
+      self.index.set(rid, status='running', started=time.time(), error=None)
+      execute_run(args, log_path)
+    return self.pool.submit(job)
+
+  def shutdown(self):
+    self.pool.shutdown()
+
+
+class RayExecutor:
+  """Each run a Ray task (``execute_run``) with its own CPU/GPU request, retried up to
+  ``max_retries`` times when its worker or node dies (a run that fails is not retried: it
+  is recorded as failed). The sweep directory must be on storage every node sees, at the same
+  path, and ailgin installed on every node."""
+
+  def __init__(self, index, address=None, cpus_per_run=1, gpus_per_run=0, max_retries=3,
+               num_cpus=None):
+    try:
+      import ray  # pylint: disable=import-outside-toplevel
+    except ImportError as e:
+      raise RuntimeError('--backend=ray needs Ray: pip install -e .[ray]') from e
+    self.ray, self.index = ray, index
+    if not ray.is_initialized():
+      ray.init(address=address, num_cpus=num_cpus, include_dashboard=False,
+               log_to_driver=False)
+    self.task = ray.remote(execute_run).options(
+        num_cpus=cpus_per_run, num_gpus=gpus_per_run, max_retries=max_retries,
+        retry_exceptions=False)
+
+  def submit(self, rid, args, log_path):
+    self.index.set(rid, status='running', started=time.time(), error=None)  # Queued or running.
+    return self.task.remote(args, log_path).future()
+
+  def shutdown(self):
+    self.ray.shutdown()
+
+
 def summary(rows):
   counts = {}
   for r in rows:
@@ -101,8 +162,10 @@ def summary(rows):
   return ', '.join(f'{k}: {v}' for k, v in sorted(counts.items())) or 'no runs'
 
 
-def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.stderr):
-  """Queues every unfinished run of ``sweep`` and runs them; returns the index rows."""
+def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.stderr,
+              executor=None):
+  """Queues every unfinished run of ``sweep`` and runs them with ``executor`` (a function
+  index -> executor; default: a LocalExecutor of ``workers``); returns the index rows."""
   index = Index(workdir)
   todo = []
   for k, task, seed, files, bindings in sweeps.runs(sweep):
@@ -116,17 +179,18 @@ def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.s
   todo = [t for t in todo if status[t[0]] != 'done']
   if dry_run:
     for rid, seed, files, bindings in todo:
-      print(shlex.join(command(workdir, rid, seed, files, bindings)))
+      print(shlex.join([sys.executable, '-m', 'ailgin.train',
+                        *train_args(workdir, rid, seed, files, bindings)]))
     return index.rows()
   os.makedirs(os.path.join(workdir, 'runs'), exist_ok=True)
   start, done = time.time(), 0
-  with concurrent.futures.ThreadPoolExecutor(max_workers=workers) as pool:
+  runner = executor(index) if executor else LocalExecutor(index, workers)
+  try:
     futures = {}
     for rid, seed, files, bindings in todo:
       os.makedirs(os.path.join(workdir, 'runs', rid), exist_ok=True)
       log = os.path.join(workdir, 'runs', rid, 'log.txt')
-      cmd = command(workdir, rid, seed, files, bindings)
-      futures[pool.submit(_execute, index, rid, cmd, log)] = rid
+      futures[runner.submit(rid, train_args(workdir, rid, seed, files, bindings), log)] = rid
     for future in concurrent.futures.as_completed(futures):
       rid = futures[future]
       try:
@@ -140,6 +204,8 @@ def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.s
       left = (len(todo) - done) / max(rate, 1e-9) * 3600
       print(f'[sweep] {summary(index.rows())} | {rate:.1f} runs/h | ~{left / 60:.0f} min left',
             file=out, flush=True)
+  finally:
+    runner.shutdown()
   return index.rows()
 
 
@@ -205,7 +271,15 @@ def main(argv):
     sweep = sweeps.load(FLAGS.sweep)
   except (sweeps.SweepError, config.ConfigError) as e:
     sys.exit(f'ailgin-sweep: {e}')
-  rows = run_sweep(sweep, workdir, FLAGS.workers, FLAGS.max_runs, FLAGS.dry_run)
+  executor = None
+  if FLAGS.backend == 'ray':
+    executor = lambda index: RayExecutor(index, FLAGS.ray_address, FLAGS.ray_cpus_per_run,
+                                         FLAGS.ray_gpus_per_run, FLAGS.ray_max_retries)
+  try:
+    rows = run_sweep(sweep, workdir, FLAGS.workers, FLAGS.max_runs, FLAGS.dry_run,
+                     executor=executor)
+  except RuntimeError as e:
+    sys.exit(f'ailgin-sweep: {e}')
   if not FLAGS.dry_run:
     print(summary(rows))
 

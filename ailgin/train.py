@@ -48,6 +48,7 @@ EXPERT_FRAGMENT = 'expert/sac.gin'
 def main(argv, extra_files=()):
   if len(argv) > 1:
     raise app.UsageError(f'Unexpected arguments: {argv[1:]}')
+  cli.die_with_parent()
   try:
     scores = run(cli.require_workdir(), FLAGS.seed, cli.GIN_FILES.value + list(extra_files),
                  cli.GIN_BINDINGS.value, FLAGS.progress)

@@ -1,10 +1,14 @@
 import csv
 import json
 import os
+import subprocess
+import sys
+import time
 
 import pandas as pd
+import pytest
 
-from ailgin import analysis, analyze, config, sweep_runner, sweeps
+from ailgin import analysis, analyze, cli, config, sweep_runner, sweeps
 
 SMOKE = os.path.join(config.REPO_ROOT, 'launch', 'sweeps', 'smoke.toml')
 
@@ -50,14 +54,62 @@ def test_interrupted_sweep_finishes_every_run_exactly_once_and_exports(tmp_path)
   assert set(tables['percentiles']['choice']) == set(analysis.choice_columns(parquet))
 
 
+def _runs_started_by(pid):
+  """PIDs of the live processes whose environment names ``pid`` as their sweep parent."""
+  found = []
+  for entry in os.listdir('/proc'):
+    try:
+      with open(f'/proc/{entry}/environ', 'rb') as f:
+        if f'{cli.PARENT_PID_ENV}={pid}'.encode() in f.read().split(b'\0'):
+          with open(f'/proc/{entry}/stat') as st:
+            if st.read().split()[2] != 'Z':
+              found.append(int(entry))
+    except (OSError, ValueError):
+      continue
+  return found
+
+
+@pytest.mark.skipif(not sys.platform.startswith('linux'), reason='PR_SET_PDEATHSIG is Linux')
+def test_a_killed_driver_takes_its_runs_with_it_and_a_restart_finishes_them(tmp_path):
+  workdir = tmp_path / 'sweep'
+  driver = subprocess.Popen([sys.executable, '-m', 'ailgin.sweep_runner', f'--sweep={SMOKE}',
+                             f'--workdir={workdir}', '--workers=1'], cwd=config.REPO_ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+  deadline = time.time() + 120
+  while not _runs_started_by(driver.pid) and time.time() < deadline:
+    time.sleep(0.2)
+  assert _runs_started_by(driver.pid), 'no run started'
+  driver.kill()
+  driver.wait()
+  deadline = time.time() + 10  # A run takes longer: only the signal stops it this soon.
+  while _runs_started_by(driver.pid) and time.time() < deadline:
+    time.sleep(0.2)
+  assert not _runs_started_by(driver.pid)  # SIGTERM reached the orphaned run.
+  rows = sweep_runner.run_sweep(sweeps.load(SMOKE), str(workdir), workers=2)
+  assert [r['status'] for r in rows] == ['done'] * 3
+  assert _done_lines(str(workdir)) == {sweep_runner.run_id(k, 'quickstart', 0): 1 for k in range(3)}
+
+
 def test_a_failing_run_is_recorded_and_does_not_stop_the_sweep(tmp_path):
+  # Configuration 0 samples a reward that does not exist (its run exits with a configuration
+  # error), configuration 1 a real one.
   path = tmp_path / 'mixed.toml'
-  path.write_text(open(SMOKE).read().replace('tasks = ["quickstart"]',
-                                             'tasks = ["quickstart", "hopper"]')
-                  .replace('num_configs = 3', 'num_configs = 1'))
-  rows = sweep_runner.run_sweep(sweeps.load(str(path)), str(tmp_path / 'sweep'), workers=2)
-  status = {r['task']: r for r in rows}
-  assert status['quickstart']['status'] == 'done'
-  assert status['hopper']['status'] == 'failed'
-  assert 'Hopper-v5.h5' in status['hopper']['error']
+  path.write_text(open(SMOKE).read().replace('num_configs = 3', 'num_configs = 2')
+                  .replace('[bindings]', '[values]\ngail_reward = ["airl", "no_such_reward"]\n'
+                           '[bindings]'))
+  sweep = sweeps.load(str(path))
+  assert [sweeps.sample(sweep, k)['gail_reward'] for k in range(2)] == ['no_such_reward', 'airl']
+  rows = sweep_runner.run_sweep(sweep, str(tmp_path / 'sweep'), workers=2)
+  assert [r['status'] for r in rows] == ['failed', 'done']
+  assert 'no_such_reward' in rows[0]['error'] and 'ailgin-train' in rows[0]['error']
   assert sweep_runner.summary(rows) == 'done: 1, failed: 1'
+
+
+def test_ray_backend_runs_the_smoke_sweep(tmp_path):
+  ray = pytest.importorskip('ray')
+  workdir = str(tmp_path / 'sweep')
+  executor = lambda index: sweep_runner.RayExecutor(index, num_cpus=2)
+  rows = sweep_runner.run_sweep(sweeps.load(SMOKE), workdir, executor=executor)
+  assert not ray.is_initialized()  # The executor shuts Ray down.
+  assert [r['status'] for r in rows] == ['done'] * 3
+  assert _done_lines(workdir) == {sweep_runner.run_id(k, 'quickstart', 0): 1 for k in range(3)}
