@@ -12,7 +12,8 @@
 File layout (HDF5, written by ``save``):
 
   /                       attrs: format='ailgin-demonstrations', format_version=1, task, source
-                          ('rl_expert' or 'human'), command, expert_checkpoint, seed, returns
+                          ('rl_expert' or 'human'), command, expert_checkpoint, expert_command,
+                          expert_env_steps, seed, returns
   /trajectories/000000/   observations [T, obs], actions [T, act], rewards [T],
                           terminations [T] (bool), truncations [T] (bool), next_observations [T, obs]
   /trajectories/000001/   ...
@@ -52,6 +53,14 @@ def save(path, trajectories, metadata):
   os.replace(tmp, path)
 
 
+def _attr(value):
+  """An attribute as ``save`` was given it (lists and dicts are stored as JSON text)."""
+  value = value.item() if hasattr(value, 'item') else value
+  if isinstance(value, str) and value[:1] in '[{':
+    return json.loads(value)
+  return value
+
+
 D4RL_KEYS = ('observations', 'actions', 'rewards', 'terminals', 'timeouts')
 
 
@@ -88,7 +97,7 @@ def load(path, obs_dim=None, action_dim=None):
 
 
 def _load_ailgin(path, f):
-  metadata = {k: (v.item() if hasattr(v, 'item') else v) for k, v in f.attrs.items()}
+  metadata = {k: _attr(v) for k, v in f.attrs.items()}
   trajectories = []
   for name in sorted(f['trajectories']):
     g = f['trajectories'][name]

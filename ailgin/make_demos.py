@@ -31,7 +31,8 @@ FLAGS = flags.FLAGS
 
 
 def load_expert(workdir):
-  """(task, policy_fn(obs [E, d] raw) -> actions) of an expert run's last checkpoint."""
+  """(task, policy_fn(obs [E, d] raw) -> actions, env steps trained) of an expert run's last
+  checkpoint."""
   config.import_configurables()
   gin.clear_config()
   gin.parse_config_file(os.path.join(workdir, 'config.gin'))
@@ -54,7 +55,8 @@ def load_expert(workdir):
   else:
     raise ValueError(f'Expert runs use obs_normalization none or online, not {norm!r}.')
   act = jax.jit(lambda o: learner.act(params, normalization.normalize(stats, o), None, 'mode'))
-  return task, lambda obs: np.asarray(act(jnp.asarray(absorbing.add_flag(obs))))
+  policy_fn = lambda obs: np.asarray(act(jnp.asarray(absorbing.add_flag(obs))))
+  return task, policy_fn, int(ckpt['state']['step'])
 
 
 def rollout(env, policy_fn, seed):
@@ -73,7 +75,7 @@ def rollout(env, policy_fn, seed):
 
 def main(argv):
   del argv
-  task, policy_fn = load_expert(FLAGS.expert_workdir)
+  task, policy_fn, expert_steps = load_expert(FLAGS.expert_workdir)
   env = envs.make_env(task)
   trajs = [rollout(env, policy_fn, evaluation.episode_seed(FLAGS.rollout_seed, 2, i))
            for i in range(FLAGS.num_trajectories)]
@@ -83,7 +85,8 @@ def main(argv):
   demos.save(FLAGS.out, trajs, {
       'task': task, 'source': 'rl_expert', 'command': runio.command_line(sys.argv),
       'expert_checkpoint': os.path.join(FLAGS.expert_workdir, runio.CHECKPOINT),
-      'expert_command': expert_command, 'seed': FLAGS.rollout_seed, 'returns': returns})
+      'expert_command': expert_command, 'expert_env_steps': expert_steps,
+      'seed': FLAGS.rollout_seed, 'returns': returns})
   print(f'wrote {len(trajs)} trajectories to {FLAGS.out}: returns {returns}')
   score_envs = [envs.make_env(task) for _ in range(FLAGS.score_episodes)]
   seeds = [evaluation.episode_seed(FLAGS.rollout_seed, 3, i) for i in range(FLAGS.score_episodes)]
@@ -94,9 +97,9 @@ def main(argv):
   rand = evaluation.run_episodes(score_envs, random_policy, seeds)
   entry = {'random': float(rand.mean()), 'expert': float(expert.mean()),
            'random_std': float(rand.std()), 'expert_std': float(expert.std()),
-           'episodes': FLAGS.score_episodes,
-           'how': f'{runio.command_line(sys.argv)}; expert: mode policy of `{expert_command}`; '
-                  'random: uniform actions in [-1, 1]'}
+           'episodes': FLAGS.score_episodes, 'expert_env_steps': expert_steps,
+           'how': f'{runio.command_line(sys.argv)}; expert: mode policy of `{expert_command}` '
+                  f'after {expert_steps} env steps; random: uniform actions in [-1, 1]'}
   print(json.dumps({task: entry}, indent=2))
   if FLAGS.update_scores:
     scores = evaluation.load_scores()

@@ -89,3 +89,20 @@ def test_unknown_hdf5_layout_names_what_is_missing(tmp_path):
     f['observations'] = np.zeros((3, 2))
   with pytest.raises(demos.DemonstrationError, match="lacks \\['actions', 'rewards'"):
     demos.load(str(tmp_path / 'x.h5'))
+
+
+SHIPPED = os.path.join(os.path.dirname(__file__), '..', 'ailgin', 'data', 'demos')
+
+
+@pytest.mark.parametrize('name', sorted(os.listdir(SHIPPED)))
+def test_shipped_demonstrations_load_for_their_task_and_are_scored(name):
+  from ailgin import envs, evaluation  # pylint: disable=import-outside-toplevel
+  task = name[:-len('.h5')]
+  env = envs.make_env(task)
+  trajectories, meta = demos.load(os.path.join(SHIPPED, name), env.observation_space.shape[0],
+                                  env.action_space.shape[0])
+  assert meta['task'] == task and meta['source'] == 'rl_expert' and len(trajectories) == 11
+  np.testing.assert_allclose([t['rewards'].sum() for t in trajectories], meta['returns'],
+                             rtol=1e-4)
+  scores = evaluation.load_scores()[task]
+  assert scores['episodes'] >= 50 and scores['expert'] > scores['random']
