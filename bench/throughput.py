@@ -7,7 +7,7 @@ For each RL algorithm (C8; everything else at the paper's best values)
   * env steps/s of the full training loop (acting, replay, updates; evaluation excluded),
   * the time of one update call: for the off-policy algorithms one fused update (C56 = 8
     minibatches, each with C44 discriminator steps and one RL step); for PPO one policy update
-    (C11 discriminator steps, GAE, C10 epochs of C11 minibatches),
+    (C44 x C10 x C11 discriminator steps, GAE, C10 epochs of C11 minibatches),
   * that call's FLOPs from XLA's cost analysis of the compiled step. The analysis counts a loop
     body once, so the fused update's FLOPs are N times those of the same update compiled for one
     step; for PPO they are those of one minibatch gradient step times C10 x C11 (the GAE and
