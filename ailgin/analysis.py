@@ -511,8 +511,7 @@ def expected_best(prep, budgets=(1, 2, 4, 8, 16, 32, 64), groups=None):
 def top_configurations(runs, num=5, score='avg'):
   """Per task, the ``num`` configurations with the best mean ``score`` over seeds, with their
   mean normalized evaluation curve. Returns {task: [(config_id, score, curve array)]}."""
-  curve_cols = sorted((c for c in runs.columns if c.startswith('norm_eval_')),
-                      key=lambda c: int(c.rsplit('_', 1)[1]))
+  curve_cols = _curve_columns(runs)
   out = {}
   if 'config_id' not in runs.columns:
     return out
@@ -522,6 +521,29 @@ def top_configurations(runs, num=5, score='avg'):
     out[task] = [(cid, row[score], row[curve_cols].to_numpy(np.float64))
                  for cid, row in best.iterrows()]
   return out
+
+
+def _curve_columns(runs):
+  return sorted((c for c in runs.columns if c.startswith('norm_eval_')),
+                key=lambda c: int(c.rsplit('_', 1)[1]))
+
+
+def best_variants(runs, choice, variants, score='avg'):
+  """The paper's comparison at the best configuration (e.g. of regularizers): per task and value
+  of ``choice``, the combination of the ``variants`` choices with the best mean ``score`` over
+  its runs (seeds), with that mean, the std, the number of runs and the mean normalized curve.
+
+  Columns: task, choice, the variants, mean, std, n_runs, norm_eval_* (means).
+  """
+  missing = [c for c in [choice, *variants] if c not in runs.columns]
+  if missing:
+    raise ResultsError(f'No column {missing} in the results; choices: {choice_columns(runs)}')
+  keys = ['task', choice, *variants]
+  grouped = runs.groupby(keys, sort=True)
+  table = grouped[score].agg(['mean', 'std', 'count']).rename(columns={'count': 'n_runs'})
+  table = table.join(grouped[_curve_columns(runs)].mean()).reset_index()
+  best = table.loc[table.groupby(['task', choice], sort=True)['mean'].idxmax()]
+  return best.reset_index(drop=True)
 
 
 def synthetic_results(sweep, num_configs, effects=None, noise=0.1, num_evals=10, seed=0,

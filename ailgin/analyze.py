@@ -12,6 +12,7 @@ Writes to --out:
                     n_runs, few_runs (the pairs of --pairs and the strongest found)
   iqm.csv           choice, value, group, iqm, ci_low, ci_high, n_runs
   budget.csv        choice, value, group, k, expected_best
+  best_variants.csv with --best_variant=C:V1,V2: task, C, V1, V2, mean, std, n_runs, norm_eval_*
   summary.json      run counts, settings
   figures/*.png, report.md, report.html
 
@@ -39,6 +40,9 @@ flags.DEFINE_list('choices', [], 'Choices to analyse (default: every choice colu
 flags.DEFINE_list('pairs', ['regularizer:gail_discriminator_learning_rate'],
                   'Two-choice analyses A:B (A panels, B bars); pairs absent from the results '
                   'are skipped.')
+flags.DEFINE_string('best_variant', None, 'C:V1,V2: per task and value of choice C, keep the '
+                    'combination of V1, V2... with the best mean score (the paper\'s regularizer '
+                    'comparison: regularizer:gail_discriminator_learning_rate,obs_normalization).')
 flags.DEFINE_integer('num_interactions', 3, 'How many of the strongest interactions to add.')
 flags.DEFINE_integer('num_halves', 20, 'Random halves for the percentile error bars.')
 flags.DEFINE_integer('bootstrap_reps', 1000, 'Stratified bootstrap samples of the IQM.')
@@ -78,9 +82,16 @@ def parse_pairs(pairs):
   return out
 
 
+def parse_best_variant(text):
+  choice, sep, variants = (text or '').partition(':')
+  if not sep or not choice or not variants:
+    raise app.UsageError(f'--best_variant: {text!r} is not of the form choice:variant1,variant2')
+  return choice, variants.split(',')
+
+
 def analyze(results, out, score='avg', failed='exclude', choices=None, pairs=(),
             num_interactions=3, num_halves=20, bootstrap_reps=1000, min_runs=20, num_curves=5,
-            seed=0, figures=True, progress=None):
+            seed=0, figures=True, progress=None, best_variant=None):
   """Runs every analysis of ``results`` (a path or a DataFrame) into directory ``out``."""
   df = analysis.read_results(results) if isinstance(results, str) else analysis.clean(results)
   runs, counts = analysis.select_runs(df, score, failed)
@@ -103,6 +114,8 @@ def analyze(results, out, score='avg', failed='exclude', choices=None, pairs=(),
                                                            'value_b', 'group', 'p95_all']))
   tables['iqm'] = analysis.iqm(prep, bootstrap_reps, seed, progress=say)
   tables['budget'] = analysis.expected_best(prep)
+  if best_variant:
+    tables['best_variants'] = analysis.best_variants(runs, best_variant[0], best_variant[1], score)
   for name, table in tables.items():
     _write_csv(table, os.path.join(out, f'{name}.csv'))
   summary = {'results': results if isinstance(results, str) else None, 'score': score,
@@ -111,12 +124,12 @@ def analyze(results, out, score='avg', failed='exclude', choices=None, pairs=(),
              'choices': prep.choices, 'pairs': [list(p) for p in chosen],
              'strongest_interactions': strongest.to_dict('records'),
              'num_halves': num_halves, 'bootstrap_reps': bootstrap_reps, 'min_runs': min_runs,
-             'seed': seed}
+             'seed': seed, 'best_variant': best_variant and [best_variant[0], list(best_variant[1])]}
   runio.write_json(os.path.join(out, 'summary.json'), summary)
   if figures:
     from ailgin import report  # pylint: disable=import-outside-toplevel
     curves = analysis.top_configurations(runs, num_curves, score)
-    report.write(out, prep, tables, chosen, curves, summary, say)
+    report.write(out, prep, tables, chosen, curves, summary, say, best_variant)
   return tables, summary
 
 
@@ -129,7 +142,8 @@ def main(argv):
     _, summary = analyze(FLAGS.results, FLAGS.out, FLAGS.score, FLAGS.failed, FLAGS.choices,
                          parse_pairs(FLAGS.pairs), FLAGS.num_interactions, FLAGS.num_halves,
                          FLAGS.bootstrap_reps, FLAGS.min_runs, FLAGS.num_curves, FLAGS.seed,
-                         FLAGS.figures, Progress())
+                         FLAGS.figures, Progress(),
+                         parse_best_variant(FLAGS.best_variant) if FLAGS.best_variant else None)
   except analysis.ResultsError as e:
     sys.exit(f'ailgin-analyze: {e}')
   c = summary['counts']

@@ -125,6 +125,22 @@ def curves_figure(path, curves):
   _save(fig, path)
 
 
+def best_variant_figure(path, best, choice):
+  """Per task: the mean normalized curve of each value's best variant."""
+  curve_cols = [c for c in best.columns if c.startswith('norm_eval_')]
+  tasks = sorted(best['task'].unique())
+  fig, axes = _grid(len(tasks))
+  for ax, task in zip(axes, tasks):
+    for i, (_, row) in enumerate(best[best['task'] == task].iterrows()):
+      curve = row[curve_cols].to_numpy(float)
+      ax.plot(np.arange(1, len(curve) + 1), curve, color=_color(i), marker='.')
+    ax.axhline(1.0, color='k', linestyle='--', linewidth=0.8)
+    ax.set_title(task, fontsize=8)
+    ax.set_xlabel('evaluation', fontsize=7)
+  _legend(fig, list(best[best['task'] == tasks[0]][choice]), f'{choice} (best variant)')
+  _save(fig, path)
+
+
 def importance_figure(path, importance):
   labels = list(importance['choice'])
   fig, ax = plt.subplots(figsize=(6, 0.18 * len(labels) + 1))
@@ -166,7 +182,7 @@ def _slug(name):
   return ''.join(ch if ch.isalnum() or ch in '-_' else '_' for ch in name)
 
 
-def write(out, prep, tables, pairs, curves, summary, progress):
+def write(out, prep, tables, pairs, curves, summary, progress, best=None):
   """Writes figures/ and report.md / report.html into ``out``."""
   fig_dir = os.path.join(out, 'figures')
   os.makedirs(fig_dir, exist_ok=True)
@@ -220,6 +236,15 @@ def write(out, prep, tables, pairs, curves, summary, progress):
     for a, b, name in inter_figs:
       note = (f' (interaction strength {strongest[(a, b)]:.3f})' if (a, b) in strongest else '')
       md += [f'### {a} × {b}{note}', '', f'![{a} x {b}](figures/{name})', '']
+  if best is not None:
+    choice, variants = summary['best_variant']
+    best_variant_figure(os.path.join(fig_dir, 'best_variants.png'), tables['best_variants'],
+                        choice)
+    md += [f'## {choice} at its best variant of {", ".join(variants)}', '',
+           f'Per task and {choice}: the variant with the best mean score over its runs (seeds), '
+           'its mean normalized curve below.', '', '![best variants](figures/best_variants.png)',
+           '', _md_table(tables['best_variants'], ['task', choice, *variants, 'mean', 'std',
+                                                   'n_runs']), '']
   md += ['## Interquartile mean (stratified bootstrap 95% CI), all tasks', '']
   iqm_all = tables['iqm'][tables['iqm']['group'] == 'all']
   md += [_md_table(iqm_all, ['choice', 'value', 'iqm', 'ci_low', 'ci_high', 'n_runs']), '']

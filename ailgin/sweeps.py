@@ -9,6 +9,7 @@ A sweep file (TOML, under ``launch/sweeps/``) holds:
   sampler_seed = 0         # which configurations are drawn
   gin_files = []           # gin files bound after each task's launch file
   exclude = []             # choices of the experiment not to sample (they keep their defaults)
+  grid = []                # if given: only these choices vary, over every combination
   [values]                 # value sets that replace the experiment's, e.g. expert_replay = [...]
   [bindings]               # fixed overrides, e.g. num_env_steps = 1000000
 
@@ -17,6 +18,10 @@ condition holds (given the sampled or fixed value of its parent), from the set o
 value where the appendix lists sets per parent, and it is absent otherwise. Configuration k of a
 sweep depends only on (sampler_seed, k): the draw of a choice hashes (sampler_seed, k, name), so
 it is the same on every machine, numpy version and re-run.
+
+A ``grid`` sweep varies only the listed choices, over their full factorial (configuration k is
+the k-th combination, the last choice varying fastest; ``num_configs`` defaults to the number
+of combinations); every other choice keeps its default or binding.
 """
 import dataclasses
 import hashlib
@@ -40,6 +45,7 @@ class Sweep:
   gin_files: tuple
   value_sets: dict  # choice name -> list | {parent value: list}, the choices sampled.
   bindings: dict    # fixed overrides: name -> value.
+  grid: tuple = ()  # choices enumerated in full factorial (then nothing is sampled).
 
 
 def _depth(choice):
@@ -56,7 +62,7 @@ def load(path):
   except tomllib.TOMLDecodeError as e:
     raise SweepError(f'Sweep file {path!r} is not valid TOML: {e}') from e
   known = {'experiment', 'tasks', 'num_configs', 'seeds', 'sampler_seed', 'gin_files', 'exclude',
-           'values', 'bindings'}
+           'values', 'bindings', 'grid'}
   unknown = set(data) - known
   if unknown:
     raise SweepError(f'{path!r}: unknown keys {sorted(unknown)}; allowed: {sorted(known)}.')
@@ -66,8 +72,9 @@ def load(path):
                      f'got {experiment!r}.')
   for task in data.get('tasks', []):
     config.find_gin_file(f'{task}.gin')  # launch/<task>.gin must exist.
+  grid = tuple(data.get('grid', []))
   names = [n for n in list(data.get('exclude', [])) + list(data.get('values', {}))
-           + list(data.get('bindings', {}))
+           + list(data.get('bindings', {})) + list(grid)
            if n not in registry.BY_NAME and n not in config.RUN_SETTINGS]
   if names:
     raise SweepError(f'{path!r}: unknown choices {names}; see ailgin-choices.')
@@ -77,10 +84,24 @@ def load(path):
     value_sets[name] = [_from_toml(v) for v in values]
   for name in data.get('bindings', {}):
     value_sets.pop(name, None)
-  return Sweep(path, experiment, tuple(data.get('tasks', [])), int(data.get('num_configs', 1)),
+  num_configs = data.get('num_configs', 1)
+  if grid:
+    bad = [n for n in grid if not isinstance(value_sets.get(n), list)]
+    if bad:
+      raise SweepError(f'{path!r}: grid choices {bad} need one value list each (a [values] '
+                       'entry or an experiment set that is not per parent).')
+    value_sets = {n: value_sets[n] for n in grid}
+    size = 1
+    for n in grid:
+      size *= len(value_sets[n])
+    num_configs = data.get('num_configs', size)
+    if num_configs != size:
+      raise SweepError(f'{path!r}: the grid has {size} combinations, num_configs says '
+                       f'{num_configs}.')
+  return Sweep(path, experiment, tuple(data.get('tasks', [])), int(num_configs),
                tuple(data.get('seeds', [0])), int(data.get('sampler_seed', 0)),
                tuple(data.get('gin_files', [])), value_sets,
-               {k: _from_toml(v) for k, v in data.get('bindings', {}).items()})
+               {k: _from_toml(v) for k, v in data.get('bindings', {}).items()}, grid)
 
 
 def _from_toml(value):
@@ -94,6 +115,12 @@ def _draw(sampler_seed, k, name, n):
 
 def sample(sweep, k):
   """Configuration ``k``: choice name -> value for every sampled choice active in it."""
+  if sweep.grid:
+    out = {}
+    for name in reversed(sweep.grid):
+      k, i = divmod(k, len(sweep.value_sets[name]))
+      out[name] = sweep.value_sets[name][i]
+    return {n: out[n] for n in sweep.grid}
   context = {c.name: c.default for c in registry.CHOICES}
   context.update(sweep.bindings)
   out = {}

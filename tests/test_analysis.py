@@ -196,20 +196,38 @@ def test_analyze_recovers_planted_effects_and_writes_the_report(planted, tmp_pat
   choices = ['regularizer', 'gail_input', 'gail_reward', 'discount', 'batch_size']
   tables, summary = analyze.analyze(planted, out, choices=choices, num_halves=4,
                                     bootstrap_reps=50, num_interactions=1,
-                                    pairs=[('regularizer', 'discount')])
+                                    pairs=[('regularizer', 'discount')],
+                                    best_variant=('regularizer', ['discount']))
   imp = tables['importance']
   assert imp.iloc[0]['choice'] == 'regularizer' and imp.iloc[0]['best_value'] == 'gp'
   assert imp.iloc[0]['importance'] > 0.2 > imp.iloc[1]['importance']  # 0.4 x 0.55 (a ramp's avg).
   top = summary['strongest_interactions'][0]
   assert {top['choice_a'], top['choice_b']} == {'gail_input', 'gail_reward'}
   assert summary['counts']['not_done'] > 0 and summary['pairs'][0] == ['regularizer', 'discount']
+  assert len(tables['best_variants']) == 10 * 8  # Every task x regularizer.
   for name in ('percentiles', 'top5', 'quantiles', 'importance', 'interactions', 'iqm',
-               'budget'):
+               'budget', 'best_variants'):
     assert os.path.getsize(os.path.join(out, f'{name}.csv')) > 0
   header = open(os.path.join(out, 'percentiles.csv')).readline().strip()
   assert header == 'choice,value,group,p95_all,p95_mean,p95_std,n_runs,few_runs'
   html = open(os.path.join(out, 'report.html')).read()
   images = [part.split('"')[0] for part in html.split('<img src="')[1:]]
-  assert 'figures/choice_regularizer.png' in images and len(images) >= len(choices) + 3
+  assert {'figures/choice_regularizer.png', 'figures/best_variants.png'} <= set(images)
+  assert len(images) >= len(choices) + 4
   for image in images:
     assert matplotlib.image.imread(os.path.join(out, image)).shape[0] > 100
+
+
+def test_best_variant_per_task_and_value():
+  rows = []
+  for task, best_lr in (('hopper', 'a'), ('ant', 'b')):
+    for reg in ('gp', 'none'):
+      for lr in 'ab':
+        for seed_score in (0.0, 1.0):
+          bonus = 2.0 if lr == best_lr else 0.0
+          rows.append((task, seed_score + bonus + (reg == 'gp'), {'regularizer': reg, 'lr': lr}))
+  runs = analysis.select_runs(table(rows, ['regularizer', 'lr']))[0]
+  best = analysis.best_variants(runs, 'regularizer', ['lr']).set_index(['task', 'regularizer'])
+  assert best.loc[('hopper', 'gp'), 'lr'] == 'a' and best.loc[('ant', 'none'), 'lr'] == 'b'
+  assert best.loc[('hopper', 'gp'), 'mean'] == 3.5 and best.loc[('ant', 'none'), 'mean'] == 2.5
+  assert best.loc[('ant', 'gp'), 'n_runs'] == 2 and len(best) == 4

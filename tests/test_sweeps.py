@@ -62,6 +62,27 @@ def test_overridden_value_sets_and_fixed_bindings():
   assert smoke.bindings['num_env_steps'] == 400 and 'max_replay_size' not in smoke.value_sets
 
 
+def test_regularizer_grid_enumerates_every_combination_once():
+  sweep, draws = _draws('regularizers', 144)
+  assert sweep.num_configs == 8 * 6 * 3 and len(sweep.seeds) == 30
+  combos = {tuple(d.values()) for d in draws}
+  assert len(combos) == 144 and all(len(d) == 3 for d in draws)
+  assert draws[0] == {'regularizer': 'gp', 'gail_discriminator_learning_rate': 1e-06,
+                      'obs_normalization': 'fixed'}
+  assert draws[1]['obs_normalization'] == 'none'  # The last grid choice varies fastest.
+  assert {d['regularizer'] for d in draws} == set(registry.BY_NAME['regularizer'].options)
+
+
+def test_grid_errors(tmp_path):
+  bad = tmp_path / 'grid.toml'
+  bad.write_text('experiment = "main"\ngrid = ["discount"]\nnum_configs = 3\n')
+  with pytest.raises(sweeps.SweepError, match='the grid has 2 combinations, num_configs says 3'):
+    sweeps.load(str(bad))
+  bad.write_text('experiment = "wide"\ngrid = ["batch_size"]\n')  # Listed per algorithm.
+  with pytest.raises(sweeps.SweepError, match=r"grid choices \['batch_size'\] need one value"):
+    sweeps.load(str(bad))
+
+
 @pytest.mark.parametrize('path', SWEEPS, ids=os.path.basename)
 def test_every_sweep_loads_and_its_points_parse_as_gin(path):
   sweep = sweeps.load(path)
