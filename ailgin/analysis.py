@@ -151,17 +151,14 @@ class Prepared:
       self.values.append(_value_order(present))
     self.tasks = sorted(runs['task'].unique())
     self.groups = task_groups(self.tasks)
-    self.scores, self.codes, self.run_index = {}, {}, {}
+    self.scores, self.codes = {}, {}
     for task, sub in runs.groupby('task', sort=True):
       order = np.argsort(sub[score].to_numpy(), kind='stable')
       sub = sub.iloc[order]
       self.scores[task] = sub[score].to_numpy(np.float64)
-      self.run_index[task] = sub.index.to_numpy()
       codes = np.full((len(sub), len(self.choices)), -1, np.int16)
-      for j, c in enumerate(self.choices):
-        lookup = {v: i for i, v in enumerate(self.values[j])}
-        col = sub[c].to_numpy()
-        codes[:, j] = [lookup.get(v, -1) for v in col]
+      for j, c in enumerate(self.choices):  # '' (inactive) is not a value: code -1.
+        codes[:, j] = pd.Index(self.values[j], dtype=object).get_indexer(sub[c])
       self.codes[task] = codes
 
   def column(self, task, j):

@@ -129,7 +129,7 @@ def analyze(results, out, score='avg', failed='exclude', choices=None, pairs=(),
   if figures:
     from ailgin import report  # pylint: disable=import-outside-toplevel
     curves = analysis.top_configurations(runs, num_curves, score)
-    report.write(out, prep, tables, chosen, curves, summary, say, best_variant)
+    report.write(out, prep, tables, chosen, curves, summary, say)
   return tables, summary
 
 

@@ -182,7 +182,7 @@ def _slug(name):
   return ''.join(ch if ch.isalnum() or ch in '-_' else '_' for ch in name)
 
 
-def write(out, prep, tables, pairs, curves, summary, progress, best=None):
+def write(out, prep, tables, pairs, curves, summary, progress):
   """Writes figures/ and report.md / report.html into ``out``."""
   fig_dir = os.path.join(out, 'figures')
   os.makedirs(fig_dir, exist_ok=True)
@@ -236,7 +236,7 @@ def write(out, prep, tables, pairs, curves, summary, progress, best=None):
     for a, b, name in inter_figs:
       note = (f' (interaction strength {strongest[(a, b)]:.3f})' if (a, b) in strongest else '')
       md += [f'### {a} × {b}{note}', '', f'![{a} x {b}](figures/{name})', '']
-  if best is not None:
+  if 'best_variants' in tables:
     choice, variants = summary['best_variant']
     best_variant_figure(os.path.join(fig_dir, 'best_variants.png'), tables['best_variants'],
                         choice)
