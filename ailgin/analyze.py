@@ -31,7 +31,6 @@ from absl import flags
 from ailgin import analysis, cli, runio
 
 flags.DEFINE_string('results', None, 'The results table of ailgin-sweep --export (.csv or .parquet).')
-flags.DEFINE_string('out', None, 'Output directory of the tables, figures and report.')
 flags.DEFINE_enum('score', 'avg', list(analysis.SCORES), 'Score analysed: avg (mean of the '
                   'evaluations, the paper\'s) or final (last evaluation).')
 flags.DEFINE_enum('failed', 'exclude', list(analysis.FAILED), 'Runs not done: exclude, or '
@@ -48,7 +47,7 @@ flags.DEFINE_integer('num_halves', 20, 'Random halves for the percentile error b
 flags.DEFINE_integer('bootstrap_reps', 1000, 'Stratified bootstrap samples of the IQM.')
 flags.DEFINE_integer('min_runs', 20, 'Cells where a task has fewer runs are flagged.')
 flags.DEFINE_integer('num_curves', 5, 'Top configurations per task in the training curves.')
-flags.DEFINE_integer('seed', 0, 'Seed of the halves and the bootstrap.')
+flags.DEFINE_integer('stats_seed', 0, 'Seed of the halves and the bootstrap.')
 flags.DEFINE_boolean('figures', True, 'Write the PNG figures and the report.')
 FLAGS = flags.FLAGS
 
@@ -136,12 +135,13 @@ def analyze(results, out, score='avg', failed='exclude', choices=None, pairs=(),
 def main(argv):
   if len(argv) > 1:
     raise app.UsageError(f'Unexpected arguments: {argv[1:]}')
-  if not FLAGS.results or not FLAGS.out:
-    raise app.UsageError('--results and --out are required.')
+  if not FLAGS.results:
+    raise app.UsageError('--results is required.')
+  out = cli.require_out()
   try:
-    _, summary = analyze(FLAGS.results, FLAGS.out, FLAGS.score, FLAGS.failed, FLAGS.choices,
+    _, summary = analyze(FLAGS.results, out, FLAGS.score, FLAGS.failed, FLAGS.choices,
                          parse_pairs(FLAGS.pairs), FLAGS.num_interactions, FLAGS.num_halves,
-                         FLAGS.bootstrap_reps, FLAGS.min_runs, FLAGS.num_curves, FLAGS.seed,
+                         FLAGS.bootstrap_reps, FLAGS.min_runs, FLAGS.num_curves, FLAGS.stats_seed,
                          FLAGS.figures, Progress(),
                          parse_best_variant(FLAGS.best_variant) if FLAGS.best_variant else None)
   except analysis.ResultsError as e:
@@ -149,11 +149,11 @@ def main(argv):
   c = summary['counts']
   treated = 'excluded' if c['failed_treatment'] == 'exclude' else 'scored 0'
   print(f'analysed {c["analysed"]} of {c["runs"]} runs ({c["not_done"]} not done, {treated}; '
-        f'{c["unscored"]} without a normalized score) -> {FLAGS.out}/report.html')
+        f'{c["unscored"]} without a normalized score) -> {out}/report.html')
 
 
 def console_main():
-  cli.run(main, __doc__, __name__, gin_flags=False)
+  cli.run(main, __doc__, __name__, shared=('out',))
 
 
 if __name__ == '__main__':

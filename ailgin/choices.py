@@ -109,7 +109,7 @@ def main(argv):
 
 
 def console_main():
-  cli.run(main, __doc__, __name__)
+  cli.run(main, __doc__, __name__, shared=('gin_files', 'gin_bindings'))
 
 
 if __name__ == '__main__':

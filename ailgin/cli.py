@@ -15,6 +15,10 @@ WORKDIR = flags.DEFINE_string(
 GIN_BINDINGS = flags.DEFINE_multi_string(
     'gin_bindings', [], 'Gin bindings applied after the files, e.g. "regularizer=\'gp\'" or '
     '"SAC.learning_rate=1e-3"; repeatable.')
+OUT = flags.DEFINE_string(
+    'out', None, 'ailgin-demos: the demonstration file to write; ailgin-analyze: the directory '
+    'of the tables, figures and report.')
+GIN_FLAGS = ('gin_files', 'gin_bindings', 'workdir')
 
 
 PARENT_PID_ENV = 'AILGIN_PARENT_PID'
@@ -38,12 +42,19 @@ def require_workdir():
   return WORKDIR.value
 
 
-def run(main, doc, *flag_modules, gin_flags=True):
-  """``app.run(main)`` for a console script: ``--help`` shows ``doc`` and the flags defined in
-  ``flag_modules`` (absl lists only the main module's, which is pip's wrapper here), and the
-  shared gin/workdir flags with ``gin_flags``."""
+def require_out():
+  if not OUT.value:
+    raise app.UsageError('--out is required.')
+  return OUT.value
+
+
+def run(main, doc, module, shared=GIN_FLAGS):
+  """``app.run(main)`` for a console script: ``--help`` shows ``doc``, the flags defined in
+  ``module`` (absl lists only the main module's, which is pip's wrapper here) and the ``shared``
+  flags of this module it uses."""
   sys.modules['__main__'].__doc__ = doc
-  for module in ((__name__,) if gin_flags else ()) + flag_modules:
-    for flag in flags.FLAGS.get_flags_for_module(module):
-      flags.FLAGS.register_key_flag_for_module(sys.argv[0], flag)
+  own = flags.FLAGS.get_flags_for_module(module)
+  common = [f for f in flags.FLAGS.get_flags_for_module(__name__) if f.name in shared]
+  for flag in own + common:
+    flags.FLAGS.register_key_flag_for_module(sys.argv[0], flag)
   app.run(main)

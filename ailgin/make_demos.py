@@ -22,7 +22,6 @@ from ailgin import runio, sac
 
 flags.DEFINE_string('expert_workdir', None, 'Workdir of an ailgin-train run (imitation=False).',
                     required=True)
-flags.DEFINE_string('out', None, 'Demonstration file to write.', required=True)
 flags.DEFINE_integer('num_trajectories', 11, 'Trajectories to write.')
 flags.DEFINE_integer('score_episodes', 50, 'Episodes for the expert and random scores.')
 flags.DEFINE_integer('rollout_seed', 12345, 'Seed of the rollouts.')
@@ -75,6 +74,7 @@ def rollout(env, policy_fn, seed):
 
 def main(argv):
   del argv
+  out = cli.require_out()
   task, policy_fn, expert_steps = load_expert(FLAGS.expert_workdir)
   env = envs.make_env(task)
   trajs = [rollout(env, policy_fn, evaluation.episode_seed(FLAGS.rollout_seed, 2, i))
@@ -82,12 +82,12 @@ def main(argv):
   returns = [float(t['rewards'].sum()) for t in trajs]
   with open(os.path.join(FLAGS.expert_workdir, 'command.txt')) as f:
     expert_command = f.read().strip()
-  demos.save(FLAGS.out, trajs, {
+  demos.save(out, trajs, {
       'task': task, 'source': 'rl_expert', 'command': runio.command_line(sys.argv),
       'expert_checkpoint': os.path.join(FLAGS.expert_workdir, runio.CHECKPOINT),
       'expert_command': expert_command, 'expert_env_steps': expert_steps,
       'seed': FLAGS.rollout_seed, 'returns': returns})
-  print(f'wrote {len(trajs)} trajectories to {FLAGS.out}: returns {returns}')
+  print(f'wrote {len(trajs)} trajectories to {out}: returns {returns}')
   score_envs = [envs.make_env(task) for _ in range(FLAGS.score_episodes)]
   seeds = [evaluation.episode_seed(FLAGS.rollout_seed, 3, i) for i in range(FLAGS.score_episodes)]
   expert = evaluation.run_episodes(score_envs, policy_fn, seeds)
@@ -108,7 +108,7 @@ def main(argv):
 
 
 def console_main():
-  cli.run(main, __doc__, __name__)
+  cli.run(main, __doc__, __name__, shared=('out',))
 
 
 if __name__ == '__main__':

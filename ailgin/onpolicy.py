@@ -135,19 +135,23 @@ def to_transitions(exp, roll):
   return rollout, replay
 
 
+def disc_batches(exp):
+  """The iteration's discriminator batches: [steps, C7] expert and replayed policy transitions."""
+  if not exp.imitation:
+    return {}
+  k, b = disc_steps_per_iteration(exp), exp.batch_size
+  idx = exp.rng.integers(0, len(exp.expert['obs']), size=(k, b))
+  return {'expert': {key: v[idx] for key, v in exp.expert.items()},
+          'policy': exp.replay.sample(exp.rng, (k, b), exp.gail_max_replay_size)}
+
+
 def iteration(exp, state, update, sample):
   stats = exp.stats()
   roll = collect(exp, state, sample, stats)
   rollout, transitions = to_transitions(exp, roll)
   exp.replay.add(transitions)
-  disc_batches = {}
-  if exp.imitation:
-    k, b = disc_steps_per_iteration(exp), exp.batch_size
-    idx = exp.rng.integers(0, len(exp.expert['obs']), size=(k, b))
-    disc_batches = {'expert': {key: v[idx] for key, v in exp.expert.items()},
-                    'policy': exp.replay.sample(exp.rng, (k, b), exp.gail_max_replay_size)}
   state['key'], key = jax.random.split(state['key'])
-  rl_state, disc_state, info = update(state['rl'], state['disc'], rollout, disc_batches,
+  rl_state, disc_state, info = update(state['rl'], state['disc'], rollout, disc_batches(exp),
                                       stats, key)
   return rl_state, disc_state, {k: float(v) for k, v in info.items()}
 

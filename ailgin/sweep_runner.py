@@ -285,7 +285,7 @@ def main(argv):
 
 
 def console_main():
-  cli.run(main, __doc__, __name__)
+  cli.run(main, __doc__, __name__, shared=('workdir',))
 
 
 if __name__ == '__main__':

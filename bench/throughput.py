@@ -78,10 +78,7 @@ def update_cost(exp, state):
     roll = onpolicy.collect(exp, state, sample, stats)
     rollout, transitions = onpolicy.to_transitions(exp, roll)
     exp.replay.add(transitions)
-    k, b = exp.rl.config.num_minibatches, exp.batch_size
-    idx = exp.rng.integers(0, len(exp.expert['obs']), size=(k, b))
-    disc = {'expert': {key: v[idx] for key, v in exp.expert.items()},
-            'policy': exp.replay.sample(exp.rng, (k, b), exp.gail_max_replay_size)}
+    disc = onpolicy.disc_batches(exp)
     key = jax.random.PRNGKey(0)
     seconds = timed(lambda: update(state['rl'], state['disc'], rollout, disc, stats, key)[2],
                     FLAGS.repeats)

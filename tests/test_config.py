@@ -195,15 +195,19 @@ def test_listing_command_runs():
   assert '| C56 | grad_updates_per_batch |' in out and '| 16 | yes |' in out
 
 
-@pytest.mark.parametrize('module,expected', [('ailgin.train', '--workdir'),
-                                             ('ailgin.choices', '--experiment'),
-                                             ('ailgin.make_demos', '--expert_workdir'),
-                                             ('ailgin.sweep_runner', '--dry_run')])
-def test_entry_points_import_and_document_their_flags(module, expected):
+@pytest.mark.parametrize('module,shown,hidden', [
+    ('ailgin.train', ['--workdir', '--gin_files', '--seed'], ['--out']),
+    ('ailgin.choices', ['--experiment', '--gin_files'], ['--workdir']),
+    ('ailgin.make_demos', ['--expert_workdir', '--out'], ['--gin_files']),
+    ('ailgin.sweep_runner', ['--dry_run', '--backend', '--workdir'], ['--gin_files']),
+    ('ailgin.analyze', ['--results', '--out', '--best_variant'], ['--gin_files', '--seed'])])
+def test_entry_points_import_and_document_their_flags(module, shown, hidden):
   out = subprocess.run([sys.executable, '-c', f'import sys; sys.argv = ["{module}", "--help"]; '
                         f'import {module} as m; m.console_main()'],
                        capture_output=True, text=True, cwd=REPO)
-  assert expected in out.stdout and '--gin_files' in out.stdout + out.stderr, out.stderr
+  flags_shown = {line.split(':')[0].strip().replace('--[no]', '--')
+                 for line in out.stdout.splitlines() if line.startswith('  --')}
+  assert set(shown) <= flags_shown and not set(hidden) & flags_shown, out.stdout + out.stderr
 
 
 def test_all_entry_points_import_together():
