@@ -1,4 +1,4 @@
-"""The gin flags shared by the command-line entry points."""
+"""What the command-line entry points share: flags, --help, and dying with a sweep parent."""
 import ctypes
 import os
 import signal
@@ -19,8 +19,6 @@ OUT = flags.DEFINE_string(
     'out', None, 'ailgin-demos: the demonstration file to write; ailgin-analyze: the directory '
     'of the tables, figures and report.')
 GIN_FLAGS = ('gin_files', 'gin_bindings', 'workdir')
-
-
 PARENT_PID_ENV = 'AILGIN_PARENT_PID'
 
 

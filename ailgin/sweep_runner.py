@@ -28,6 +28,7 @@ import time
 
 from absl import app
 from absl import flags
+import pandas as pd
 
 from ailgin import cli, config, sweeps
 
@@ -212,7 +213,6 @@ def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.s
 def export(rows, path):
   """The analysis table (CSV or Parquet by extension): one row per run, one column per sampled
   choice (its value as text, empty where inactive), evaluations, normalized scores, status."""
-  import pandas as pd  # pylint: disable=import-outside-toplevel
   if not path.endswith(('.csv', '.parquet')):
     raise ValueError(f'Export to {path!r}: the extension must be .csv or .parquet.')
   choice_names = []
