@@ -24,6 +24,7 @@ figures over task groups (GROUPS). Everything random (halves, bootstrap) is seed
 import math
 import os
 import warnings
+import zlib
 
 import numpy as np
 import pandas as pd
@@ -458,7 +459,8 @@ def iqm(prep, reps=1000, seed=0, max_atoms=50, ci=0.95, progress=None):
   rows = []
   for j, name in enumerate(prep.choices):
     for v, label in enumerate(prep.values[j]):
-      rng = np.random.default_rng([seed, j, v])
+      # Seeded by the choice's name and value, so a subset of choices draws the same samples.
+      rng = np.random.default_rng([seed, zlib.crc32(f'{name}={label}'.encode())])
       per_task = {}
       for t in prep.tasks:
         s = prep.scores[t][prep.column(t, j) == v]
