@@ -163,8 +163,15 @@ def summary(rows):
   return ', '.join(f'{k}: {v}' for k, v in sorted(counts.items())) or 'no runs'
 
 
+def progress_line(rows, finished, total, elapsed):
+  """'[sweep] done: 3, running: 2, ... | 1.5 runs/h | ~80 min left' (this driver's rate)."""
+  rate = finished / elapsed * 3600 if elapsed > 0 else 0.0
+  left = f'~{(total - finished) / rate * 60:.0f} min left' if rate else 'time left unknown yet'
+  return f'[sweep] {summary(rows)} | {rate:.1f} runs/h | {left}'
+
+
 def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.stderr,
-              executor=None):
+              executor=None, progress_every=60.0):
   """Queues every unfinished run of ``sweep`` and runs them with ``executor`` (a function
   index -> executor; default: a LocalExecutor of ``workers``); returns the index rows."""
   index = Index(workdir)
@@ -192,19 +199,21 @@ def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.s
       os.makedirs(os.path.join(workdir, 'runs', rid), exist_ok=True)
       log = os.path.join(workdir, 'runs', rid, 'log.txt')
       futures[runner.submit(rid, train_args(workdir, rid, seed, files, bindings), log)] = rid
-    for future in concurrent.futures.as_completed(futures):
-      rid = futures[future]
-      try:
-        future.result()
-        with open(os.path.join(workdir, 'runs', rid, 'result.json')) as f:
-          index.set(rid, status='done', ended=time.time(), result=f.read())
-      except Exception as e:  # A failed run is recorded and does not stop the sweep.
-        index.set(rid, status='failed', ended=time.time(), error=str(e))
-      done += 1
-      rate = done / (time.time() - start) * 3600
-      left = (len(todo) - done) / max(rate, 1e-9) * 3600
-      print(f'[sweep] {summary(index.rows())} | {rate:.1f} runs/h | ~{left / 60:.0f} min left',
-            file=out, flush=True)
+    pending = set(futures)
+    while pending:  # A progress line at each finished run, and every ``progress_every`` s.
+      finished, pending = concurrent.futures.wait(
+          pending, timeout=progress_every, return_when=concurrent.futures.FIRST_COMPLETED)
+      for future in finished:
+        rid = futures[future]
+        try:
+          future.result()
+          with open(os.path.join(workdir, 'runs', rid, 'result.json')) as f:
+            index.set(rid, status='done', ended=time.time(), result=f.read())
+        except Exception as e:  # A failed run is recorded and does not stop the sweep.
+          index.set(rid, status='failed', ended=time.time(), error=str(e))
+        done += 1
+      print(progress_line(index.rows(), done, len(todo), time.time() - start), file=out,
+            flush=True)
   finally:
     runner.shutdown()
   return index.rows()

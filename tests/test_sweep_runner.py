@@ -113,3 +113,10 @@ def test_ray_backend_runs_the_smoke_sweep(tmp_path):
   assert not ray.is_initialized()  # The executor shuts Ray down.
   assert [r['status'] for r in rows] == ['done'] * 3
   assert _done_lines(workdir) == {sweep_runner.run_id(k, 'quickstart', 0): 1 for k in range(3)}
+
+
+def test_progress_line():
+  rows = [{'status': 'done'}, {'status': 'running'}, {'status': 'failed'}, {'status': 'pending'}]
+  assert sweep_runner.progress_line(rows, 2, 4, 3600.0) == (
+      '[sweep] done: 1, failed: 1, pending: 1, running: 1 | 2.0 runs/h | ~60 min left')
+  assert sweep_runner.progress_line(rows, 0, 4, 10.0).endswith('0.0 runs/h | time left unknown yet')
