@@ -53,10 +53,13 @@ def _grid(num_panels, cols=5):
   return fig, flat[:num_panels]
 
 
-def _same_ylim(axes, tops):
+def _same_ylim(axes, tops, lows=()):
+  """One y range for ``axes``: from 0 (or the lowest bar: scores are not clipped) to above the
+  highest bar and the expert line."""
   top = max([1.05] + [t for t in tops if np.isfinite(t)])
+  low = min([0.0] + [v for v in lows if np.isfinite(v)])
   for ax in axes:
-    ax.set_ylim(0 if top > 0 else None, top * 1.05)
+    ax.set_ylim(low * 1.05, top * 1.05)
 
 
 def _save(fig, path):
@@ -66,6 +69,15 @@ def _save(fig, path):
   os.replace(tmp, path)
 
 
+def _percentile_bars(ax, cell, title):
+  """p95_mean bars with p95_std error bars of ``cell`` (rows in value order); (top, bottom)."""
+  mean, std = cell['p95_mean'].to_numpy(float), cell['p95_std'].to_numpy(float)
+  _bars(ax, mean, std, cell['few_runs'].fillna(True).to_numpy(bool), title, True)
+  if not np.isfinite(mean).any():
+    return np.nan, np.nan
+  return np.nanmax(mean + np.nan_to_num(std)), np.nanmin(mean - np.nan_to_num(std))
+
+
 def choice_figure(path, choice, values, percentiles, top5, groups, tasks, cols=5):
   """Conditional 95th percentile (mean of the halves, std error bars) per group and task, then
   the top-5% ratio per task (dashed line: 1 = expert, resp. no over-representation)."""
@@ -73,15 +85,11 @@ def choice_figure(path, choice, values, percentiles, top5, groups, tasks, cols=5
   p_rows = math.ceil(len(p_panels) / cols)
   fig, axes = _grid(p_rows * cols + len(tasks), cols)
   p = percentiles[percentiles['choice'] == choice]
-  tops = []
-  for ax, g in zip(axes, p_panels):
-    cell = p[p['group'] == g].set_index('value').reindex(values)
-    mean, std = cell['p95_mean'].to_numpy(float), cell['p95_std'].to_numpy(float)
-    _bars(ax, mean, std, cell['few_runs'].fillna(True).to_numpy(bool), f'p95 {g}', True)
-    tops.append(np.nanmax(mean + std) if np.isfinite(mean).any() else np.nan)
+  ranges = [_percentile_bars(ax, p[p['group'] == g].set_index('value').reindex(values), f'p95 {g}')
+            for ax, g in zip(axes, p_panels)]
   for ax in axes[len(p_panels):p_rows * cols]:
     ax.axis('off')
-  _same_ylim(axes[:len(p_panels)], tops)
+  _same_ylim(axes[:len(p_panels)], *zip(*ranges))
   t = top5[top5['choice'] == choice]
   ratio_axes, tops = axes[p_rows * cols:], []
   for ax, task in zip(ratio_axes, tasks):
@@ -96,17 +104,14 @@ def choice_figure(path, choice, values, percentiles, top5, groups, tasks, cols=5
 def interaction_figure(path, table, choice_a, choice_b, values_a, values_b, groups):
   """One panel per (group, value of A); bars: values of B."""
   fig, axes = _grid(len(groups) * len(values_a), len(values_a))
-  tops = []
+  ranges = []
   for r, g in enumerate(groups):
     sub = table[(table['choice_a'] == choice_a) & (table['choice_b'] == choice_b)
                 & (table['group'] == g)]
     for c, va in enumerate(values_a):
       cell = sub[sub['value_a'] == va].set_index('value_b').reindex(values_b)
-      mean, std = cell['p95_mean'].to_numpy(float), cell['p95_std'].to_numpy(float)
-      _bars(axes[r * len(values_a) + c], mean, std,
-            cell['few_runs'].fillna(True).to_numpy(bool), f'{g}: {choice_a}={va}', True)
-      tops.append(np.nanmax(mean + std) if np.isfinite(mean).any() else np.nan)
-  _same_ylim(axes, tops)
+      ranges.append(_percentile_bars(axes[r * len(values_a) + c], cell, f'{g}: {choice_a}={va}'))
+  _same_ylim(axes, *zip(*ranges))
   _legend(fig, values_b, choice_b)
   _save(fig, path)
 
