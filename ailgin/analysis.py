@@ -37,6 +37,8 @@ GROUPS = {'Gym': GYM, 'Adroit': ('pen_expert',) + ADROIT_EXPERT + ADROIT_HUMAN,
 RESERVED = ('run_id', 'config_id', 'task', 'seed', 'avg', 'final', 'status')
 SCORES = ('avg', 'final')
 FAILED = ('exclude', 'zero')
+INTERACTION_COLUMNS = ['choice_a', 'value_a', 'choice_b', 'value_b', 'group', 'p95_all',
+                       'p95_mean', 'p95_std', 'n_runs', 'few_runs']
 
 
 class ResultsError(ValueError):
@@ -292,8 +294,7 @@ def interaction(prep, choice_a, choice_b, q=0.95, num_halves=20, seed=0, min_run
       a, b = divmod(code, nb)
       rows.append((choice_a, prep.values[ja][a], choice_b, prep.values[jb][b], g, p_all[code],
                    mean[code], std[code], int(n[code]), bool(few[code])))
-  return pd.DataFrame(rows, columns=['choice_a', 'value_a', 'choice_b', 'value_b', 'group',
-                                     'p95_all', 'p95_mean', 'p95_std', 'n_runs', 'few_runs'])
+  return pd.DataFrame(rows, columns=INTERACTION_COLUMNS)
 
 
 def _index(prep, choice):

@@ -27,6 +27,7 @@ import time
 
 from absl import app
 from absl import flags
+import pandas as pd
 
 from ailgin import analysis, cli, runio
 
@@ -71,48 +72,57 @@ def _write_csv(df, path):
   runio.atomic_write(path, df.to_csv(index=False))
 
 
+def _split(text, flag, form):
+  head, sep, tail = (text or '').partition(':')
+  if not sep or not head or not tail:
+    raise app.UsageError(f'--{flag}: {text!r} is not of the form {form}')
+  return head, tail
+
+
 def parse_pairs(pairs):
-  out = []
-  for p in pairs:
-    a, sep, b = p.partition(':')
-    if not sep or not a or not b:
-      raise app.UsageError(f'--pairs: {p!r} is not of the form choice_a:choice_b')
-    out.append((a, b))
-  return out
+  return [_split(p, 'pairs', 'choice_a:choice_b') for p in pairs]
 
 
 def parse_best_variant(text):
-  choice, sep, variants = (text or '').partition(':')
-  if not sep or not choice or not variants:
-    raise app.UsageError(f'--best_variant: {text!r} is not of the form choice:variant1,variant2')
+  choice, variants = _split(text, 'best_variant', 'choice:variant1,variant2')
   return choice, variants.split(',')
 
 
 def analyze(results, out, score='avg', failed='exclude', choices=None, pairs=(),
             num_interactions=3, num_halves=20, bootstrap_reps=1000, min_runs=20, num_curves=5,
             seed=0, figures=True, progress=None, best_variant=None):
-  """Runs every analysis of ``results`` (a path or a DataFrame) into directory ``out``."""
+  """Runs every analysis of ``results`` (a path or a DataFrame) into directory ``out``; returns
+  the tables and the summary (with each stage's seconds)."""
+  seconds = {}
+
+  def stage(name, fn, *args):
+    start = time.time()
+    out_ = fn(*args)
+    seconds[name] = round(time.time() - start, 2)
+    return out_
+
   df = analysis.read_results(results) if isinstance(results, str) else analysis.clean(results)
-  runs, counts = analysis.select_runs(df, score, failed)
+  runs, counts = stage('select', analysis.select_runs, df, score, failed)
   if not len(runs):
     raise analysis.ResultsError(f'No run to analyse: {counts}')
-  prep = analysis.Prepared(runs, score, choices or None)
+  prep = stage('prepare', analysis.Prepared, runs, score, choices or None)
   os.makedirs(out, exist_ok=True)
   say = progress or (lambda *a: None)
-  tables = {'percentiles': analysis.conditional_percentile(prep, 0.95, num_halves, seed,
-                                                           min_runs, say)}
-  tables['top5'] = analysis.top_ratio(prep)
-  tables['quantiles'] = analysis.quantile_table(runs)
+  tables = {'percentiles': stage('conditional_percentile', analysis.conditional_percentile, prep,
+                                 0.95, num_halves, seed, min_runs, say)}
+  tables['top5'] = stage('top_ratio', analysis.top_ratio, prep)
+  tables['quantiles'] = stage('quantile_table', analysis.quantile_table, runs)
   tables['importance'] = analysis.importance(tables['percentiles'])
-  strongest = analysis.strongest_interactions(prep, num_interactions, progress=say)
+  strongest = stage('strongest_interactions', analysis.strongest_interactions, prep,
+                    num_interactions, 0.95, 'all', None, say)
   chosen = [(a, b) for a, b in pairs if a in prep.choices and b in prep.choices]
   chosen += [p for p in zip(strongest['choice_a'], strongest['choice_b']) if p not in chosen]
-  inter = [analysis.interaction(prep, a, b, 0.95, num_halves, seed, min_runs) for a, b in chosen]
-  tables['interactions'] = (analysis.pd.concat(inter, ignore_index=True) if inter else
-                            analysis.pd.DataFrame(columns=['choice_a', 'value_a', 'choice_b',
-                                                           'value_b', 'group', 'p95_all']))
-  tables['iqm'] = analysis.iqm(prep, bootstrap_reps, seed, progress=say)
-  tables['budget'] = analysis.expected_best(prep)
+  inter = stage('interaction', lambda: [analysis.interaction(prep, a, b, 0.95, num_halves, seed,
+                                                             min_runs) for a, b in chosen])
+  tables['interactions'] = (pd.concat(inter, ignore_index=True) if inter else
+                            pd.DataFrame(columns=analysis.INTERACTION_COLUMNS))
+  tables['iqm'] = stage('iqm', analysis.iqm, prep, bootstrap_reps, seed, 50, 0.95, say)
+  tables['budget'] = stage('expected_best', analysis.expected_best, prep)
   if best_variant:
     tables['best_variants'] = analysis.best_variants(runs, best_variant[0], best_variant[1], score)
   for name, table in tables.items():
@@ -123,12 +133,13 @@ def analyze(results, out, score='avg', failed='exclude', choices=None, pairs=(),
              'choices': prep.choices, 'pairs': [list(p) for p in chosen],
              'strongest_interactions': strongest.to_dict('records'),
              'num_halves': num_halves, 'bootstrap_reps': bootstrap_reps, 'min_runs': min_runs,
-             'seed': seed, 'best_variant': best_variant and [best_variant[0], list(best_variant[1])]}
-  runio.write_json(os.path.join(out, 'summary.json'), summary)
+             'seed': seed, 'best_variant': best_variant and [best_variant[0], list(best_variant[1])],
+             'stage_seconds': seconds}
   if figures:
     from ailgin import report  # pylint: disable=import-outside-toplevel
     curves = analysis.top_configurations(runs, num_curves, score)
-    report.write(out, prep, tables, chosen, curves, summary, say)
+    stage('figures_and_report', report.write, out, prep, tables, chosen, curves, summary, say)
+  runio.write_json(os.path.join(out, 'summary.json'), summary)
   return tables, summary
 
 

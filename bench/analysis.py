@@ -19,7 +19,7 @@ from absl import flags
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 # ailgin.analyze also defines --figures (time the figures and the report too).
-from ailgin import analysis, analyze, report, sweeps  # pylint: disable=wrong-import-position
+from ailgin import analysis, analyze, sweeps  # pylint: disable=wrong-import-position
 
 flags.DEFINE_string('sweep', 'launch/sweeps/main.toml', 'Sweep whose design the table follows.')
 flags.DEFINE_integer('num_configs', 25334, 'Configurations (each run on every task).')
@@ -33,40 +33,15 @@ def main(argv):
   df = analysis.synthetic_results(sweep, FLAGS.num_configs,
                                   {'regularizer': {'spectral_norm': 0.3}}, failed_fraction=0.01)
   generation = time.time() - t0
-  stages = {}
-
-  def timed(name, fn, *args, **kwargs):
-    t = time.time()
-    out = fn(*args, **kwargs)
-    stages[name] = round(time.time() - t, 2)
-    return out
-
-  start = time.time()
-  runs, _ = timed('select', analysis.select_runs, analysis.clean(df))
-  prep = timed('prepare', analysis.Prepared, runs, 'avg')
-  tables = {'percentiles': timed('conditional_percentile', analysis.conditional_percentile, prep)}
-  tables['top5'] = timed('top_ratio', analysis.top_ratio, prep)
-  tables['quantiles'] = timed('quantile_table', analysis.quantile_table, runs)
-  tables['importance'] = analysis.importance(tables['percentiles'])
-  strongest = timed('strongest_interactions', analysis.strongest_interactions, prep, 3)
-  pairs = [('regularizer', 'gail_discriminator_learning_rate')] + list(
-      zip(strongest['choice_a'], strongest['choice_b']))
-  tables['interactions'] = timed('interaction', lambda: analysis.pd.concat(
-      [analysis.interaction(prep, a, b) for a, b in pairs]))
-  tables['iqm'] = timed('iqm', analysis.iqm, prep)
-  tables['budget'] = timed('expected_best', analysis.expected_best, prep)
-  if FLAGS.figures:
-    with tempfile.TemporaryDirectory() as out:
-      curves = analysis.top_configurations(runs)
-      summary = {'counts': analysis.select_runs(df)[1], 'score': 'avg', 'num_halves': 20,
-                 'min_runs': 20, 'strongest_interactions': strongest.to_dict('records')}
-      timed('figures_and_report', report.write, out, prep, tables, pairs, curves, summary,
-            analyze.Progress())
+  with tempfile.TemporaryDirectory() as out:
+    start = time.time()
+    _, summary = analyze.analyze(df, out, pairs=[('regularizer', 'gail_discriminator_learning_rate')],
+                                 figures=FLAGS.figures, progress=analyze.Progress())
+    total = time.time() - start
   print(json.dumps({'sweep': FLAGS.sweep, 'configs': FLAGS.num_configs, 'runs': len(df),
-                    'choices': len(prep.choices), 'tasks': len(prep.tasks),
-                    'table_generation_s': round(generation, 1),
-                    'analysis_s': round(time.time() - start, 1), 'stages_s': stages}, indent=1))
-
+                    'choices': len(summary['choices']), 'tasks': len(summary['tasks']),
+                    'table_generation_s': round(generation, 1), 'analysis_s': round(total, 1),
+                    'stages_s': summary['stage_seconds']}, indent=1))
 
 if __name__ == '__main__':
   app.run(main)
