@@ -25,6 +25,7 @@ of combinations); every other choice keeps its default or binding.
 """
 import dataclasses
 import hashlib
+import math
 import tomllib
 
 from ailgin import config, registry
@@ -91,9 +92,7 @@ def load(path):
       raise SweepError(f'{path!r}: grid choices {bad} need one value list each (a [values] '
                        'entry or an experiment set that is not per parent).')
     value_sets = {n: value_sets[n] for n in grid}
-    size = 1
-    for n in grid:
-      size *= len(value_sets[n])
+    size = math.prod(len(value_sets[n]) for n in grid)
     num_configs = data.get('num_configs', size)
     if num_configs != size:
       raise SweepError(f'{path!r}: the grid has {size} combinations, num_configs says '
