@@ -166,3 +166,30 @@ def test_ppo_discriminator_takes_c44_steps_per_rl_gradient_step(tmp_path):
   disc_opt = runio.load_checkpoint(str(tmp_path))['state']['disc'].opt_state
   counts = [int(x) for x in jax.tree.leaves(disc_opt) if np.ndim(x) == 0]
   assert counts and set(counts) == {3 * 2 * 4}
+
+
+def _task_launch_files_with_shipped_demonstrations():
+  """launch/<task>.gin files whose demonstrations ship in ailgin/data/demos."""
+  found = []
+  for path in sorted(os.listdir(os.path.join(config.REPO_ROOT, 'launch'))):
+    if not path.endswith('.gin') or path.startswith(('expert_', 'rl_')):
+      continue
+    config.parse([f'launch/{path}'], [], finalize=False)
+    demonstrations = gin.query_parameter('%demonstrations')
+    gin.clear_config()
+    if demonstrations and os.path.exists(os.path.join(config.REPO_ROOT, demonstrations)):
+      found.append(f'launch/{path}')
+  return found
+
+
+SHIPPED_LAUNCH = _task_launch_files_with_shipped_demonstrations()
+
+
+def test_the_shipped_tasks_have_launch_files():
+  assert {'launch/hopper.gin', 'launch/quickstart.gin'} <= set(SHIPPED_LAUNCH)
+
+
+@pytest.mark.parametrize('launch', SHIPPED_LAUNCH)
+def test_task_launch_files_run_out_of_the_box(tmp_path, launch):
+  scores = train.run(str(tmp_path), 0, [launch], TINY, progress=False)
+  assert len(scores['evals']) == 2 and np.isfinite(scores['normalized_avg'])
