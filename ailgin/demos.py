@@ -73,7 +73,9 @@ def load(path, obs_dim=None, action_dim=None):
   if os.path.isdir(path):
     trajectories, metadata = _load_minari(path)
   elif not os.path.isfile(path):
-    raise DemonstrationError(f'Demonstration file {path!r} does not exist.')
+    raise DemonstrationError(
+        f'Demonstration file {path!r} does not exist. Bind `demonstrations` to an ailgin, D4RL or '
+        'Minari dataset, or make one with ailgin-expert and ailgin-demos (see the README).')
   else:
     try:
       f = h5py.File(path, 'r')

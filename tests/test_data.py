@@ -89,7 +89,7 @@ def test_demonstrations_round_trip_and_subsampling(tmp_path):
 
 
 def test_bad_demonstration_files_fail_clearly(tmp_path):
-  with pytest.raises(demos.DemonstrationError, match='does not exist'):
+  with pytest.raises(demos.DemonstrationError, match='does not exist. Bind `demonstrations`'):
     demos.load(str(tmp_path / 'missing.h5'))
   bad = tmp_path / 'bad.h5'
   bad.write_bytes(b'not hdf5')
