@@ -186,7 +186,8 @@ SHIPPED_LAUNCH = _task_launch_files_with_shipped_demonstrations()
 
 
 def test_the_shipped_tasks_have_launch_files():
-  assert {'launch/hopper.gin', 'launch/quickstart.gin'} <= set(SHIPPED_LAUNCH)
+  tasks = {'hopper', 'half_cheetah', 'walker2d', 'ant', 'quickstart'}
+  assert {f'launch/{t}.gin' for t in tasks} <= set(SHIPPED_LAUNCH)
 
 
 @pytest.mark.parametrize('launch', SHIPPED_LAUNCH)
