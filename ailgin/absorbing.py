@@ -6,7 +6,17 @@ a terminal transition s -a-> s' becomes a non-terminal transition s -a-> absorbi
 absorbing -0-> absorbing (zero action), also non-terminal. Time-limit truncation is not
 termination and is left unchanged. With it off, the indicator column is zero and terminal
 transitions stay terminal.
+
+The absorbing state has one action, zero, the action of its self-transition. The off-policy
+learners therefore bootstrap from Q(absorbing, 0) (no sampled action, no entropy term), and
+train their policies on ordinary states only (``zero_action_at_absorbing``, ``ordinary_mean``),
+as DAC's own TD3 does. A policy that picked the bootstrap action at the absorbing state would
+query the critic at actions it has never been trained on there, and a deterministic actor
+trained to maximize Q(absorbing, .) finds an overestimated one: falling then pays (issue 11).
+The network inputs of the absorbing state are normalized like any observation's
+(``ailgin.normalization``).
 """
+import jax.numpy as jnp
 import numpy as np
 
 
@@ -48,3 +58,14 @@ def process(obs, actions, next_obs, terminals, explicit_absorbing_state):
   return {'obs': cat(obs_f, extra_obs), 'action': cat(actions, extra_act),
           'next_obs': cat(next_f, extra_obs),
           'terminal': np.zeros(len(order), np.float32)}
+
+
+def zero_action_at_absorbing(actions, obs):
+  """``actions`` [..., A] with those at absorbing observations ``obs`` [..., D+1] set to zero."""
+  return actions * (1.0 - obs[..., -1:])
+
+
+def ordinary_mean(values, obs):
+  """Mean of ``values`` [...] over the ordinary (non-absorbing) observations ``obs``; 0 if none."""
+  weights = 1.0 - obs[..., -1]
+  return jnp.sum(weights * values) / jnp.maximum(jnp.sum(weights), 1.0)

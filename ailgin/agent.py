@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from ailgin import normalization
+from ailgin import absorbing, normalization
 
 BC_LEARNING_RATE = 1e-4
 BC_BATCH_SIZE = 256
@@ -64,6 +64,24 @@ class Agent:
     logits = self.discriminator.logits(disc_state, flat, logp_fn)
     return self.reward_fn(logits).reshape(batch['reward'].shape)
 
+  def absorbing_reward(self, disc_state, stats, logp_fn=None):
+    """r(absorbing, 0, absorbing) under ``disc_state``, its input normalized with ``stats``."""
+    flag_dim = self.discriminator.obs_dim
+    state = normalization.normalize(stats, jnp.asarray(absorbing.absorbing_obs(flag_dim - 1))[None])
+    loop = {'obs': state, 'action': jnp.zeros((1, self.discriminator.action_dim)),
+            'next_obs': state, 'reward': jnp.zeros(1)}
+    return self.rewards(disc_state, loop, logp_fn)[0]
+
+  def reward_info(self, disc_state, batch, stats, logp_fn=None):
+    """What shows an absorbing-state failure coming: mean reward of the ordinary transitions
+    of ``batch`` (normalized, rewards filled in) beside that of the absorbing self-loop."""
+    weights = 1.0 - batch['obs'][..., -1]
+    if 'mask' in batch:  # n-step windows: padded steps are not transitions.
+      weights = weights * batch['mask']
+    return {'reward_mean': batch['reward'].mean(),
+            'reward_ordinary': jnp.sum(weights * batch['reward']) / jnp.maximum(weights.sum(), 1.0),
+            'reward_absorbing': self.absorbing_reward(disc_state, stats, logp_fn)}
+
   def _update(self, rl_state, disc_state, batches, stats, keys):
     """N fused updates; ``keys`` [N] are the per-update PRNG keys.
 
@@ -90,14 +108,23 @@ class Agent:
         disc_state, disc_info = jax.lax.scan(disc_step, disc_state, disc_xs)
         info.update(_mean_info(disc_info))
         rl_batch['reward'] = self.rewards(disc_state, rl_batch, logp_fn)
+        info.update(self.reward_info(disc_state, rl_batch, stats, logp_fn))
       rl_state, rl_info = self.rl.update(rl_state, rl_batch, k_rl)
       info.update(rl_info)
-      info['reward_mean'] = rl_batch['reward'].mean()
+      info.setdefault('reward_mean', rl_batch['reward'].mean())
       return (rl_state, disc_state), info
 
     (rl_state, disc_state), infos = jax.lax.scan(step, (rl_state, disc_state),
                                                  {**batches, 'key': keys})
     return rl_state, disc_state, _mean_info(infos)
+
+
+def with_policy(rl_state, policy_params):
+  """``rl_state`` with its policy, and the target copy of the policy where it has one (TD3,
+  D4PG), set to ``policy_params``: after BC every target starts from the pretrained policy."""
+  if hasattr(rl_state, 'target_policy_params'):
+    rl_state = rl_state.replace(target_policy_params=policy_params)
+  return rl_state.replace(policy_params=policy_params)
 
 
 def bc_loss(rl, policy_params, batch):

@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from ailgin import networks, td3
+from ailgin import absorbing, networks, td3
 from ailgin.td3 import DeterministicPolicy, noisy_act
 
 TARGET_PERIOD = 100
@@ -93,7 +93,8 @@ class D4PGLearner:
     ret, boot = n_step_return(batch['reward'], batch['terminal'], batch['mask'], self.discount)
     m = jnp.sum(batch['mask'], axis=1).astype(jnp.int32)
     last_next = jnp.take_along_axis(batch['next_obs'], (m - 1)[:, None, None], axis=1)[:, 0]
-    next_a = self.policy.apply(state.target_policy_params, last_next)
+    next_a = absorbing.zero_action_at_absorbing(
+        self.policy.apply(state.target_policy_params, last_next), last_next)
     next_probs = jax.nn.softmax(self.critic.apply(state.target_critic_params, last_next, next_a))
     target_atoms = ret[:, None] + boot[:, None] * self.support[None]
     target = jax.lax.stop_gradient(categorical_projection(target_atoms, next_probs, self.support))
@@ -104,7 +105,7 @@ class D4PGLearner:
 
   def policy_loss(self, policy_params, critic_params, obs):
     probs = jax.nn.softmax(self.critic.apply(critic_params, obs, self.policy.apply(policy_params, obs)))
-    return -jnp.mean(jnp.sum(probs * self.support, axis=-1))
+    return -absorbing.ordinary_mean(jnp.sum(probs * self.support, axis=-1), obs)
 
   def update(self, state: td3.ActorCriticState, batch, key):
     del key

@@ -105,8 +105,10 @@ class DiscriminatorLearner:
     return self._shift(f, batch, logp_fn)
 
   def _shift(self, f, batch, logp_fn):
+    """C40's shift -log pi(a|s), at ordinary states only: the policy does not act at the
+    absorbing state, whose one action is zero (ailgin.absorbing)."""
     if self.config.subtract_logp:
-      return f - logp_fn(batch['obs'], batch['action'])
+      return f - logp_fn(batch['obs'], batch['action']) * (1.0 - batch['obs'][..., -1])
     return f
 
   def loss(self, params, spectral, expert, policy, key, logp_fn=None):
@@ -143,5 +145,7 @@ class DiscriminatorLearner:
     grads, (spectral, info) = jax.grad(self.loss, has_aux=True)(
         state.params, state.spectral, expert, policy, key, logp_fn)
     updates, opt_state = self.optimizer.update(grads, state.opt_state, state.params)
-    params = optax.apply_updates(state.params, updates)
-    return DiscriminatorState(params, spectral, opt_state), info
+    state = DiscriminatorState(optax.apply_updates(state.params, updates), spectral, opt_state)
+    info['disc_expert_logit'] = self.logits(state, expert, logp_fn).mean()
+    info['disc_policy_logit'] = self.logits(state, policy, logp_fn).mean()
+    return state, info

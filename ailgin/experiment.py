@@ -152,10 +152,10 @@ class Experiment:
       expert = {k: self.expert[k][real] for k in ('obs', 'action')}
       params, bc_loss = agent_lib.pretrain_bc(self.rl, rl_state.policy_params, expert,
                                               self.stats(), self.rng, self.bc_steps)
-      rl_state = rl_state.replace(policy_params=params)
+      rl_state = agent_lib.with_policy(rl_state, params)
     return {'rl': rl_state, 'disc': disc_state, 'key': key, 'step': 0, 'episode': 0,
             'credit': 0.0, 'evals': [], 'bc_loss': bc_loss, 'last_return': None,
-            'last_info': {}}
+            'episodes': [], 'last_info': {}}
 
   def _sample_batches(self):
     n, b, k = self.grad_updates_per_batch, self.batch_size, self.discriminator_to_rl_updates_ratio
@@ -237,7 +237,7 @@ class Experiment:
   def _run_off_policy(self, state, writer):
     last_ckpt = state['step']
     obs = self._reset(state)
-    ep_return = 0.0
+    ep_return, ep_length = 0.0, 0
     last_print, t_log, steps_log = 0.0, time.time(), state['step']
     upe = updates_per_env_step(self.samples_per_insert, self.batch_size)
     while state['step'] < self.num_env_steps:
@@ -256,6 +256,7 @@ class Experiment:
         self.running_stats.update(next_obs[None])
       obs = next_obs
       ep_return += reward
+      ep_length += 1
       state['step'] += 1
       if len(self.replay) >= self.min_replay_size:
         state['credit'] += upe
@@ -271,8 +272,8 @@ class Experiment:
         t_log, steps_log = time.time(), state['step']
         last_print = self._log(state, writer, sps, last_print)
       if terminated or truncated:
-        state['last_return'], ep_return = float(ep_return), 0.0
-        state['episode'] += 1
+        runio.end_episode(state, ep_return, ep_length)
+        ep_return, ep_length = 0.0, 0
         if state['step'] - last_ckpt >= self.checkpoint_interval:
           self._checkpoint(state)
           last_ckpt = state['step']
@@ -311,11 +312,16 @@ class Experiment:
                          gin.operative_config_str())
 
   def _log(self, state, writer, sps, last_print):
-    writer.write('train', {'step': state['step'], 'episode': state['episode'],
-                           'episode_return': state['last_return'], 'steps_per_sec': sps,
-                           **state['last_info']})
+    ended = state['episodes']  # (return, length) of the episodes ended since the last row.
+    state['episodes'] = []
+    row = {'step': state['step'], 'episode': state['episode'],
+           'episode_return': state['last_return'],
+           'mean_episode_return': float(np.mean([r for r, _ in ended])) if ended else None,
+           'mean_episode_length': float(np.mean([n for _, n in ended])) if ended else None,
+           'steps_per_sec': sps, **state['last_info']}
+    writer.write('train', row)
     if self.progress and time.time() - last_print > 5:
-      self._print_progress(state, sps)
+      self._print_progress(state, row)
       return time.time()
     return last_print
 
@@ -341,14 +347,24 @@ class Experiment:
       self.running_stats.update(obs[None])
     return obs
 
-  def _print_progress(self, state, sps):
+  def _print_progress(self, state, row):
+    """One line: progress, speed, the last evaluation, and the signs of an AIL failure (episode
+    length, the absorbing self-loop's reward against the ordinary ones', the logits)."""
     last = state['evals'][-1] if state['evals'] else None
-    ev = 'no evaluation yet'
+    parts = [f'[{self.task}] step {state["step"]}/{self.num_env_steps}',
+             f'{row["steps_per_sec"]:.0f} steps/s']
     if last:
       norm = last['normalized_return']
-      ev = f'last eval {last["return"]:.1f}' + (f' ({norm:.2f} normalized)' if norm is not None else '')
-    print(f'[{self.task}] step {state["step"]}/{self.num_env_steps} | {sps:.0f} steps/s | {ev}',
-          file=sys.stderr, flush=True)
+      parts.append(f'last eval {last["return"]:.1f}'
+                   + (f' ({norm:.2f} normalized)' if norm is not None else ''))
+    else:
+      parts.append('no evaluation yet')
+    if row['mean_episode_length'] is not None:
+      parts.append(f'episode length {row["mean_episode_length"]:.0f}')
+    fmt = {'reward_ordinary': 'reward {:.2f}', 'reward_absorbing': 'absorbing {:.2f}',
+           'disc_expert_logit': 'logit expert {:.2f}', 'disc_policy_logit': 'policy {:.2f}'}
+    parts += [f.format(row[k]) for k, f in fmt.items() if k in row]
+    print(' | '.join(parts), file=sys.stderr, flush=True)
 
   def scores(self, evals):
     """Area under the curve (mean of the evaluations) and final evaluation, raw and normalized."""

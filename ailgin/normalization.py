@@ -1,8 +1,14 @@
 """Observation normalization (C55): (x - mu) / max(sigma, 1e-3) on every network input.
 
 Observations carry the absorbing-state indicator as their last coordinate (a zero column
-when the absorbing state is off). The indicator is never normalized, and the absorbing
-state itself stays all zeros after normalization, as DAC defines it.
+when the absorbing state is off). The indicator is never normalized. Every other coordinate
+is normalized as it comes, those of the absorbing state included: App. C defines the absorbing
+state as an observation (indicator 1, the other coordinates zero) and applies the normalization
+to the inputs of all networks, so the absorbing state's network input is (0 - mu) / sigma, not
+the normalized origin. The origin is the demonstrations' mean state under ``fixed``
+normalization: mapping the absorbing state there put it at distance 1 (the indicator) from the
+expert's typical state, where a 1-Lipschitz discriminator cannot score it much below the expert
+and an agent is paid for ending its episodes (issue 11).
 """
 import numpy as np
 import jax.numpy as jnp
@@ -27,7 +33,7 @@ def normalize(stats, obs_with_flag):
   """Normalizes a batch of observations whose last coordinate is the absorbing flag."""
   obs, flag = obs_with_flag[..., :-1], obs_with_flag[..., -1:]
   normed = (obs - stats['mean']) / jnp.maximum(stats['std'], MIN_STD)
-  return jnp.concatenate([normed * (1.0 - flag), flag], axis=-1)
+  return jnp.concatenate([normed, flag], axis=-1)
 
 
 class RunningStats:

@@ -14,14 +14,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ailgin import absorbing, agent as agent_lib, envs, evaluation, normalization, ppo
+from ailgin import absorbing, agent as agent_lib, envs, evaluation, normalization, ppo, runio
 
 
 def make_update(exp):
   """The jitted iteration update of ``exp`` (an Experiment whose learner is PPO)."""
   learner, disc, agent = exp.rl, exp.disc, exp.agent
   gamma, lam = exp.discount, learner.config.gae_lambda
-  absorbing_state = jnp.asarray(absorbing.absorbing_obs(exp.obs_dim))
 
   def update(rl_state, disc_state, rollout, disc_batches, stats, key):
     k_disc, k_rl = jax.random.split(key)
@@ -39,11 +38,11 @@ def make_update(exp):
       disc_state, disc_info = jax.lax.scan(disc_step, disc_state, xs)
       info.update(jax.tree.map(jnp.mean, disc_info))
       rewards = agent.rewards(disc_state, batch, logp_fn)
-      loop = {'obs': absorbing_state[None], 'action': jnp.zeros((1, exp.action_dim)),
-              'next_obs': absorbing_state[None], 'reward': jnp.zeros(1)}
-      r_abs = agent.rewards(disc_state, loop, logp_fn)[0]
+      info.update(agent.reward_info(disc_state, {**batch, 'reward': rewards}, stats, logp_fn))
+      r_abs = info['reward_absorbing']
     else:
       rewards, r_abs = batch['reward'], 0.0
+      info['reward_mean'] = rewards.mean()
     values = learner.values(rl_state.value_params, batch['obs'])
     next_values = learner.values(rl_state.value_params, batch['next_obs'])
     into_absorbing = rollout['next_obs'][..., -1] > 0.5
@@ -54,8 +53,6 @@ def make_update(exp):
                          'logp': rollout['logp'], 'advantage': adv, 'return': ret})
     rl_state, rl_info = learner.update(rl_state, flat, k_rl)
     info.update(rl_info)
-    info['reward_mean'] = rewards.mean()
-    info['absorbing_reward'] = r_abs
     return rl_state, disc_state, info
 
   sample = jax.jit(lambda params, stats, obs, key: learner.sample(
@@ -75,7 +72,8 @@ def fresh_env_state(exp):
                   for i, env in enumerate(exp.ppo_envs)])
   if exp.obs_normalization == 'online':
     exp.running_stats.update(obs)
-  return {'obs': obs, 'next_episode': n, 'returns': np.zeros(n), 'sims': None}
+  return {'obs': obs, 'next_episode': n, 'returns': np.zeros(n), 'lengths': np.zeros(n, int),
+          'sims': None}
 
 
 def collect(exp, state, sample, stats):
@@ -102,11 +100,11 @@ def collect(exp, state, sample, stats):
     if exp.obs_normalization == 'online':
       exp.running_stats.update(nxt)
     es['returns'] += rew
+    es['lengths'] += 1
     obs = nxt.copy()
     for i in np.flatnonzero(term | trunc):
-      state['last_return'] = float(es['returns'][i])
-      es['returns'][i] = 0.0
-      state['episode'] += 1
+      runio.end_episode(state, es['returns'][i], es['lengths'][i])
+      es['returns'][i], es['lengths'][i] = 0.0, 0
       obs[i] = envs_[i].reset(seed=evaluation.episode_seed(exp.seed, 0, es['next_episode']))[0]
       es['next_episode'] += 1
       if exp.obs_normalization == 'online':

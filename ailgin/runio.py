@@ -64,6 +64,14 @@ def load_checkpoint(workdir):
     return pickle.load(f)
 
 
+def end_episode(state, episode_return, length):
+  """Records an ended training episode in a run's ``state`` (its return and length are logged
+  with the next train row)."""
+  state['last_return'] = float(episode_return)
+  state['episodes'].append((float(episode_return), int(length)))
+  state['episode'] += 1
+
+
 class MetricsWriter:
   """Appends rows to ``<name>.jsonl`` and ``<name>.csv`` and scalars to TensorBoard.
 

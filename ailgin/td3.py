@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from ailgin import networks
+from ailgin import absorbing, networks
 
 # TD3's target policy smoothing (Fujimoto et al., 2018): noise N(0, 0.2) clipped to +-0.5.
 TARGET_NOISE = 0.2
@@ -97,7 +97,8 @@ class TD3Learner:
   def target_action(self, state, next_obs, key):
     noise = jnp.clip(TARGET_NOISE * jax.random.normal(key, (next_obs.shape[0], self.action_dim)),
                      -TARGET_NOISE_CLIP, TARGET_NOISE_CLIP)
-    return jnp.clip(self.policy.apply(state.target_policy_params, next_obs) + noise, -1.0, 1.0)
+    action = jnp.clip(self.policy.apply(state.target_policy_params, next_obs) + noise, -1.0, 1.0)
+    return absorbing.zero_action_at_absorbing(action, next_obs)
 
   def critic_loss(self, critic_params, state, batch, key):
     next_a = self.target_action(state, batch['next_obs'], key)
@@ -110,7 +111,7 @@ class TD3Learner:
 
   def policy_loss(self, policy_params, critic_params, obs):
     q1 = self.critic.apply(critic_params, obs, self.policy.apply(policy_params, obs))[0]
-    return -jnp.mean(q1)
+    return -absorbing.ordinary_mean(q1, obs)  # No actor update at absorbing states.
 
   def update(self, state: ActorCriticState, batch, key):
     grads, info = jax.grad(self.critic_loss, has_aux=True)(state.critic_params, state, batch, key)

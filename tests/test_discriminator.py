@@ -88,8 +88,13 @@ def test_subtract_logp_shifts_the_logit():
   state = with_shift.init(jax.random.PRNGKey(0))
   logp_fn = lambda o, a: jnp.sum(a, axis=-1)
   b = batch()
+  # Last coordinate = the absorbing indicator: three ordinary states, then the absorbing one,
+  # where the policy does not act and the logit is not shifted.
+  flag = jnp.array([0.0, 0.0, 0.0, 1.0])
+  b['obs'] = b['obs'].at[:, -1].set(flag)
   np.testing.assert_allclose(with_shift.logits(state, b, logp_fn),
-                             without.logits(state, b) - jnp.sum(b['action'], -1), rtol=1e-6)
+                             without.logits(state, b) - jnp.sum(b['action'], -1) * (1 - flag),
+                             rtol=1e-6)
 
 
 @pytest.mark.parametrize('kind,width', [('s', OBS), ('sa', OBS + ACT), ('ss', 2 * OBS),

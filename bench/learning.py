@@ -1,0 +1,148 @@
+"""Learning checks on the paper's tasks: the best configuration (App. D) from the shipped demos.
+
+  taskset -c 0 python bench/learning.py --task=hopper --seeds=0,1,2 --num_env_steps=100000
+  taskset -c 1 python bench/learning.py --task=hopper --algorithm=td3 --num_env_steps=300000
+  python bench/learning.py --figure_only
+
+Each seed is one ``ailgin-train`` run of ``launch/<task>.gin`` (with ``direct_rl_algorithm``
+bound when ``--algorithm`` is not SAC) in ``--workdir/<name>/seed<k>``; re-running the same
+command resumes every unfinished run from its checkpoint. After every run, and once more at the
+end, it writes ``bench/results/learning-<name>.json`` (``<name>`` is the task, plus the algorithm
+when not SAC): the command, and per seed every evaluation (env steps, raw and normalized return)
+and the training curve (mean episode length and the rewards of ordinary transitions and of the
+absorbing self-loop, every ``--curve_every`` env steps), and redraws ``bench/results/learning.png``
+from every ``learning-*.json`` there. A check passes when some evaluation of every seed reaches
+``--target`` (normalized with ``ailgin/data/scores.json``).
+"""
+import glob
+import json
+import os
+import subprocess
+import sys
+
+from absl import app
+from absl import flags
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+from ailgin import runio  # pylint: disable=wrong-import-position
+
+flags.DEFINE_string('task', 'hopper', 'Task launch file: launch/<task>.gin.')
+flags.DEFINE_enum('algorithm', 'sac', ['sac', 'td3', 'd4pg'], 'C8, the RL algorithm.')
+flags.DEFINE_list('seeds', ['0'], 'Seeds, one run each, in order.')
+flags.DEFINE_integer('num_env_steps', 100000, 'Env steps of each run.')
+flags.DEFINE_integer('num_evaluations', 10, 'Evaluations of each run, evenly spaced.')
+flags.DEFINE_integer('eval_episodes', 10, 'Episodes of each evaluation.')
+flags.DEFINE_float('target', 0.8, 'Normalized return that some evaluation of each seed must reach.')
+flags.DEFINE_integer('curve_every', 5000, 'Env steps between the points of the training curve.')
+flags.DEFINE_string('workdir', 'runs/learning', 'Where the runs live (checkpoints, logs).')
+flags.DEFINE_string('results', os.path.join(ROOT, 'bench', 'results'), 'Where results go.')
+flags.DEFINE_boolean('figure_only', False, 'Only redraw the figure from the results files.')
+FLAGS = flags.FLAGS
+
+CURVE_KEYS = ('mean_episode_length', 'mean_episode_return', 'reward_ordinary', 'reward_absorbing',
+              'disc_expert_logit', 'disc_policy_logit')
+
+
+def check_name():
+  return FLAGS.task if FLAGS.algorithm == 'sac' else f'{FLAGS.task}-{FLAGS.algorithm}'
+
+
+def train_command(seed, workdir):
+  bindings = [f'num_env_steps={FLAGS.num_env_steps}',
+              f'num_evaluations={FLAGS.num_evaluations}', f'eval_episodes={FLAGS.eval_episodes}']
+  if FLAGS.algorithm != 'sac':
+    bindings.append(f"direct_rl_algorithm='{FLAGS.algorithm}'")
+  return ([sys.executable, '-m', 'ailgin.train', f'--gin_files=launch/{FLAGS.task}.gin']
+          + [f'--gin_bindings={b}' for b in bindings]
+          + [f'--workdir={workdir}', f'--seed={seed}', '--noprogress'])
+
+
+def read_rows(path):
+  if not os.path.exists(path):
+    return []
+  with open(path) as f:
+    return [json.loads(line) for line in f if line.strip()]
+
+
+def curve(train_rows):
+  """Every ``curve_every`` env steps: the row's step and the failure signs it logged."""
+  points, next_step = [], FLAGS.curve_every
+  for row in train_rows:
+    if row['step'] >= next_step:
+      points.append({'step': row['step'], **{k: row.get(k) for k in CURVE_KEYS}})
+      next_step += FLAGS.curve_every
+  return points
+
+
+def run_record(seed, workdir):
+  evals = read_rows(os.path.join(workdir, 'eval.jsonl'))
+  norm = [e['normalized_return'] for e in evals]
+  return {'seed': seed, 'workdir': workdir,
+          'command': ' '.join(['ailgin-train'] + train_command(seed, workdir)[3:]),
+          'env_steps': [e['step'] for e in evals], 'evals': [e['return'] for e in evals],
+          'normalized_evals': norm, 'finished': len(evals) == FLAGS.num_evaluations,
+          'reached_target': any(v is not None and v >= FLAGS.target for v in norm),
+          'train_curve': curve(read_rows(os.path.join(workdir, 'train.jsonl')))}
+
+
+def write_results(runs):
+  record = {
+      'check': check_name(), 'task': FLAGS.task, 'algorithm': FLAGS.algorithm,
+      'command': 'python bench/learning.py ' + ' '.join(sys.argv[1:]),
+      'target': f'an evaluation >= {FLAGS.target} normalized by {FLAGS.num_env_steps} env steps, '
+                'every seed',
+      'num_env_steps': FLAGS.num_env_steps, 'eval_episodes': FLAGS.eval_episodes,
+      'passed': bool(runs) and all(r['finished'] and r['reached_target'] for r in runs)
+                and len(runs) == len(FLAGS.seeds),
+      'runs': runs}
+  runio.write_json(os.path.join(FLAGS.results, f'learning-{check_name()}.json'), record)
+  draw_figure()
+
+
+def draw_figure():
+  """One panel per results file: normalized evaluations of every seed against env steps."""
+  import matplotlib  # pylint: disable=import-outside-toplevel
+  matplotlib.use('Agg')
+  import matplotlib.pyplot as plt  # pylint: disable=import-outside-toplevel
+  paths = sorted(glob.glob(os.path.join(FLAGS.results, 'learning-*.json')))
+  paths = [p for p in paths if not p.endswith('learning-checks.json')]
+  if not paths:
+    return
+  fig, axes = plt.subplots(1, len(paths), figsize=(4 * len(paths), 3.2), squeeze=False)
+  for ax, path in zip(axes[0], paths):
+    with open(path) as f:
+      record = json.load(f)
+    for run in record['runs']:
+      norm = [v if v is not None else float('nan') for v in run['normalized_evals']]
+      ax.plot(run['env_steps'], norm, marker='o', ms=3, label=f'seed {run["seed"]}')
+    ax.axhline(1.0, color='gray', lw=0.8, ls='--')
+    ax.set_title(f'{record["check"]} ({record["algorithm"].upper()})')
+    ax.set_xlabel('env steps')
+    ax.set_ylabel('normalized return')
+    ax.legend(fontsize=7)
+  fig.tight_layout()
+  fig.savefig(os.path.join(FLAGS.results, 'learning.png'), dpi=100)
+  plt.close(fig)
+
+
+def main(argv):
+  del argv
+  if FLAGS.figure_only:
+    draw_figure()
+    return
+  runs = []
+  for seed in FLAGS.seeds:
+    workdir = os.path.abspath(os.path.join(FLAGS.workdir, check_name(), f'seed{seed}'))
+    print(f'seed {seed}: {workdir}', flush=True)
+    proc = subprocess.run(train_command(seed, workdir), cwd=ROOT, check=False)
+    runs.append(run_record(int(seed), workdir))
+    write_results(runs)
+    if proc.returncode != 0:
+      sys.exit(f'the run of seed {seed} failed (exit {proc.returncode}); see {workdir}')
+  print(json.dumps([{k: r[k] for k in ('seed', 'normalized_evals', 'reached_target')}
+                    for r in runs]))
+
+
+if __name__ == '__main__':
+  app.run(main)
