@@ -182,8 +182,12 @@ def _check(path, name, traj, obs_dim, action_dim):
 def select(trajectories, rng, num_demonstrations=11, subsampling=20):
   """The first ``num_demonstrations`` trajectories, keeping every ``subsampling``-th transition.
 
-  Each trajectory gets its own random offset in [0, subsampling), as in GAIL and DAC. Returns
-  flat arrays (obs, action, next_obs, terminal, reward) of the kept transitions.
+  Each trajectory gets its own random offset in [0, subsampling), as in GAIL and DAC. The
+  terminal transition of a trajectory that terminates is kept whatever the offset: App. C
+  processes the demonstration episodes with the absorbing state (C32), and its terminal ->
+  absorbing and absorbing -> absorbing transitions are the only signal of the expert's episode
+  length (kept on the grid, they would survive about one time in ``subsampling``). Returns flat
+  arrays (obs, action, next_obs, terminal, reward) of the kept transitions.
   """
   if num_demonstrations > len(trajectories):
     raise DemonstrationError(f'{num_demonstrations} demonstrations requested, the file has '
@@ -191,7 +195,10 @@ def select(trajectories, rng, num_demonstrations=11, subsampling=20):
   parts = []
   for traj in trajectories[:num_demonstrations]:
     offset = int(rng.integers(0, subsampling))
-    idx = np.arange(offset, len(traj['actions']), subsampling)
+    last = len(traj['actions']) - 1
+    idx = np.arange(offset, last + 1, subsampling)
+    if traj['terminations'][last] and (not len(idx) or idx[-1] != last):
+      idx = np.append(idx, last)
     parts.append({'obs': traj['observations'][idx], 'action': traj['actions'][idx],
                   'next_obs': traj['next_observations'][idx],
                   'terminal': traj['terminations'][idx], 'reward': traj['rewards'][idx]})

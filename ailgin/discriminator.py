@@ -108,7 +108,8 @@ class DiscriminatorLearner:
     """C40's shift -log pi(a|s), at ordinary states only: the policy does not act at the
     absorbing state, whose one action is zero (ailgin.absorbing)."""
     if self.config.subtract_logp:
-      return f - logp_fn(batch['obs'], batch['action']) * (1.0 - batch['obs'][..., -1])
+      ordinary = 1.0 - jax.lax.stop_gradient(batch['obs'][..., -1])  # A mask, not an input.
+      return f - logp_fn(batch['obs'], batch['action']) * ordinary
     return f
 
   def loss(self, params, spectral, expert, policy, key, logp_fn=None):
@@ -133,7 +134,9 @@ class DiscriminatorLearner:
     else:
       loss = losses.cross_entropy(expert_logits, policy_logits)
     if reg == 'gp':
-      logit_fn = lambda x: self._apply(params, spectral, x, False, k_drop)[0]
+      # The penalty is on the gradient of the logit, C40's shift -log pi(a|s) included.
+      logit_fn = lambda x: self._shift(self._apply(params, spectral, x, False, k_drop)[0], x,
+                                       logp_fn)
       loss = loss + losses.gradient_penalty(logit_fn, expert, policy, k_reg, cfg.gp_target,
                                             cfg.gp_coef)
     elif reg == 'entropy':

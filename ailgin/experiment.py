@@ -28,6 +28,19 @@ def updates_per_env_step(samples_per_insert, batch_size):
   return samples_per_insert / batch_size
 
 
+def update_calls_due(state, grad_updates_per_batch):
+  """Update calls (each of C56 = N updates) that the accumulated credit pays for now.
+
+  After every env step past the warm-up the credit grows by C27 / C7 (``updates_per_env_step``);
+  each call spends N of it. With C27 / C7 > N that is several calls in one env step (C27 = 1024,
+  C7 = 64, N = 1: 16 calls), so after T env steps the agent has made T * C27 / C7 updates rounded
+  down to whole groups of N, and C56 leaves the replay ratio as it is (App. C).
+  """
+  calls = int(state['credit'] // grad_updates_per_batch)
+  state['credit'] -= calls * grad_updates_per_batch
+  return calls
+
+
 def expert_batch_size(batch_size, expert_replay):
   """Expert transitions in each RL minibatch of ``batch_size`` for policy:expert ratio C33."""
   ratio = float(expert_replay)
@@ -119,6 +132,11 @@ class Experiment:
         'next_obs': ((flag_dim,), np.float32), 'terminal': ((), np.float32),
         'reward': ((), np.float32), 'end': ((), np.float32)})
     self.running_stats = normalization.RunningStats(self.obs_dim)
+    if imitation and pretrain_with_bc and obs_normalization == 'online':
+      # BC trains the policy on the demonstrations' observations: they are the first the policy
+      # meets, so online statistics start from them, and BC and the first acting steps see the
+      # same normalization (not BC on raw inputs, then acting on normalized ones).
+      self.running_stats.update(self.demo_obs)
     self.on_policy = direct_rl_algorithm == 'ppo'
     # C33 applies to the off-policy algorithms only.
     self.expert_rl = (expert_batch_size(batch_size, expert_replay)
@@ -155,7 +173,7 @@ class Experiment:
       rl_state = agent_lib.with_policy(rl_state, params)
     return {'rl': rl_state, 'disc': disc_state, 'key': key, 'step': 0, 'episode': 0,
             'credit': 0.0, 'evals': [], 'bc_loss': bc_loss, 'last_return': None,
-            'episodes': [], 'last_info': {}}
+            'episodes': [], 'rl_updates': 0, 'discriminator_updates': 0, 'last_info': {}}
 
   def _sample_batches(self):
     n, b, k = self.grad_updates_per_batch, self.batch_size, self.discriminator_to_rl_updates_ratio
@@ -260,9 +278,8 @@ class Experiment:
       state['step'] += 1
       if len(self.replay) >= self.min_replay_size:
         state['credit'] += upe
-        if state['credit'] >= self.grad_updates_per_batch:
-          state['credit'] -= self.grad_updates_per_batch
-          self._record_update(state, self._update(state))
+        for _ in range(update_calls_due(state, self.grad_updates_per_batch)):
+          self._record_update(state, self._update(state), self.grad_updates_per_batch)
       if state['step'] in self.eval_steps:
         result = self.evaluate(state, len(state['evals']))
         state['evals'].append(result)
@@ -291,7 +308,8 @@ class Experiment:
       rl_state, disc_state, info = onpolicy.iteration(self, state, update, sample)
       self._check_finite(info, state['step'])
       state['rl'], state['disc'] = rl_state, disc_state
-      self._record_update(state, info)
+      cfg = self.rl.config
+      self._record_update(state, info, cfg.num_epochs * cfg.num_minibatches)
       while (len(state['evals']) < len(self.eval_steps)
              and state['step'] >= self.eval_steps[len(state['evals'])]):
         result = self.evaluate(state, len(state['evals']))
@@ -304,9 +322,13 @@ class Experiment:
         self._checkpoint(state)
         last_ckpt = state['step']
 
-  def _record_update(self, state, info):
+  def _record_update(self, state, info, rl_updates):
+    """Keeps the update's logged values and counts its RL and discriminator gradient steps."""
     first_update = not state['last_info']
     state['last_info'] = info
+    state['rl_updates'] += rl_updates
+    if self.imitation:
+      state['discriminator_updates'] += rl_updates * self.discriminator_to_rl_updates_ratio
     if first_update:  # Every configurable has been called by now (the per-run record).
       runio.atomic_write(os.path.join(self.workdir, 'operative_config.gin'),
                          gin.operative_config_str())
@@ -318,7 +340,8 @@ class Experiment:
            'episode_return': state['last_return'],
            'mean_episode_return': float(np.mean([r for r, _ in ended])) if ended else None,
            'mean_episode_length': float(np.mean([n for _, n in ended])) if ended else None,
-           'steps_per_sec': sps, **state['last_info']}
+           'steps_per_sec': sps, 'rl_updates': state['rl_updates'],
+           'discriminator_updates': state['discriminator_updates'], **state['last_info']}
     writer.write('train', row)
     if self.progress and time.time() - last_print > 5:
       self._print_progress(state, row)

@@ -4,7 +4,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ailgin import agent as agent_lib, config, discriminator, experiment, networks, rewards, sac
+from ailgin import agent as agent_lib, config, discriminator, experiment, networks, registry, rewards, sac
 
 OBS, ACT = 4, 2
 
@@ -62,6 +62,19 @@ def test_fused_update_equals_sequential_updates():
 @pytest.mark.parametrize('spi,b,expected', [(256, 256, 1.0), (512, 256, 2.0), (64, 256, 0.25)])
 def test_samples_per_insert_rule(spi, b, expected):
   assert experiment.updates_per_env_step(spi, b) == expected
+
+
+def test_update_calls_replay_c27_over_c7_batches_per_step_in_groups_of_c56():
+  """Over the trade-offs values: after T env steps past the warm-up, T * C27 / C7 updates,
+  rounded down to whole groups of C56 (1,024 / 64 with C56 = 1 is 16 updates per step)."""
+  for spi in registry.BY_NAME['samples_per_insert'].values['tradeoffs']:
+    for b in registry.BY_NAME['batch_size'].values['tradeoffs']:
+      for n in registry.BY_NAME['grad_updates_per_batch'].values['tradeoffs']:
+        state, updates = {'credit': 0.0}, 0
+        for t in range(1, 301):
+          state['credit'] += experiment.updates_per_env_step(spi, b)
+          updates += n * experiment.update_calls_due(state, n)
+          assert updates == (t * spi // b) // n * n, (spi, b, n, t)
 
 
 @pytest.mark.parametrize('ratio,expected', [(float('inf'), 0), ('inf', 0), (1.0, 128), (255.0, 1),

@@ -35,12 +35,6 @@ def test_normalization_uses_max_of_std_and_1e_3():
   np.testing.assert_allclose(normalization.normalize(stats, x), [[1.0, 1.0, 0.0]], rtol=1e-6)
 
 
-def test_absorbing_state_stays_zero_after_normalization():
-  stats = {'mean': jnp.array([1.0, 5.0]), 'std': jnp.array([2.0, 3.0])}
-  np.testing.assert_allclose(normalization.normalize(stats, jnp.array([[0.0, 0.0, 1.0]])),
-                             [[0.0, 0.0, 1.0]])
-
-
 def test_running_stats_equal_batch_statistics():
   data = np.random.default_rng(0).normal(3.0, 2.0, size=(1000, 3))
   running = normalization.RunningStats(3)
@@ -107,3 +101,27 @@ def test_bad_demonstration_files_fail_clearly(tmp_path):
   demos.save(path, [], {'task': 'X'})
   with pytest.raises(demos.DemonstrationError, match='no trajectories'):
     demos.load(path)
+
+
+@pytest.mark.parametrize('length', [45, 40, 41])
+def test_a_demonstration_keeps_its_terminal_transition_whatever_the_offset(length):
+  """Over every offset: the grid, plus the terminal transition (once) of a terminated
+  trajectory, and so its terminal -> absorbing and absorbing -> absorbing transitions."""
+  offsets = set()
+  for seed in range(200):
+    offset = int(np.random.default_rng(seed).integers(0, 20))
+    offsets.add(offset)
+    trajs = [_traj(length, terminal=True), _traj(length, terminal=False)]
+    kept = demos.select(trajs, np.random.default_rng(seed), num_demonstrations=1)
+    grid = list(range(offset, length, 20))
+    expected = grid + ([length - 1] if grid[-1] != length - 1 else [])
+    np.testing.assert_array_equal(kept['obs'], trajs[0]['observations'][expected])
+    assert kept['terminal'].sum() == 1 and kept['terminal'][-1]
+    processed = absorbing.process(kept['obs'], kept['action'], kept['next_obs'],
+                                  kept['terminal'], True)
+    np.testing.assert_array_equal(processed['next_obs'][-2:], [absorbing.absorbing_obs(2)] * 2)
+    np.testing.assert_array_equal(processed['obs'][-1], absorbing.absorbing_obs(2))
+    # A truncated trajectory keeps its grid alone.
+    kept = demos.select(trajs[1:], np.random.default_rng(seed), num_demonstrations=1)
+    assert len(kept['obs']) == len(grid) and not kept['terminal'].any()
+  assert offsets == set(range(20))

@@ -3,7 +3,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ailgin import discriminator, discriminator_net
+from ailgin import discriminator, discriminator_net, losses
 from helpers import disc_config
 
 OBS, ACT = 3, 2
@@ -148,3 +148,33 @@ def test_every_regularizer_trains():
       losses.append(float(info['disc_loss']))
     assert np.isfinite(losses).all(), reg
     assert losses[-1] < losses[0], reg
+
+
+def test_gradient_penalty_includes_the_subtract_logp_shift():
+  """With C40 the penalized gradient is that of f - log pi(a|s), the discriminator's logit."""
+  learner = discriminator.DiscriminatorLearner(
+      disc_config(regularizer='gp', subtract_logp=True, gp_coef=2.0, gp_target=0.0), OBS, ACT,
+      0.9)
+  state = learner.init(jax.random.PRNGKey(0))
+  logp_fn = lambda o, a: 3.0 * jnp.sum(a ** 2, axis=-1)  # Depends on the action.
+  expert, policy = batch(seed=1), batch(seed=2)
+  for b in (expert, policy):
+    b['obs'] = b['obs'].at[:, -1].set(0.0)  # Ordinary states.
+  key = jax.random.PRNGKey(5)
+  loss, _ = learner.loss(state.params, state.spectral, expert, policy, key, logp_fn)
+  eps = jax.random.uniform(jax.random.split(key)[1], (4,))
+  mixed = jax.tree.map(lambda e, p: eps[:, None] * e + (1 - eps[:, None]) * p, expert, policy)
+
+  def penalty(shift):
+    def h(x):
+      f = learner.net.apply({'params': state.params, 'spectral': state.spectral}, x['obs'],
+                            x['action'], x['next_obs'])
+      return f - shift * logp_fn(x['obs'], x['action'])
+    g = jax.grad(lambda x: jnp.sum(h(x)))(mixed)
+    sq = sum(jnp.sum(v ** 2, axis=-1) for v in jax.tree.leaves(g))
+    return 2.0 * jnp.mean(jnp.sqrt(sq + 1e-12) ** 2)
+
+  logits = learner.logits(state, {**expert}, logp_fn), learner.logits(state, policy, logp_fn)
+  ce = losses.cross_entropy(*logits)
+  np.testing.assert_allclose(loss, ce + penalty(1.0), rtol=1e-5)
+  assert abs(float(penalty(1.0) - penalty(0.0))) > 0.1  # The test tells the two apart.

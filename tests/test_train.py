@@ -16,6 +16,10 @@ TINY = ['num_env_steps = 600', 'min_replay_size = 200', 'bc_steps = 10', 'eval_e
         'grad_updates_per_batch = 4', 'Experiment.checkpoint_interval = 100',
         'Experiment.log_interval = 100']
 FILES = ['launch/quickstart.gin']
+# What shows an AIL failure coming (issue 11), in every train row once training has started.
+FAILURE_SIGNS = {'mean_episode_length', 'mean_episode_return', 'reward_ordinary',
+                 'reward_absorbing', 'disc_expert_logit', 'disc_policy_logit', 'rl_updates',
+                 'discriminator_updates'}
 
 
 def _drop_timing(rows):
@@ -41,6 +45,8 @@ def test_entry_point_writes_the_run_record(tmp_path):
   assert evals[0].startswith('step,eval_index,return') and len(evals) == 3
   train_rows = [json.loads(l) for l in (workdir / 'train.jsonl').read_text().splitlines()]
   assert {'disc_loss', 'disc_accuracy', 'critic_loss', 'policy_loss', 'steps_per_sec'} <= set(train_rows[-1])
+  assert FAILURE_SIGNS <= set(train_rows[-1])
+  assert any(r['mean_episode_length'] for r in train_rows)
   # Re-launching from the saved operative config alone reproduces every choice.
   resolved = config.parse([str(workdir / 'operative_config.gin')], [], finalize=False)
   assert runio.jsonable(config.record(resolved)) == choices
@@ -114,9 +120,9 @@ def test_non_finite_loss_stops_the_run_and_keeps_the_checkpoint(tmp_path, monkey
   assert all(np.isfinite(x).all() for x in jax.tree.leaves(ckpt['state']['rl'].critic_params))
 
 
-PPO_TINY = [b for b in TINY if not b.startswith(('batch_size', 'samples_per_insert'))] + [
-    "direct_rl_algorithm = 'ppo'", 'batch_size = 8', 'ppo_unroll_length = 8',
-    'ppo_num_minibatches = 4', 'ppo_num_epochs = 2', 'subtract_logp = True']
+PPO_BINDINGS = ["direct_rl_algorithm = 'ppo'", 'batch_size = 8', 'ppo_unroll_length = 8',
+                'ppo_num_minibatches = 4', 'ppo_num_epochs = 2', 'subtract_logp = True']
+PPO_TINY = [b for b in TINY if not b.startswith(('batch_size', 'samples_per_insert'))] + PPO_BINDINGS
 
 
 def test_ppo_run_resumes_with_the_same_metrics(tmp_path, monkeypatch):
@@ -145,7 +151,9 @@ def test_ppo_run_resumes_with_the_same_metrics(tmp_path, monkeypatch):
     assert (_drop_timing(runio.MetricsWriter(str(resumed)).read(name))
             == _drop_timing(runio.MetricsWriter(str(full)).read(name))), name
   rows = runio.MetricsWriter(str(full)).read('train')
-  assert {'disc_loss', 'policy_loss', 'value_loss', 'entropy'} <= set(rows[-1])
+  assert {'disc_loss', 'policy_loss', 'value_loss', 'entropy'} | FAILURE_SIGNS <= set(rows[-1])
+  # Iterations of 8 x 8 env steps, each with 2 epochs x 4 minibatches (C44 = 1).
+  assert rows[-1]['rl_updates'] == rows[-1]['step'] // 64 * 8 == rows[-1]['discriminator_updates']
 
 
 @pytest.mark.parametrize('algo', ['td3', 'd4pg'])
@@ -194,3 +202,50 @@ def test_the_shipped_tasks_have_launch_files():
 def test_task_launch_files_run_out_of_the_box(tmp_path, launch):
   scores = train.run(str(tmp_path), 0, [launch], TINY, progress=False)
   assert len(scores['evals']) == 2 and np.isfinite(scores['normalized_avg'])
+
+
+def test_logged_update_counts_follow_the_replay_ratio(tmp_path):
+  """C27 = 1,024, C7 = 64, C56 = 1: 16 RL updates per env step past the warm-up, C44 = 2
+  discriminator updates per RL update."""
+  bindings = TINY + ['samples_per_insert = 1024', 'batch_size = 64', 'grad_updates_per_batch = 1',
+                     'discriminator_to_rl_updates_ratio = 2', 'explicit_absorbing_state = False',
+                     'num_env_steps = 260', 'Experiment.log_interval = 20']
+  train.run(str(tmp_path), 0, FILES, bindings, progress=False)
+  rows = runio.MetricsWriter(str(tmp_path)).read('train')
+  assert rows[-1]['step'] == 260
+  for row in rows:  # The replay reaches min_replay_size = 200 at env step 200.
+    past_warmup = max(0, row['step'] - 199)
+    assert row['rl_updates'] == 16 * past_warmup, row['step']
+    assert row['discriminator_updates'] == 32 * past_warmup, row['step']
+
+
+def _experiment(tmp_path, bindings):
+  config.parse(FILES, TINY + bindings)
+  return experiment.Experiment(workdir=str(tmp_path), seed=0, progress=False)
+
+
+@pytest.mark.parametrize('algo', ['sac', 'td3', 'd4pg', 'ppo'])
+def test_after_bc_every_copy_of_the_policy_is_the_pretrained_policy(tmp_path, algo):
+  extra = PPO_BINDINGS if algo == 'ppo' else [f"direct_rl_algorithm = '{algo}'"]
+  exp = _experiment(tmp_path, extra + ['bc_steps = 50'])
+  state = exp._fresh_state()['rl']
+  initial = exp.rl.init(jax.random.split(jax.random.PRNGKey(0), 3)[1])
+  copies = [f for f in vars(state) if f.endswith('policy_params')]
+  assert len(copies) == (2 if algo in ('td3', 'd4pg') else 1)  # SAC, PPO: no target policy.
+  for name in copies:
+    jax.tree.map(np.testing.assert_array_equal, getattr(state, name), state.policy_params)
+  moved = jax.tree.leaves(jax.tree.map(lambda a, b: np.abs(a - b).max(), state.policy_params,
+                                       initial.policy_params))
+  assert max(moved) > 0  # BC did change the policy.
+
+
+def test_bc_and_the_first_acting_steps_see_the_same_online_normalization(tmp_path):
+  from ailgin import absorbing  # pylint: disable=import-outside-toplevel
+  exp = _experiment(tmp_path, ["obs_normalization = 'online'", 'bc_steps = 200'])
+  state = exp._fresh_state()
+  obs = jax.numpy.asarray(absorbing.add_flag(exp.demo_obs[:20]))
+  act = lambda: np.asarray(exp.agent.act(state['rl'].policy_params, exp.stats(), obs,
+                                         jax.random.PRNGKey(0), 'mode'))
+  after_bc = act()
+  exp._reset(state)  # Training starts: the first observation joins the online statistics.
+  np.testing.assert_allclose(act(), after_bc, atol=0.02)
