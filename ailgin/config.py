@@ -24,6 +24,9 @@ SEARCH_PATHS = (os.path.join(REPO_ROOT, 'gin'), os.path.join(REPO_ROOT, 'launch'
 RUN_SETTINGS = {
     'task': ('Experiment.task', None, 'Task name (see ailgin.envs.TASKS); set by gin/env/*.gin.'),
     'demonstrations': ('Experiment.demonstrations', None, 'Path of the demonstration file.'),
+    'score_key': ('Experiment.score_key', None, 'Row of ailgin/data/scores.json that normalizes '
+                  'returns: the task by default; "<task>/<dataset>" where datasets of one task '
+                  'have different experts (Adroit).'),
     'imitation': ('Experiment.imitation', True, 'False trains on the environment reward (experts).'),
     'num_env_steps': ('Experiment.num_env_steps', 1000000, 'Environment steps of the run.'),
     'num_evaluations': ('Experiment.num_evaluations', 10, 'Evaluations spread over training.'),

@@ -12,9 +12,22 @@ def load_scores():
     return json.load(f)
 
 
-def normalize(task, raw):
-  """(raw - random) / (expert - random) from the score table; None for a task not in it."""
-  entry = load_scores().get(task)
+def expert_score(key):
+  """The score-table row ``key`` (a task, or "<task>/<dataset>"), or None where it has no expert
+  score yet (an Adroit dataset before its file was scored)."""
+  entry = load_scores().get(key)
+  if entry is None or entry.get('expert') is None:
+    return None
+  return entry
+
+
+def normalize(key, raw):
+  """(raw - random) / (expert - random) from the score table's row ``key``; None without one.
+
+  Rows are keyed by task for the project's own demonstrations and by "<task>/<dataset>" where
+  the datasets of one task come from different experts (door-human and door-expert, App. E).
+  """
+  entry = expert_score(key)
   if entry is None:
     return None
   return (raw - entry['random']) / (entry['expert'] - entry['random'])

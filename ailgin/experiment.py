@@ -42,7 +42,12 @@ def update_calls_due(state, grad_updates_per_batch):
 
 
 def expert_batch_size(batch_size, expert_replay):
-  """Expert transitions in each RL minibatch of ``batch_size`` for policy:expert ratio C33."""
+  """Expert transitions in each RL minibatch of ``batch_size`` for policy:expert ratio C33.
+
+  round(C7 / (C33 + 1)), floored at one so that a finite C33 always replays the demonstrations:
+  with C7 < C33 + 1 the ratio is coarser than C33 (C7 = 64, C33 = 256 gives 63:1). The count is
+  fixed, so every batch has the same shape and the update compiles once.
+  """
   ratio = float(expert_replay)
   if math.isinf(ratio):
     return 0
@@ -68,7 +73,7 @@ class Experiment:
                explicit_absorbing_state, expert_replay, pretrain_with_bc, gail_max_replay_size,
                discriminator_to_rl_updates_ratio, obs_normalization, grad_updates_per_batch,
                num_env_steps, num_evaluations, eval_episodes, min_replay_size, bc_steps,
-               checkpoint_interval=25000, log_interval=1000, progress=True):
+               score_key=None, checkpoint_interval=25000, log_interval=1000, progress=True):
     if task is None:
       raise ValueError('No task: include a gin/env/<task>.gin fragment or bind task.')
     envs.check_task(task)
@@ -76,6 +81,11 @@ class Experiment:
       raise ValueError(f'Unknown obs_normalization {obs_normalization!r}; '
                        f'allowed: {normalization.MODES}')
     self.workdir, self.seed, self.task = workdir, seed, task
+    self.score_key = score_key or task
+    if imitation and evaluation.expert_score(self.score_key) is None and progress:
+      print(f'ailgin-train: no expert score for {self.score_key!r} in {evaluation.SCORES_PATH}: '
+            'returns will not be normalized (ailgin-demos --dataset=... --update_scores writes '
+            'one).', file=sys.stderr)
     self.imitation = imitation
     self.direct_rl_algorithm = direct_rl_algorithm
     self.batch_size = batch_size
@@ -212,7 +222,7 @@ class Experiment:
     raw = float(np.mean(returns))
     return {'step': state['step'], 'eval_index': index, 'return': raw,
             'return_std': float(np.std(returns)),
-            'normalized_return': evaluation.normalize(self.task, raw)}
+            'normalized_return': evaluation.normalize(self.score_key, raw)}
 
   def _checkpoint(self, state):
     if self.on_policy:
@@ -394,7 +404,7 @@ class Experiment:
     raw = [e['return'] for e in evals]
     norm = [e['normalized_return'] for e in evals]
     has_norm = bool(norm) and all(v is not None for v in norm)
-    return {'task': self.task, 'evals': raw, 'normalized_evals': norm if has_norm else None,
+    return {'task': self.task, 'score_key': self.score_key, 'evals': raw, 'normalized_evals': norm if has_norm else None,
             'avg': float(np.mean(raw)) if raw else None, 'final': raw[-1] if raw else None,
             'normalized_avg': float(np.mean(norm)) if has_norm else None,
             'normalized_final': norm[-1] if has_norm else None}

@@ -106,3 +106,48 @@ def test_shipped_demonstrations_load_for_their_task_and_are_scored(name):
                              rtol=1e-4)
   scores = evaluation.load_scores()[task]
   assert scores['episodes'] >= 50 and scores['expert'] > scores['random']
+
+
+def test_a_dataset_is_scored_with_its_own_mean_return(tmp_path):
+  """ailgin-demos --dataset: the expert score of a D4RL file is its trajectories' mean return."""
+  import json  # pylint: disable=import-outside-toplevel
+  import subprocess  # pylint: disable=import-outside-toplevel
+  import sys  # pylint: disable=import-outside-toplevel
+  from ailgin import config  # pylint: disable=import-outside-toplevel
+  trajs = _trajectories(np.random.default_rng(0), [30, 20])
+  _write_d4rl(tmp_path / 'ip-human.hdf5', trajs, with_next=True)
+  out = subprocess.run(
+      [sys.executable, '-m', 'ailgin.make_demos', f'--dataset={tmp_path / "ip-human.hdf5"}',
+       '--task=InvertedPendulum-v5', '--score_episodes=2'],
+      cwd=config.REPO_ROOT, capture_output=True, text=True, check=True).stdout
+  row = json.loads(out)['InvertedPendulum-v5/ip-human']
+  returns = [t['rewards'].sum() for t in trajs]
+  np.testing.assert_allclose(row['expert'], np.mean(returns), rtol=1e-5)
+  assert row['expert_trajectories'] == 2 and row['random'] > 0  # IP pays 1 per step alive.
+
+
+def test_adroit_datasets_have_score_rows_of_their_own():
+  import gin  # pylint: disable=import-outside-toplevel
+  from ailgin import config, evaluation  # pylint: disable=import-outside-toplevel
+  keys = {}
+  for name in ('pen_expert', 'door_expert', 'door_human', 'hammer_expert', 'hammer_human'):
+    config.parse([f'launch/{name}.gin'], [], finalize=False)
+    keys[name] = gin.query_parameter('%score_key')
+    gin.clear_config()
+  assert len(set(keys.values())) == 5  # door-human and door-expert are normalized apart.
+  scores = evaluation.load_scores()
+  for key in keys.values():
+    assert np.isfinite(scores[key]['random'])  # Computed on the v1 environment.
+    assert evaluation.normalize(key, 100.0) is None  # No expert score until a file is scored.
+
+
+def test_normalization_reads_the_row_of_the_score_key(monkeypatch, tmp_path):
+  import json  # pylint: disable=import-outside-toplevel
+  from ailgin import evaluation  # pylint: disable=import-outside-toplevel
+  path = tmp_path / 'scores.json'
+  path.write_text(json.dumps({'T/human': {'random': 0.0, 'expert': 100.0},
+                              'T/expert': {'random': 0.0, 'expert': 400.0}}))
+  monkeypatch.setattr(evaluation, 'SCORES_PATH', str(path))
+  assert evaluation.normalize('T/human', 200.0) == 2.0
+  assert evaluation.normalize('T/expert', 200.0) == 0.5
+  assert evaluation.normalize('T', 200.0) is None
