@@ -17,12 +17,14 @@ the same command skips finished runs and re-queues failed and unfinished ones, w
 their own checkpoints (DIR/runs/<run id>/).
 """
 import concurrent.futures
+import fcntl
 import json
 import os
 import shlex
 import sqlite3
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 
@@ -38,7 +40,11 @@ flags.DEFINE_enum('backend', 'local', ['local', 'ray'], 'local: a pool of --work
                   'ray: one Ray task per run (pip install -e .[ray]).')
 flags.DEFINE_string('ray_address', None, 'Ray cluster to join (e.g. "auto" or "ray://host:10001"); '
                     'default: start Ray on this machine.')
-flags.DEFINE_float('ray_cpus_per_run', 1, 'CPUs Ray reserves for each run.')
+flags.DEFINE_integer('cores_per_run', 1, 'CPU cores each run is pinned to (its affinity, which '
+                     "also sizes XLA's thread pools), claimed so that no two runs of any sweep on "
+                     'a machine share one; a run waits for free cores. 0: no pinning.')
+flags.DEFINE_float('ray_cpus_per_run', None, 'CPUs Ray reserves for each run (default: '
+                   '--cores_per_run, at least 1).')
 flags.DEFINE_float('ray_gpus_per_run', 0, 'GPUs Ray reserves for each run.')
 flags.DEFINE_integer('ray_max_retries', 3, 'Retries of a run whose Ray worker or node dies.')
 flags.DEFINE_integer('max_runs', None, 'Stop after queueing this many runs (for trying a sweep).')
@@ -46,6 +52,8 @@ flags.DEFINE_boolean('dry_run', False, 'Print the commands of the pending runs a
 flags.DEFINE_boolean('status', False, 'Print the index summary and exit.')
 flags.DEFINE_string('export', None, 'Write the results table to this file (.csv or .parquet) and exit.')
 FLAGS = flags.FLAGS
+
+CORE_LOCK_DIR = os.path.join(tempfile.gettempdir(), 'ailgin-cores')
 
 SCHEMA = """CREATE TABLE IF NOT EXISTS runs (
   run_id TEXT PRIMARY KEY, config_id INTEGER, task TEXT, seed INTEGER, config TEXT,
@@ -94,14 +102,65 @@ def train_args(workdir, rid, seed, files, bindings):
           + [f'--gin_files={f}' for f in files] + [f'--gin_bindings={b}' for b in bindings])
 
 
-def execute_run(args, log_path):
+def claim_cores(count, poll_seconds=1.0):
+  """Claims ``count`` of this process's CPUs for one run; returns (cores, lock files).
+
+  A core is claimed by an exclusive flock on ``CORE_LOCK_DIR/cpu<N>.lock``, held until the
+  files are closed or the process dies, so the runs of every sweep on this machine, local
+  workers and Ray tasks alike, never share a core. Waits until ``count`` cores are free.
+  """
+  allowed = sorted(os.sched_getaffinity(0))
+  if count > len(allowed):
+    raise RuntimeError(f'--cores_per_run={count}, but this machine lets runs use '
+                       f'{len(allowed)} cores.')
+  os.makedirs(CORE_LOCK_DIR, exist_ok=True)
+  while True:
+    held = []
+    for cpu in allowed:
+      f = open(os.path.join(CORE_LOCK_DIR, f'cpu{cpu}.lock'), 'w')  # pylint: disable=consider-using-with
+      try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+      except BlockingIOError:
+        f.close()
+        continue
+      held.append((cpu, f))
+      if len(held) == count:
+        return [c for c, _ in held], [f for _, f in held]
+    for _, f in held:
+      f.close()
+    time.sleep(poll_seconds)
+
+
+def pinned(cores):
+  """(environment, preexec_fn) that run a child process on ``cores`` only: its affinity, set
+  before it starts, sizes XLA's CPU thread pools; the BLAS / OpenMP pools are sized to match."""
+  n = str(len(cores))
+  env = {'OMP_NUM_THREADS': n, 'OPENBLAS_NUM_THREADS': n, 'MKL_NUM_THREADS': n}
+  return env, lambda: os.sched_setaffinity(0, cores)
+
+
+def execute_run(args, log_path, cores_per_run=0):
   """Runs ``python -m ailgin.train args`` with this process's Python, appending its output to
-  ``log_path``; raises RuntimeError with the run's own error line when it fails. Every executor
-  calls this (the Ray one on a cluster node, with that node's Python and checkout)."""
+  ``log_path``, on ``cores_per_run`` claimed cores (0: unpinned); raises RuntimeError with the
+  run's own error line when it fails. Every executor calls this (the Ray one on a cluster node,
+  with that node's Python and checkout)."""
   cmd = [sys.executable, '-m', 'ailgin.train', *args]
   env = {**os.environ, cli.PARENT_PID_ENV: str(os.getpid())}  # The run dies with this process.
-  with open(log_path, 'a') as log:
-    proc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=config.REPO_ROOT, env=env)
+  cores, locks, preexec = None, [], None
+  if cores_per_run:
+    cores, locks = claim_cores(cores_per_run)
+    thread_env, preexec = pinned(cores)
+    env.update(thread_env)
+  try:
+    with open(log_path, 'a') as log:
+      if cores:
+        log.write(f'[ailgin-sweep] pinned to cores {cores}\n')
+        log.flush()
+      proc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=config.REPO_ROOT,
+                            env=env, preexec_fn=preexec)  # pylint: disable=subprocess-popen-preexec-fn
+  finally:
+    for f in locks:
+      f.close()
   if proc.returncode != 0:
     with open(log_path) as f:
       tail = f.read()[-2000:]
@@ -114,14 +173,14 @@ def execute_run(args, log_path):
 class LocalExecutor:
   """Up to ``workers`` runs at once, each a subprocess of this machine."""
 
-  def __init__(self, index, workers):
-    self.index = index
+  def __init__(self, index, workers, cores_per_run=1):
+    self.index, self.cores_per_run = index, cores_per_run
     self.pool = concurrent.futures.ThreadPoolExecutor(max_workers=workers)
 
   def submit(self, rid, args, log_path):
     def job():
       self.index.set(rid, status='running', started=time.time(), error=None)
-      execute_run(args, log_path)
+      execute_run(args, log_path, self.cores_per_run)
     return self.pool.submit(job)
 
   def shutdown(self):
@@ -135,12 +194,12 @@ class RayExecutor:
   path, and ailgin installed on every node."""
 
   def __init__(self, index, address=None, cpus_per_run=1, gpus_per_run=0, max_retries=3,
-               num_cpus=None):
+               num_cpus=None, cores_per_run=0):
     try:
       import ray  # pylint: disable=import-outside-toplevel
     except ImportError as e:
       raise RuntimeError('--backend=ray needs Ray: pip install -e .[ray]') from e
-    self.ray, self.index = ray, index
+    self.ray, self.index, self.cores_per_run = ray, index, cores_per_run
     if not ray.is_initialized():
       ray.init(address=address, num_cpus=num_cpus, include_dashboard=False,
                log_to_driver=False)
@@ -150,7 +209,7 @@ class RayExecutor:
 
   def submit(self, rid, args, log_path):
     self.index.set(rid, status='running', started=time.time(), error=None)  # Queued or running.
-    return self.task.remote(args, log_path).future()
+    return self.task.remote(args, log_path, self.cores_per_run).future()
 
   def shutdown(self):
     self.ray.shutdown()
@@ -171,9 +230,10 @@ def progress_line(rows, finished, total, elapsed):
 
 
 def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.stderr,
-              executor=None, progress_every=60.0):
+              executor=None, progress_every=60.0, cores_per_run=1):
   """Queues every unfinished run of ``sweep`` and runs them with ``executor`` (a function
-  index -> executor; default: a LocalExecutor of ``workers``); returns the index rows."""
+  index -> executor; default: a LocalExecutor of ``workers``, each run on ``cores_per_run``
+  cores of its own); returns the index rows."""
   index = Index(workdir)
   todo = []
   for k, task, seed, files, bindings in sweeps.runs(sweep):
@@ -192,7 +252,7 @@ def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.s
     return index.rows()
   os.makedirs(os.path.join(workdir, 'runs'), exist_ok=True)
   start, done = time.time(), 0
-  runner = executor(index) if executor else LocalExecutor(index, workers)
+  runner = executor(index) if executor else LocalExecutor(index, workers, cores_per_run)
   try:
     futures = {}
     for rid, seed, files, bindings in todo:
@@ -282,11 +342,12 @@ def main(argv):
     sys.exit(f'ailgin-sweep: {e}')
   executor = None
   if FLAGS.backend == 'ray':
-    executor = lambda index: RayExecutor(index, FLAGS.ray_address, FLAGS.ray_cpus_per_run,
-                                         FLAGS.ray_gpus_per_run, FLAGS.ray_max_retries)
+    cpus = FLAGS.ray_cpus_per_run or max(1, FLAGS.cores_per_run)
+    executor = lambda index: RayExecutor(index, FLAGS.ray_address, cpus, FLAGS.ray_gpus_per_run,
+                                         FLAGS.ray_max_retries, cores_per_run=FLAGS.cores_per_run)
   try:
     rows = run_sweep(sweep, workdir, FLAGS.workers, FLAGS.max_runs, FLAGS.dry_run,
-                     executor=executor)
+                     executor=executor, cores_per_run=FLAGS.cores_per_run)
   except RuntimeError as e:
     sys.exit(f'ailgin-sweep: {e}')
   if not FLAGS.dry_run:

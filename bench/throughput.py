@@ -20,9 +20,16 @@ For each RL algorithm (C8; everything else at the paper's best values)
   * the achieved FLOP rates of the fused update and of the full loop as fractions of it.
 The demonstrations are synthetic (random transitions of the task's shapes): throughput does not
 depend on their content.
+
+  python bench/throughput.py --two_at_once [--algorithms=sac]
+
+runs two copies of the measurement at once, first unpinned, then each pinned to a core of its own
+(as ailgin-sweep pins its runs), and prints both copies' loop env steps/s and their sum for each
+condition: the machine's throughput with one run per core against two runs spread over it.
 """
 import json
 import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -41,6 +48,7 @@ flags.DEFINE_string('task', 'HalfCheetah-v5', 'Task.')
 flags.DEFINE_list('algorithms', ['sac', 'td3', 'd4pg', 'ppo'], 'RL algorithms (C8) to measure.')
 flags.DEFINE_integer('env_steps', 6000, 'Env steps of the timed loop (after a 2,000-step warm-up).')
 flags.DEFINE_integer('repeats', 20, 'Timed calls of the fused update and of the matmul.')
+flags.DEFINE_boolean('two_at_once', False, 'Two measurements at once, unpinned then pinned.')
 FLAGS = flags.FLAGS
 
 
@@ -142,8 +150,35 @@ def measure(algorithm, demo_path, tmp):
       'loop_fraction_of_roofline': round(loop_rate / roofline, 3)}
 
 
+def two_at_once():
+  """Loop env steps/s of two concurrent copies of this benchmark, unpinned and one per core."""
+  from ailgin import sweep_runner  # pylint: disable=import-outside-toplevel
+  cores = sorted(os.sched_getaffinity(0))[:2]
+  if len(cores) < 2:
+    raise app.UsageError('--two_at_once needs two cores.')
+  cmd = [sys.executable, os.path.abspath(__file__), f'--algorithms={",".join(FLAGS.algorithms)}',
+         f'--env_steps={FLAGS.env_steps}', f'--task={FLAGS.task}']
+  result = {'command': 'python bench/throughput.py --two_at_once ' + ' '.join(cmd[2:])}
+  for condition in ('unpinned', 'pinned'):
+    procs = []
+    for core in cores:
+      env, preexec = ({}, None) if condition == 'unpinned' else sweep_runner.pinned([core])
+      procs.append(subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True,
+                                    env={**os.environ, **env}, preexec_fn=preexec))
+    outs = [json.loads('[' + p.communicate()[0].replace('}\n{', '},{') + ']') for p in procs]
+    per_algorithm = {}
+    for i, algorithm in enumerate(FLAGS.algorithms):
+      rates = [out[i]['env_steps_per_sec'] for out in outs]
+      per_algorithm[algorithm] = {'env_steps_per_sec': rates, 'sum': round(sum(rates), 1)}
+    result[condition] = per_algorithm
+  print(json.dumps(result, indent=2))
+
+
 def main(argv):
   del argv
+  if FLAGS.two_at_once:
+    two_at_once()
+    return
   tmp = tempfile.mkdtemp()
   demo_path = os.path.join(tmp, 'demos.h5')
   synthetic_demos(demo_path, FLAGS.task)

@@ -30,6 +30,9 @@ def test_interrupted_sweep_finishes_every_run_exactly_once_and_exports(tmp_path)
   rows = sweep_runner.run_sweep(sweep, workdir, workers=2)
   assert [r['status'] for r in rows] == ['done'] * 3
   assert _done_lines(workdir) == {sweep_runner.run_id(k, 'quickstart', 0): 1 for k in range(3)}
+  for rid in _done_lines(workdir):  # One core each (the default --cores_per_run=1).
+    with open(os.path.join(workdir, 'runs', rid, 'log.txt')) as f:
+      assert '[ailgin-sweep] pinned to cores [' in f.read()
   rows = sweep_runner.run_sweep(sweep, workdir, workers=2)  # Nothing left to run.
   assert _done_lines(workdir) == {sweep_runner.run_id(k, 'quickstart', 0): 1 for k in range(3)}
 
@@ -120,3 +123,32 @@ def test_progress_line():
   assert sweep_runner.progress_line(rows, 2, 4, 3600.0) == (
       '[sweep] done: 1, failed: 1, pending: 1, running: 1 | 2.0 runs/h | ~60 min left')
   assert sweep_runner.progress_line(rows, 0, 4, 10.0).endswith('0.0 runs/h | time left unknown yet')
+
+
+def test_runs_claim_cores_of_their_own(tmp_path, monkeypatch):
+  monkeypatch.setattr(sweep_runner, 'CORE_LOCK_DIR', str(tmp_path / 'cores'))
+  allowed = sorted(os.sched_getaffinity(0))
+  first, locks_a = sweep_runner.claim_cores(1)
+  if len(allowed) > 1:
+    second, locks_b = sweep_runner.claim_cores(1)
+    assert second != first  # Two runs at once never share a core.
+    for f in locks_b:
+      f.close()
+  for f in locks_a:
+    f.close()
+  again, locks = sweep_runner.claim_cores(len(allowed))  # Released cores can be claimed again.
+  assert again == allowed
+  for f in locks:
+    f.close()
+  with pytest.raises(RuntimeError, match='cores_per_run'):
+    sweep_runner.claim_cores(len(allowed) + 1)
+
+
+def test_a_pinned_run_sees_only_its_cores():
+  core = sorted(os.sched_getaffinity(0))[-1]
+  env, preexec = sweep_runner.pinned([core])
+  out = subprocess.run(
+      [sys.executable, '-c', 'import os; print(sorted(os.sched_getaffinity(0)), '
+       'os.environ["OMP_NUM_THREADS"])'],
+      env={**os.environ, **env}, preexec_fn=preexec, capture_output=True, text=True, check=True)
+  assert out.stdout.split() == [f'[{core}]', '1']
