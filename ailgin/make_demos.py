@@ -15,12 +15,14 @@ With ``--dataset``: the expert score is the dataset's own mean return over all i
 score that of a uniform random policy on ``--task``; ``--update_scores`` records both under
 ``--score_key`` (the key the task's launch file binds as ``score_key``).
 """
+import io
 import json
 import os
 import sys
 
 from absl import app
 from absl import flags
+import flax
 import gin
 import jax
 import jax.numpy as jnp
@@ -30,6 +32,10 @@ from ailgin import absorbing, cli, config, demos, envs, evaluation, networks, no
 from ailgin import runio, sac
 
 flags.DEFINE_string('expert_workdir', None, 'Workdir of an ailgin-train run (imitation=False).')
+flags.DEFINE_string('expert', None, 'A shipped expert policy to roll out: the path of its .npz / '
+                    '.gin pair without the extension, e.g. ailgin/data/experts/Hopper-v5.')
+flags.DEFINE_string('policy_out', None, 'With --expert_workdir: also ship the expert\'s policy '
+                    'as <policy_out>.npz and <policy_out>.gin (e.g. ailgin/data/experts/Task).')
 flags.DEFINE_string('dataset', None, 'A D4RL HDF5 file or Minari dataset directory to score.')
 flags.DEFINE_string('task', None, 'With --dataset: the task the dataset was recorded on.')
 flags.DEFINE_string('score_key', None, 'With --dataset: the scores.json row to write '
@@ -41,21 +47,32 @@ flags.DEFINE_boolean('update_scores', False, 'Write the scores into ailgin/data/
 FLAGS = flags.FLAGS
 
 
+# What builds an expert's policy network: shipped beside its parameters (``save_policy``).
+POLICY_MACROS = ('task', 'discount', 'num_policy_layers', 'policy_layer_size', 'activation')
+
+
+def _policy_fn(task, params, stats):
+  """policy_fn(raw obs [E, d]) -> the SAC policy's mode actions, networks from gin's bindings."""
+  env = envs.make_env(task)
+  obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
+  learner = sac.SACLearner(sac.SAC(), networks.NetworkSpec(), obs_dim + 1, action_dim,
+                           gin.query_parameter('%discount'))
+  act = jax.jit(lambda o: learner.act(params, normalization.normalize(stats, o), None, 'mode'))
+  return lambda obs: np.asarray(act(jnp.asarray(absorbing.add_flag(obs))))
+
+
 def load_expert(workdir):
-  """(task, policy_fn(obs [E, d] raw) -> actions, env steps trained) of an expert run's last
-  checkpoint."""
+  """(task, policy_fn(obs [E, d] raw) -> actions, env steps trained, params, stats) of an
+  expert run's last checkpoint."""
   config.import_configurables()
   gin.clear_config()
   gin.parse_config_file(os.path.join(workdir, 'config.gin'))
   task = gin.query_parameter('%task')
-  env = envs.make_env(task)
-  obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
-  learner = sac.SACLearner(sac.SAC(), networks.NetworkSpec(), obs_dim + 1, action_dim,
-                            gin.query_parameter('%discount'))
+  obs_dim = envs.make_env(task).observation_space.shape[0]
   ckpt = runio.load_checkpoint(workdir)
   if ckpt is None:
     raise FileNotFoundError(f'No checkpoint in {workdir}.')
-  params = ckpt['state']['rl'].policy_params
+  params = jax.device_get(ckpt['state']['rl'].policy_params)
   norm = gin.query_parameter('%obs_normalization')
   if norm == 'online':
     running = normalization.RunningStats(obs_dim)
@@ -65,9 +82,42 @@ def load_expert(workdir):
     stats = normalization.identity_stats(obs_dim)
   else:
     raise ValueError(f'Expert runs use obs_normalization none or online, not {norm!r}.')
-  act = jax.jit(lambda o: learner.act(params, normalization.normalize(stats, o), None, 'mode'))
-  policy_fn = lambda obs: np.asarray(act(jnp.asarray(absorbing.add_flag(obs))))
-  return task, policy_fn, int(ckpt['state']['step'])
+  return task, _policy_fn(task, params, stats), int(ckpt['state']['step']), params, stats
+
+
+def save_policy(prefix, params, stats, metadata):
+  """Ships an expert's policy: ``<prefix>.npz`` holds its parameters (``params/<path>``) and
+  normalization statistics (``stats/mean``, ``stats/std``) as plain arrays, no pickle;
+  ``<prefix>.gin`` the bindings that build its network (POLICY_MACROS) and, as comments, its
+  provenance (``metadata``)."""
+  arrays = {f'params/{"/".join(k)}': np.asarray(v)
+            for k, v in flax.traverse_util.flatten_dict(params).items()}
+  arrays.update({f'stats/{k}': np.asarray(v) for k, v in stats.items()})
+  buffer = io.BytesIO()
+  np.savez_compressed(buffer, **arrays)
+  runio.atomic_write(prefix + '.npz', buffer.getvalue())
+  lines = [f'# {k}: {json.dumps(v)}' for k, v in metadata.items()]
+  lines += [f'{m} = {gin.query_parameter("%" + m)!r}' for m in POLICY_MACROS]
+  runio.atomic_write(prefix + '.gin', '\n'.join(lines) + '\n')
+
+
+def load_policy(prefix):
+  """(task, policy_fn, params, stats) of a policy shipped by ``save_policy``."""
+  for ext in ('.npz', '.gin'):
+    if not os.path.isfile(prefix + ext):
+      raise demos.DemonstrationError(f'No shipped expert {prefix + ext!r}: an expert is a '
+                                     '<name>.npz and <name>.gin pair (ailgin/data/experts/).')
+  config.parse([os.path.abspath(prefix + '.gin')], [], finalize=False)
+  try:
+    with np.load(prefix + '.npz', allow_pickle=False) as f:
+      arrays = dict(f)
+  except (OSError, ValueError) as e:
+    raise demos.DemonstrationError(f'{prefix}.npz is not a readable expert: {e}') from e
+  params = flax.traverse_util.unflatten_dict(
+      {tuple(k.split('/')[1:]): v for k, v in arrays.items() if k.startswith('params/')})
+  stats = {k[len('stats/'):]: v for k, v in arrays.items() if k.startswith('stats/')}
+  task = gin.query_parameter('%task')
+  return task, _policy_fn(task, params, stats), params, stats
 
 
 def rollout(env, policy_fn, seed):
@@ -128,25 +178,35 @@ def score_dataset(path, task):
 
 def main(argv):
   del argv
-  if bool(FLAGS.expert_workdir) == bool(FLAGS.task):
-    raise app.UsageError('Give --expert_workdir (an expert run) or --task (with --dataset, or '
-                         'with --score_key alone for the random score), not both or neither.')
+  sources = [bool(FLAGS.expert_workdir), bool(FLAGS.expert), bool(FLAGS.task)]
+  if sum(sources) != 1:
+    raise app.UsageError('Give one of --expert_workdir (an expert run), --expert (a shipped '
+                         'expert) and --task (with --dataset, or with --score_key alone for the '
+                         'random score).')
   if FLAGS.task:
     score_dataset(FLAGS.dataset, FLAGS.task)
     return
   out = cli.require_out()
-  task, policy_fn, expert_steps = load_expert(FLAGS.expert_workdir)
+  if FLAGS.expert:
+    task, policy_fn, params, stats = load_policy(FLAGS.expert)
+    provenance = {k: gin_comment(FLAGS.expert, k) for k in ('expert_command', 'expert_env_steps')}
+    provenance['expert_policy'] = FLAGS.expert
+  else:
+    task, policy_fn, expert_steps, params, stats = load_expert(FLAGS.expert_workdir)
+    with open(os.path.join(FLAGS.expert_workdir, 'command.txt')) as f:
+      provenance = {'expert_command': f.read().strip(), 'expert_env_steps': expert_steps,
+                    'expert_checkpoint': os.path.join(FLAGS.expert_workdir, runio.CHECKPOINT)}
+    if FLAGS.policy_out:
+      save_policy(FLAGS.policy_out, params, stats,
+                  {k: provenance[k] for k in ('expert_command', 'expert_env_steps')})
+  expert_command, expert_steps = provenance['expert_command'], provenance['expert_env_steps']
   env = envs.make_env(task)
   trajs = [rollout(env, policy_fn, evaluation.episode_seed(FLAGS.rollout_seed, 2, i))
            for i in range(FLAGS.num_trajectories)]
   returns = [float(t['rewards'].sum()) for t in trajs]
-  with open(os.path.join(FLAGS.expert_workdir, 'command.txt')) as f:
-    expert_command = f.read().strip()
   demos.save(out, trajs, {
       'task': task, 'source': 'rl_expert', 'command': runio.command_line(sys.argv),
-      'expert_checkpoint': os.path.join(FLAGS.expert_workdir, runio.CHECKPOINT),
-      'expert_command': expert_command, 'expert_env_steps': expert_steps,
-      'seed': FLAGS.rollout_seed, 'returns': returns})
+      **provenance, 'seed': FLAGS.rollout_seed, 'returns': returns})
   print(f'wrote {len(trajs)} trajectories to {out}: returns {returns}')
   score_envs = [envs.make_env(task) for _ in range(FLAGS.score_episodes)]
   seeds = [evaluation.episode_seed(FLAGS.rollout_seed, 3, i) for i in range(FLAGS.score_episodes)]
@@ -158,6 +218,15 @@ def main(argv):
       'episodes': FLAGS.score_episodes, 'expert_env_steps': expert_steps,
       'how': f'{runio.command_line(sys.argv)}; expert: mode policy of `{expert_command}` '
              f'after {expert_steps} env steps; random: uniform actions in [-1, 1]'})
+
+
+def gin_comment(prefix, key):
+  """A provenance value ``save_policy`` wrote as a ``# key: json`` comment of ``<prefix>.gin``."""
+  with open(prefix + '.gin') as f:
+    for line in f:
+      if line.startswith(f'# {key}: '):
+        return json.loads(line[len(f'# {key}: '):])
+  return None
 
 
 def console_main():

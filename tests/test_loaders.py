@@ -151,3 +151,30 @@ def test_normalization_reads_the_row_of_the_score_key(monkeypatch, tmp_path):
   assert evaluation.normalize('T/human', 200.0) == 2.0
   assert evaluation.normalize('T/expert', 200.0) == 0.5
   assert evaluation.normalize('T', 200.0) is None
+
+
+def test_a_shipped_expert_rolls_out_the_demonstrations_of_its_run(tmp_path):
+  """ailgin-demos --policy_out ships an expert as arrays + gin; --expert rolls it out again."""
+  import subprocess  # pylint: disable=import-outside-toplevel
+  import sys  # pylint: disable=import-outside-toplevel
+  from ailgin import config, train  # pylint: disable=import-outside-toplevel
+  run = tmp_path / 'expert'
+  train.run(str(run), 0, ['launch/expert_inverted_pendulum.gin', 'expert/sac.gin'],
+            ['num_env_steps = 300', 'min_replay_size = 200', 'eval_episodes = 1',
+             'num_evaluations = 1', 'policy_layer_size = 16', 'critic_layer_size = 16'],
+            progress=False)
+  common = [sys.executable, '-m', 'ailgin.make_demos', '--num_trajectories=2',
+            '--score_episodes=2']
+  subprocess.run(common + [f'--expert_workdir={run}', f'--policy_out={tmp_path / "ip"}',
+                           f'--out={tmp_path / "a.h5"}'], cwd=config.REPO_ROOT, check=True,
+                 capture_output=True)
+  with np.load(tmp_path / 'ip.npz', allow_pickle=False) as f:  # Arrays only.
+    assert {'stats/mean', 'stats/std'} <= set(f) and any(k.startswith('params/') for k in f)
+  assert "policy_layer_size = 16" in (tmp_path / 'ip.gin').read_text()
+  subprocess.run(common + [f'--expert={tmp_path / "ip"}', f'--out={tmp_path / "b.h5"}'],
+                 cwd=config.REPO_ROOT, check=True, capture_output=True)
+  a, meta_a = demos.load(str(tmp_path / 'a.h5'))
+  b, meta_b = demos.load(str(tmp_path / 'b.h5'))
+  _assert_same(a, b)
+  assert meta_b['expert_env_steps'] == meta_a['expert_env_steps'] == 300
+  assert meta_b['expert_command'] == meta_a['expert_command']
