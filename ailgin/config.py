@@ -249,7 +249,16 @@ def validate(values):
 
 
 def check_runnable(values):
-  """What a run needs beyond valid values: a normalization mode (task dependent, C55)."""
+  """What a run needs beyond valid values: a known task and a normalization mode (task
+  dependent, C55)."""
+  from ailgin import envs  # pylint: disable=import-outside-toplevel
+  task = _query('%task')
+  if task is None:
+    raise ConfigError('No task: include a gin/env/<task>.gin fragment or bind task.')
+  try:
+    envs.check_task(task)
+  except ValueError as e:
+    raise ConfigError(str(e)) from e
   if values['obs_normalization'] is None:
     raise ConfigError('C55 obs_normalization is task dependent and no gin file set it: include '
                       "a gin/env/<task>.gin fragment or bind obs_normalization='none'|'fixed'|"

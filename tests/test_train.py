@@ -60,6 +60,15 @@ def test_bad_configuration_fails_before_training(tmp_path):
   assert not os.path.exists(tmp_path / 'train.jsonl')
 
 
+def test_an_unknown_task_is_one_line_without_a_traceback(tmp_path):
+  cmd = [sys.executable, '-m', 'ailgin.train', f'--workdir={tmp_path}',
+         '--gin_files=launch/quickstart.gin', "--gin_bindings=task='Hoper-v5'"]
+  out = subprocess.run(cmd, cwd=config.REPO_ROOT, capture_output=True, text=True)
+  assert out.returncode != 0 and 'Traceback' not in out.stderr
+  assert out.stderr.strip().splitlines()[-1].startswith(
+      "ailgin-train: configuration error: Unknown task 'Hoper-v5'. Did you mean 'Hopper-v5'?")
+
+
 class _Killed(Exception):
   pass
 
