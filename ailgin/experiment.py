@@ -232,13 +232,21 @@ class Experiment:
         'running_stats': self.running_stats.state_dict(),
         'rng': self.rng.bit_generator.state, 'config_hash': self.config_hash()})
 
+  def load_checkpoint(self):
+    """The workdir's checkpoint with its learner states rebuilt (None where there is none)."""
+    key = jax.random.PRNGKey(0)
+    structures = {'/state/rl': self.rl.init(key)}
+    if self.disc:
+      structures['/state/disc'] = self.disc.init(key)
+    return runio.load_checkpoint(self.workdir, structures)
+
   def _restore(self):
-    ckpt = runio.load_checkpoint(self.workdir)
+    ckpt = self.load_checkpoint()
     if ckpt is None:
       return None
     if ckpt['config_hash'] != self.config_hash():
-      raise ValueError(f'{self.workdir} holds a checkpoint of a run with another gin config; '
-                       'use a new --workdir or the original configuration.')
+      raise config.ConfigError(f'{self.workdir} holds a checkpoint of a run with another gin '
+                               'config; use a new --workdir or the original configuration.')
     self.replay.load_state_dict(ckpt['replay'])
     self.running_stats.load_state_dict(ckpt['running_stats'])
     self.rng.bit_generator.state = ckpt['rng']

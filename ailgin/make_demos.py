@@ -51,12 +51,17 @@ FLAGS = flags.FLAGS
 POLICY_MACROS = ('task', 'discount', 'num_policy_layers', 'policy_layer_size', 'activation')
 
 
-def _policy_fn(task, params, stats):
-  """policy_fn(raw obs [E, d]) -> the SAC policy's mode actions, networks from gin's bindings."""
+def _learner(task):
+  """The expert's SAC learner for ``task``, its networks from gin's bindings."""
   env = envs.make_env(task)
   obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
-  learner = sac.SACLearner(sac.SAC(), networks.NetworkSpec(), obs_dim + 1, action_dim,
-                           gin.query_parameter('%discount'))
+  return sac.SACLearner(sac.SAC(), networks.NetworkSpec(), obs_dim + 1, action_dim,
+                        gin.query_parameter('%discount'))
+
+
+def _policy_fn(task, params, stats):
+  """policy_fn(raw obs [E, d]) -> the SAC policy's mode actions."""
+  learner = _learner(task)
   act = jax.jit(lambda o: learner.act(params, normalization.normalize(stats, o), None, 'mode'))
   return lambda obs: np.asarray(act(jnp.asarray(absorbing.add_flag(obs))))
 
@@ -69,7 +74,7 @@ def load_expert(workdir):
   gin.parse_config_file(os.path.join(workdir, 'config.gin'))
   task = gin.query_parameter('%task')
   obs_dim = envs.make_env(task).observation_space.shape[0]
-  ckpt = runio.load_checkpoint(workdir)
+  ckpt = runio.load_checkpoint(workdir, {'/state/rl': _learner(task).init(jax.random.PRNGKey(0))})
   if ckpt is None:
     raise FileNotFoundError(f'No checkpoint in {workdir}.')
   params = jax.device_get(ckpt['state']['rl'].policy_params)

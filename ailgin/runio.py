@@ -4,14 +4,19 @@ import io
 import json
 import math
 import os
-import pickle
 import shlex
 import tempfile
 
 import jax
 import numpy as np
 
-CHECKPOINT = 'checkpoint.pkl'
+CHECKPOINT = 'checkpoint.npz'
+CHECKPOINT_FORMAT = 'ailgin-checkpoint'
+CHECKPOINT_VERSION = 1
+
+
+class CheckpointError(ValueError):
+  """A checkpoint that cannot be loaded: truncated, corrupt, or of another format version."""
 
 
 def atomic_write(path, data):
@@ -51,17 +56,89 @@ def write_json(path, obj):
   atomic_write(path, json.dumps(jsonable(obj), indent=2, sort_keys=False) + '\n')
 
 
-def save_checkpoint(workdir, state):
-  """Pickles a pytree of numpy arrays and Python values (jax arrays fetched to the host)."""
-  atomic_write(os.path.join(workdir, CHECKPOINT), pickle.dumps(jax.device_get(state), protocol=4))
+def _encode(value, arrays):
+  """JSON for ``value``; its arrays go to ``arrays`` (name -> array).
+
+  Dicts (string keys), lists, tuples, numbers, strings, booleans and None are written as they
+  are; any other pytree node (a learner's state dataclass, optax's states) as its leaves and the
+  text of its tree structure, which loading checks against the structure this version builds.
+  """
+  if isinstance(value, (np.ndarray, np.generic, jax.Array)):
+    name = f'a{len(arrays)}'
+    arrays[name] = np.asarray(value)
+    return {'__array__': name}
+  if isinstance(value, float) and not math.isfinite(value):
+    return {'__float__': repr(value)}
+  if value is None or isinstance(value, (bool, int, float, str)):
+    return value
+  if isinstance(value, dict) and all(isinstance(k, str) for k in value) and type(value) is dict:
+    return {'__dict__': {k: _encode(v, arrays) for k, v in value.items()}}
+  if type(value) in (list, tuple):
+    return {'__list__' if type(value) is list else '__tuple__': [_encode(v, arrays) for v in value]}
+  leaves, treedef = jax.tree_util.tree_flatten(value)
+  return {'__pytree__': str(treedef), 'leaves': [_encode(v, arrays) for v in leaves]}
 
 
-def load_checkpoint(workdir):
+def _decode(obj, arrays, structures, where):
+  if isinstance(obj, dict):
+    if '__array__' in obj:
+      return arrays[obj['__array__']]
+    if '__float__' in obj:
+      return float(obj['__float__'])
+    if '__dict__' in obj:
+      return {k: _decode(v, arrays, structures, f'{where}/{k}') for k, v in obj['__dict__'].items()}
+    if '__list__' in obj or '__tuple__' in obj:
+      items = [_decode(v, arrays, structures, f'{where}[{i}]')
+               for i, v in enumerate(obj.get('__list__', obj.get('__tuple__')))]
+      return items if '__list__' in obj else tuple(items)
+    if '__pytree__' in obj:
+      leaves = [_decode(v, arrays, structures, where) for v in obj['leaves']]
+      template = structures.get(where)
+      if template is None:
+        return leaves
+      treedef = jax.tree_util.tree_structure(template)
+      if str(treedef) != obj['__pytree__']:
+        raise CheckpointError(
+            f'the checkpoint\'s {where} has another structure than this version of ailgin builds '
+            f'(it was written by another version, or with other networks): {obj["__pytree__"]} '
+            f'!= {treedef}')
+      return jax.tree_util.tree_unflatten(treedef, leaves)
+  return obj
+
+
+def save_checkpoint(workdir, tree):
+  """Writes ``tree`` (dicts, lists, numbers, arrays and learner states) as one ``.npz`` of plain
+  arrays plus its JSON description; no pickle, so loading runs no code."""
+  arrays = {}
+  meta = {'format': CHECKPOINT_FORMAT, 'version': CHECKPOINT_VERSION,
+          'tree': _encode(jax.device_get(tree), arrays)}
+  buffer = io.BytesIO()
+  np.savez(buffer, __meta__=np.frombuffer(json.dumps(meta).encode(), np.uint8), **arrays)
+  atomic_write(os.path.join(workdir, CHECKPOINT), buffer.getvalue())
+
+
+def load_checkpoint(workdir, structures=None):
+  """The tree ``save_checkpoint`` wrote, or None where ``workdir`` has no checkpoint.
+
+  ``structures`` maps a path in the tree (``'/state/rl'``) to a pytree of the structure expected
+  there (a learner's fresh state); a learner state without one comes back as its list of leaves.
+  Raises CheckpointError for a file that is not a readable checkpoint of this format version.
+  """
   path = os.path.join(workdir, CHECKPOINT)
   if not os.path.exists(path):
     return None
-  with open(path, 'rb') as f:
-    return pickle.load(f)
+  try:
+    with np.load(path, allow_pickle=False) as f:
+      arrays = {k: f[k] for k in f.files}
+    meta = json.loads(arrays.pop('__meta__').tobytes().decode())
+  except Exception as e:  # A truncated or foreign file: zip, key or JSON errors.
+    raise CheckpointError(f'{path} is not a readable ailgin checkpoint ({type(e).__name__}: '
+                          f'{e}); delete it to start the run afresh.') from e
+  if meta.get('format') != CHECKPOINT_FORMAT or meta.get('version') != CHECKPOINT_VERSION:
+    raise CheckpointError(f'{path} is a checkpoint of format {meta.get("format")!r} version '
+                          f'{meta.get("version")!r}; this version of ailgin reads '
+                          f'{CHECKPOINT_FORMAT!r} version {CHECKPOINT_VERSION}.')
+  return _decode(meta['tree'], arrays, structures or {}, '')
 
 
 def end_episode(state, episode_return, length):

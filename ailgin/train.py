@@ -56,6 +56,8 @@ def main(argv, extra_files=()):
     sys.exit(f'ailgin-train: configuration error: {e}')
   except demos.DemonstrationError as e:
     sys.exit(f'ailgin-train: demonstration error: {e}')
+  except runio.CheckpointError as e:
+    sys.exit(f'ailgin-train: checkpoint error: {e}')
   print(f'done: {scores}')
 
 

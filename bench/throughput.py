@@ -124,7 +124,7 @@ def measure(algorithm, demo_path, tmp):
   # The last row's interval includes the final evaluation; the ones after the warm-up do not.
   timed_rows = [r for r in rows if warmup < r['step'] < warmup + FLAGS.env_steps]
   loop_sps = float(np.mean([r['steps_per_sec'] for r in timed_rows]))
-  state = runio.load_checkpoint(exp.workdir)['state']
+  state = exp.load_checkpoint()['state']
   if exp.on_policy:
     from ailgin import onpolicy  # pylint: disable=import-outside-toplevel
     onpolicy.restore_envs(exp, state)

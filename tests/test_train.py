@@ -126,7 +126,7 @@ def test_non_finite_loss_stops_the_run_and_keeps_the_checkpoint(tmp_path, monkey
     train.run(str(tmp_path), 0, FILES, TINY, progress=False)
   ckpt = runio.load_checkpoint(str(tmp_path))
   assert ckpt is not None and 200 < ckpt['state']['step'] < 600
-  assert all(np.isfinite(x).all() for x in jax.tree.leaves(ckpt['state']['rl'].critic_params))
+  assert all(np.isfinite(x).all() for x in ckpt['state']['rl'])  # The learner state's leaves.
 
 
 PPO_BINDINGS = ["direct_rl_algorithm = 'ppo'", 'batch_size = 8', 'ppo_unroll_length = 8',
@@ -180,8 +180,8 @@ def test_ppo_discriminator_takes_c44_steps_per_rl_gradient_step(tmp_path):
   # One iteration: 8 fragments of 8 steps; 2 epochs x 4 minibatches = 8 RL gradient steps.
   bindings = PPO_TINY + ['num_env_steps = 64', 'discriminator_to_rl_updates_ratio = 3']
   train.run(str(tmp_path), 0, FILES, bindings, progress=False)
-  disc_opt = runio.load_checkpoint(str(tmp_path))['state']['disc'].opt_state
-  counts = [int(x) for x in jax.tree.leaves(disc_opt) if np.ndim(x) == 0]
+  disc = runio.load_checkpoint(str(tmp_path))['state']['disc']  # Its leaves: the optimizer's
+  counts = [int(x) for x in disc if np.ndim(x) == 0]  # step count is the only scalar.
   assert counts and set(counts) == {3 * 2 * 4}
 
 
@@ -258,3 +258,37 @@ def test_bc_and_the_first_acting_steps_see_the_same_online_normalization(tmp_pat
   after_bc = act()
   exp._reset(state)  # Training starts: the first observation joins the online statistics.
   np.testing.assert_allclose(act(), after_bc, atol=0.02)
+
+
+def test_a_checkpoint_runs_no_code_and_a_bad_one_fails_clearly(tmp_path):
+  """Checkpoints are arrays and JSON: a pickle planted in their place is refused unread, and a
+  truncated or foreign-version one fails with a message that says why."""
+  import pickle  # pylint: disable=import-outside-toplevel
+  train.run(str(tmp_path / 'run'), 0, FILES, TINY, progress=False)
+  path = tmp_path / 'run' / runio.CHECKPOINT
+  data = path.read_bytes()
+  planted = tmp_path / 'planted'
+
+  class Boom:
+    def __reduce__(self):
+      return (os.mkdir, (str(planted),))
+
+  path.write_bytes(pickle.dumps({'state': Boom()}))
+  with pytest.raises(runio.CheckpointError, match='not a readable ailgin checkpoint'):
+    runio.load_checkpoint(str(tmp_path / 'run'))
+  assert not planted.exists()
+  path.write_bytes(data[:len(data) // 2])
+  with pytest.raises(runio.CheckpointError, match='not a readable ailgin checkpoint'):
+    runio.load_checkpoint(str(tmp_path / 'run'))
+  path.write_bytes(data)
+  ckpt = runio.load_checkpoint(str(tmp_path / 'run'))
+  ckpt['state']['step'] = 123
+  runio.save_checkpoint(str(tmp_path / 'copy'), ckpt)
+  meta = json.loads(np.load(tmp_path / 'copy' / runio.CHECKPOINT)['__meta__'].tobytes())
+  assert meta['version'] == runio.CHECKPOINT_VERSION
+  meta['version'] += 1
+  arrays = dict(np.load(tmp_path / 'copy' / runio.CHECKPOINT))
+  arrays['__meta__'] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
+  np.savez(tmp_path / 'copy' / runio.CHECKPOINT, **arrays)
+  with pytest.raises(runio.CheckpointError, match='version'):
+    runio.load_checkpoint(str(tmp_path / 'copy'))
