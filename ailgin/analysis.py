@@ -46,7 +46,7 @@ class ResultsError(ValueError):
 
 
 def _is_eval_column(name):
-  return name.startswith(('eval_', 'norm_eval_'))
+  return name.startswith(('eval_', 'norm_eval_', 'ep_len_'))
 
 
 def read_results(path):

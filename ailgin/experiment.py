@@ -183,7 +183,7 @@ class Experiment:
       rl_state = agent_lib.with_policy(rl_state, params)
     return {'rl': rl_state, 'disc': disc_state, 'key': key, 'step': 0, 'episode': 0,
             'credit': 0.0, 'evals': [], 'bc_loss': bc_loss, 'last_return': None,
-            'episodes': [], 'rl_updates': 0, 'discriminator_updates': 0, 'last_info': {}}
+            'episodes': [], 'since_eval': [], 'rl_updates': 0, 'discriminator_updates': 0, 'last_info': {}}
 
   def _sample_batches(self):
     n, b, k = self.grad_updates_per_batch, self.batch_size, self.discriminator_to_rl_updates_ratio
@@ -220,9 +220,12 @@ class Experiment:
     seeds = [evaluation.episode_seed(self.seed, 1, index, e) for e in range(self.eval_episodes)]
     returns = evaluation.run_episodes(self.eval_envs, policy_fn, seeds)
     raw = float(np.mean(returns))
+    lengths, state['since_eval'] = state['since_eval'], []
     return {'step': state['step'], 'eval_index': index, 'return': raw,
             'return_std': float(np.std(returns)),
-            'normalized_return': evaluation.normalize(self.score_key, raw)}
+            'normalized_return': evaluation.normalize(self.score_key, raw),
+            # Mean length of the training episodes ended since the previous evaluation.
+            'train_episode_length': float(np.mean(lengths)) if lengths else None}
 
   def _checkpoint(self, state):
     if self.on_policy:
@@ -415,4 +418,5 @@ class Experiment:
     return {'task': self.task, 'score_key': self.score_key, 'evals': raw, 'normalized_evals': norm if has_norm else None,
             'avg': float(np.mean(raw)) if raw else None, 'final': raw[-1] if raw else None,
             'normalized_avg': float(np.mean(norm)) if has_norm else None,
-            'normalized_final': norm[-1] if has_norm else None}
+            'normalized_final': norm[-1] if has_norm else None,
+            'train_episode_lengths': [e.get('train_episode_length') for e in evals]}

@@ -146,6 +146,7 @@ def end_episode(state, episode_return, length):
   with the next train row)."""
   state['last_return'] = float(episode_return)
   state['episodes'].append((float(episode_return), int(length)))
+  state['since_eval'].append(int(length))
   state['episode'] += 1
 
 

@@ -132,11 +132,15 @@ def claim_cores(count, poll_seconds=1.0):
 
 
 def pinned(cores):
-  """(environment, preexec_fn) that run a child process on ``cores`` only: its affinity, set
-  before it starts, sizes XLA's CPU thread pools; the BLAS / OpenMP pools are sized to match."""
+  """(environment, Python command) that run ``python ARGS`` on ``cores`` only: the command sets
+  its own affinity, then execs the real one, so the affinity holds from the start and sizes
+  XLA's CPU thread pools; the BLAS / OpenMP pools are sized to match. (Setting it between fork
+  and exec instead would run Python code in the child of a multithreaded parent.)"""
   n = str(len(cores))
   env = {'OMP_NUM_THREADS': n, 'OPENBLAS_NUM_THREADS': n, 'MKL_NUM_THREADS': n}
-  return env, lambda: os.sched_setaffinity(0, cores)
+  code = (f'import os, sys; os.sched_setaffinity(0, {sorted(cores)}); '
+          'os.execv(sys.executable, [sys.executable] + sys.argv[1:])')
+  return env, [sys.executable, '-c', code]
 
 
 def execute_run(args, log_path, cores_per_run=0):
@@ -144,20 +148,21 @@ def execute_run(args, log_path, cores_per_run=0):
   ``log_path``, on ``cores_per_run`` claimed cores (0: unpinned); raises RuntimeError with the
   run's own error line when it fails. Every executor calls this (the Ray one on a cluster node,
   with that node's Python and checkout)."""
-  cmd = [sys.executable, '-m', 'ailgin.train', *args]
+  python = [sys.executable]
   env = {**os.environ, cli.PARENT_PID_ENV: str(os.getpid())}  # The run dies with this process.
-  cores, locks, preexec = None, [], None
+  cores, locks = None, []
   if cores_per_run:
     cores, locks = claim_cores(cores_per_run)
-    thread_env, preexec = pinned(cores)
+    thread_env, python = pinned(cores)
     env.update(thread_env)
+  cmd = python + ['-m', 'ailgin.train', *args]
   try:
     with open(log_path, 'a') as log:
       if cores:
         log.write(f'[ailgin-sweep] pinned to cores {cores}\n')
         log.flush()
       proc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=config.REPO_ROOT,
-                            env=env, preexec_fn=preexec)  # pylint: disable=subprocess-popen-preexec-fn
+                            env=env)
   finally:
     for f in locks:
       f.close()
@@ -281,7 +286,8 @@ def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.s
 
 def export(rows, path):
   """The analysis table (CSV or Parquet by extension): one row per run, one column per sampled
-  choice (its value as text, empty where inactive), evaluations, normalized scores, status."""
+  choice (its value as text, empty where inactive), evaluations, normalized scores, the mean
+  training-episode length before each evaluation (``ep_len_<i>``), status."""
   if not path.endswith(('.csv', '.parquet')):
     raise ValueError(f'Export to {path!r}: the extension must be .csv or .parquet.')
   choice_names = []
@@ -298,17 +304,19 @@ def export(rows, path):
     res = json.loads(r['result']) if r['result'] else {}
     pad = lambda xs: list(xs or []) + [None] * (num_evals - len(xs or []))
     evals, norm = pad(res.get('evals')), pad(res.get('normalized_evals'))
+    lengths = pad(res.get('train_episode_lengths'))
     records.append({'run_id': r['run_id'], 'config_id': r['config_id'], 'task': r['task'],
                     'seed': r['seed'],
                     **{n: str(sampled[n]) if n in sampled else '' for n in choice_names},
                     **{f'eval_{i}': v for i, v in enumerate(evals)},
                     **{f'norm_eval_{i}': v for i, v in enumerate(norm)},
+                    **{f'ep_len_{i}': v for i, v in enumerate(lengths)},
                     'avg': res.get('normalized_avg'), 'final': res.get('normalized_final'),
                     'status': r['status']})
   df = pd.DataFrame.from_records(records, columns=(
       ['run_id', 'config_id', 'task', 'seed'] + choice_names
       + [f'eval_{i}' for i in range(num_evals)] + [f'norm_eval_{i}' for i in range(num_evals)]
-      + ['avg', 'final', 'status']))
+      + [f'ep_len_{i}' for i in range(num_evals)] + ['avg', 'final', 'status']))
   for c in df.columns[4 + len(choice_names):-1]:
     df[c] = pd.to_numeric(df[c])
   tmp = path + '.tmp'

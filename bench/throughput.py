@@ -156,15 +156,15 @@ def two_at_once():
   cores = sorted(os.sched_getaffinity(0))[:2]
   if len(cores) < 2:
     raise app.UsageError('--two_at_once needs two cores.')
-  cmd = [sys.executable, os.path.abspath(__file__), f'--algorithms={",".join(FLAGS.algorithms)}',
-         f'--env_steps={FLAGS.env_steps}', f'--task={FLAGS.task}']
-  result = {'command': 'python bench/throughput.py --two_at_once ' + ' '.join(cmd[2:])}
+  args = [os.path.abspath(__file__), f'--algorithms={",".join(FLAGS.algorithms)}',
+          f'--env_steps={FLAGS.env_steps}', f'--task={FLAGS.task}']
+  result = {'command': 'python bench/throughput.py --two_at_once ' + ' '.join(args[1:])}
   for condition in ('unpinned', 'pinned'):
     procs = []
     for core in cores:
-      env, preexec = ({}, None) if condition == 'unpinned' else sweep_runner.pinned([core])
-      procs.append(subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True,
-                                    env={**os.environ, **env}, preexec_fn=preexec))
+      env, python = ({}, [sys.executable]) if condition == 'unpinned' else sweep_runner.pinned([core])
+      procs.append(subprocess.Popen(python + args, stdout=subprocess.PIPE, text=True,
+                                    env={**os.environ, **env}))
     outs = [json.loads('[' + p.communicate()[0].replace('}\n{', '},{') + ']') for p in procs]
     per_algorithm = {}
     for i, algorithm in enumerate(FLAGS.algorithms):

@@ -40,7 +40,8 @@ def test_interrupted_sweep_finishes_every_run_exactly_once_and_exports(tmp_path)
   sweep_runner.export(rows, str(out))
   table = list(csv.DictReader(open(out)))
   assert len(table) == 3 and {'run_id', 'config_id', 'task', 'seed', 'eval_0', 'norm_eval_0',
-                              'avg', 'final', 'status'} <= set(table[0])
+                              'ep_len_0', 'avg', 'final', 'status'} <= set(table[0])
+  assert all(float(row['ep_len_0']) > 0 for row in table)
   for row, k in zip(table, range(3)):
     sampled = sweeps.sample(sweep, k)
     assert row['direct_rl_algorithm'] == sampled['direct_rl_algorithm']
@@ -146,9 +147,9 @@ def test_runs_claim_cores_of_their_own(tmp_path, monkeypatch):
 
 def test_a_pinned_run_sees_only_its_cores():
   core = sorted(os.sched_getaffinity(0))[-1]
-  env, preexec = sweep_runner.pinned([core])
+  env, python = sweep_runner.pinned([core])
   out = subprocess.run(
-      [sys.executable, '-c', 'import os; print(sorted(os.sched_getaffinity(0)), '
-       'os.environ["OMP_NUM_THREADS"])'],
-      env={**os.environ, **env}, preexec_fn=preexec, capture_output=True, text=True, check=True)
+      python + ['-c', 'import os; print(sorted(os.sched_getaffinity(0)), '
+                'os.environ["OMP_NUM_THREADS"])'],
+      env={**os.environ, **env}, capture_output=True, text=True, check=True)
   assert out.stdout.split() == [f'[{core}]', '1']
