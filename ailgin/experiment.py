@@ -183,7 +183,8 @@ class Experiment:
       rl_state = agent_lib.with_policy(rl_state, params)
     return {'rl': rl_state, 'disc': disc_state, 'key': key, 'step': 0, 'episode': 0,
             'credit': 0.0, 'evals': [], 'bc_loss': bc_loss, 'last_return': None,
-            'episodes': [], 'since_eval': [], 'rl_updates': 0, 'discriminator_updates': 0, 'last_info': {}}
+            'episodes': [], 'since_eval': [], 'rl_updates': 0, 'discriminator_updates': 0,
+            'last_info': {}}
 
   def _sample_batches(self):
     n, b, k = self.grad_updates_per_batch, self.batch_size, self.discriminator_to_rl_updates_ratio
@@ -415,7 +416,8 @@ class Experiment:
     raw = [e['return'] for e in evals]
     norm = [e['normalized_return'] for e in evals]
     has_norm = bool(norm) and all(v is not None for v in norm)
-    return {'task': self.task, 'score_key': self.score_key, 'evals': raw, 'normalized_evals': norm if has_norm else None,
+    return {'task': self.task, 'score_key': self.score_key, 'evals': raw,
+            'normalized_evals': norm if has_norm else None,
             'avg': float(np.mean(raw)) if raw else None, 'final': raw[-1] if raw else None,
             'normalized_avg': float(np.mean(norm)) if has_norm else None,
             'normalized_final': norm[-1] if has_norm else None,

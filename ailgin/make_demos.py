@@ -139,6 +139,15 @@ def rollout(env, policy_fn, seed):
           for k, v in traj.items()}
 
 
+def gin_comment(prefix, key):
+  """A provenance value ``save_policy`` wrote as a ``# key: json`` comment of ``<prefix>.gin``."""
+  with open(prefix + '.gin') as f:
+    for line in f:
+      if line.startswith(f'# {key}: '):
+        return json.loads(line[len(f'# {key}: '):])
+  return None
+
+
 def random_score(task, episodes, seed):
   """Returns of a uniform random policy on ``task``, one episode per seed."""
   score_envs = [envs.make_env(task) for _ in range(episodes)]
@@ -223,15 +232,6 @@ def main(argv):
       'episodes': FLAGS.score_episodes, 'expert_env_steps': expert_steps,
       'how': f'{runio.command_line(sys.argv)}; expert: mode policy of `{expert_command}` '
              f'after {expert_steps} env steps; random: uniform actions in [-1, 1]'})
-
-
-def gin_comment(prefix, key):
-  """A provenance value ``save_policy`` wrote as a ``# key: json`` comment of ``<prefix>.gin``."""
-  with open(prefix + '.gin') as f:
-    for line in f:
-      if line.startswith(f'# {key}: '):
-        return json.loads(line[len(f'# {key}: '):])
-  return None
 
 
 def console_main():
