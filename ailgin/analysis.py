@@ -528,6 +528,26 @@ def _curve_columns(runs):
                 key=lambda c: int(c.rsplit('_', 1)[1]))
 
 
+def cell_curves(runs, choices):
+  """Per task and combination of the ``choices``' values (a cell): the mean over its runs of
+  the normalized return and of the training-episode length at each evaluation (the paper's
+  reward-function x absorbing-state figure reads both).
+
+  Columns: task, the choices, eval_index, normalized_return, episode_length, n_runs.
+  """
+  missing = [c for c in choices if c not in runs.columns]
+  if missing:
+    raise ResultsError(f'No column {missing} in the results; choices: {choice_columns(runs)}')
+  rows = []
+  for key, sub in runs.groupby(['task', *choices], sort=True):
+    for i, col in enumerate(_curve_columns(runs)):
+      lengths = sub[f'ep_len_{i}'] if f'ep_len_{i}' in sub else pd.Series(dtype=float)
+      rows.append((*key, i, sub[col].mean(), lengths.mean() if len(lengths) else np.nan,
+                   len(sub)))
+  return pd.DataFrame(rows, columns=['task', *choices, 'eval_index', 'normalized_return',
+                                     'episode_length', 'n_runs'])
+
+
 def best_variants(runs, choice, variants, score='avg'):
   """The paper's comparison at the best configuration (e.g. of regularizers): per task and value
   of ``choice``, the combination of the ``variants`` choices with the best mean ``score`` over

@@ -13,6 +13,8 @@ Writes to --out:
   iqm.csv           choice, value, group, iqm, ci_low, ci_high, n_runs
   budget.csv        choice, value, group, k, expected_best
   best_variants.csv with --best_variant=C:V1,V2: task, C, V1, V2, mean, std, n_runs, norm_eval_*
+  cells.csv         with --cells=A,B: task, A, B, eval_index, normalized_return, episode_length,
+                    n_runs (means over each cell's runs: the curves of a grid sweep)
   summary.json      run counts, settings
   figures/*.png, report.md, report.html
 
@@ -43,6 +45,8 @@ flags.DEFINE_list('pairs', ['regularizer:gail_discriminator_learning_rate'],
 flags.DEFINE_string('best_variant', None, 'C:V1,V2: per task and value of choice C, keep the '
                     'combination of V1, V2... with the best mean score (the paper\'s regularizer '
                     'comparison: regularizer:gail_discriminator_learning_rate,obs_normalization).')
+flags.DEFINE_list('cells', [], 'Choices whose value combinations (cells) get their mean curves of '
+                  'normalized return and training-episode length (cells.csv, cells.png).')
 flags.DEFINE_integer('num_interactions', 3, 'How many of the strongest interactions to add.')
 flags.DEFINE_integer('num_halves', 20, 'Random halves for the percentile error bars.')
 flags.DEFINE_integer('bootstrap_reps', 1000, 'Stratified bootstrap samples of the IQM.')
@@ -90,7 +94,7 @@ def parse_best_variant(text):
 
 def analyze(results, out, score='avg', failed='exclude', choices=None, pairs=(),
             num_interactions=3, num_halves=20, bootstrap_reps=1000, min_runs=20, num_curves=5,
-            seed=0, figures=True, progress=None, best_variant=None):
+            seed=0, figures=True, progress=None, best_variant=None, cells=()):
   """Runs every analysis of ``results`` (a path or a DataFrame) into directory ``out``; returns
   the tables and the summary (with each stage's seconds)."""
   seconds = {}
@@ -125,6 +129,8 @@ def analyze(results, out, score='avg', failed='exclude', choices=None, pairs=(),
   tables['budget'] = stage('expected_best', analysis.expected_best, prep)
   if best_variant:
     tables['best_variants'] = analysis.best_variants(runs, best_variant[0], best_variant[1], score)
+  if cells:
+    tables['cells'] = analysis.cell_curves(runs, list(cells))
   for name, table in tables.items():
     _write_csv(table, os.path.join(out, f'{name}.csv'))
   summary = {'results': results if isinstance(results, str) else None, 'score': score,
@@ -154,7 +160,8 @@ def main(argv):
                          parse_pairs(FLAGS.pairs), FLAGS.num_interactions, FLAGS.num_halves,
                          FLAGS.bootstrap_reps, FLAGS.min_runs, FLAGS.num_curves, FLAGS.stats_seed,
                          FLAGS.figures, Progress(),
-                         parse_best_variant(FLAGS.best_variant) if FLAGS.best_variant else None)
+                         parse_best_variant(FLAGS.best_variant) if FLAGS.best_variant else None,
+                         FLAGS.cells)
   except analysis.ResultsError as e:
     sys.exit(f'ailgin-analyze: {e}')
   c = summary['counts']

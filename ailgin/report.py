@@ -146,6 +146,27 @@ def best_variant_figure(path, best, choice):
   _save(fig, path)
 
 
+def cells_figure(path, cells, choices):
+  """Per task: the mean normalized return (top) and training-episode length (bottom) of every
+  cell against the evaluation index, one line per cell."""
+  tasks = sorted(cells['task'].unique())
+  fig, axes = plt.subplots(2, len(tasks), figsize=(4.5 * len(tasks), 6), squeeze=False)
+  for j, task in enumerate(tasks):
+    sub = cells[cells['task'] == task]
+    for i, (key, cell) in enumerate(sub.groupby(list(choices), sort=True)):
+      label = ', '.join(str(k) for k in (key if isinstance(key, tuple) else (key,)))
+      for row, column in enumerate(('normalized_return', 'episode_length')):
+        axes[row][j].plot(cell['eval_index'] + 1, cell[column], color=_color(i), marker='.',
+                          label=label)
+    axes[0][j].axhline(1.0, color='k', linestyle='--', linewidth=0.8)
+    axes[0][j].set_title(task, fontsize=8)
+    axes[1][j].set_xlabel('evaluation', fontsize=7)
+  axes[0][0].set_ylabel('normalized return', fontsize=8)
+  axes[1][0].set_ylabel('training-episode length', fontsize=8)
+  axes[0][-1].legend(fontsize=6, title=', '.join(choices), title_fontsize=6)
+  _save(fig, path)
+
+
 def importance_figure(path, importance):
   labels = list(importance['choice'])
   fig, ax = plt.subplots(figsize=(6, 0.18 * len(labels) + 1))
@@ -250,6 +271,16 @@ def write(out, prep, tables, pairs, curves, summary, progress):
            'its mean normalized curve below.', '', '![best variants](figures/best_variants.png)',
            '', _md_table(tables['best_variants'], ['task', choice, *variants, 'mean', 'std',
                                                    'n_runs']), '']
+  if 'cells' in tables:
+    choices = [c for c in tables['cells'].columns
+               if c not in ('task', 'eval_index', 'normalized_return', 'episode_length', 'n_runs')]
+    cells_figure(os.path.join(fig_dir, 'cells.png'), tables['cells'], choices)
+    last = tables['cells'][tables['cells']['eval_index'] == tables['cells']['eval_index'].max()]
+    md += [f'## Curves per cell of {" × ".join(choices)}', '',
+           'Mean over each cell\'s runs of the normalized return and of the length of the '
+           'training episodes before each evaluation.', '', '![cells](figures/cells.png)', '',
+           _md_table(last, ['task', *choices, 'normalized_return', 'episode_length', 'n_runs']),
+           '']
   md += ['## Interquartile mean (stratified bootstrap 95% CI), all tasks', '']
   iqm_all = tables['iqm'][tables['iqm']['group'] == 'all']
   md += [_md_table(iqm_all, ['choice', 'value', 'iqm', 'ci_low', 'ci_high', 'n_runs']), '']

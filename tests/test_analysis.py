@@ -231,3 +231,32 @@ def test_best_variant_per_task_and_value():
   assert best.loc[('hopper', 'gp'), 'lr'] == 'a' and best.loc[('ant', 'none'), 'lr'] == 'b'
   assert best.loc[('hopper', 'gp'), 'mean'] == 3.5 and best.loc[('ant', 'none'), 'mean'] == 2.5
   assert best.loc[('ant', 'gp'), 'n_runs'] == 2 and len(best) == 4
+
+
+def test_cell_curves_average_return_and_episode_length_per_cell(tmp_path):
+  """--cells: per task and value combination, the mean curves of normalized return and of the
+  training-episode length; the report draws them."""
+  out = []
+  for i, (reward, absorbing, seed) in enumerate(
+      (r, a, s) for r in ('airl', 'log_d') for a in ('False', 'True') for s in (0, 1)):
+    short = reward == 'log_d' and absorbing == 'False'  # ln D without absorbing: short episodes.
+    out.append({'run_id': f'r{i}', 'config_id': i // 2, 'task': 'hopper', 'seed': seed,
+                'gail_reward': reward, 'explicit_absorbing_state': absorbing,
+                'norm_eval_0': 0.1 * seed, 'norm_eval_1': 0.5 + 0.1 * seed,
+                'ep_len_0': 10.0 + seed, 'ep_len_1': (20.0 if short else 900.0) + seed,
+                'avg': 0.3, 'final': 0.5, 'status': 'done'})
+  runs = analysis.select_runs(analysis.clean(pd.DataFrame(out)))[0]
+  cells = analysis.cell_curves(runs, ['gail_reward', 'explicit_absorbing_state'])
+  assert len(cells) == 4 * 2 and set(cells['n_runs']) == {2}
+  cell = cells.set_index(['gail_reward', 'explicit_absorbing_state', 'eval_index'])
+  assert cell.loc[('log_d', 'False', 1), 'episode_length'] == 20.5
+  assert cell.loc[('airl', 'True', 1), 'episode_length'] == 900.5
+  assert cell.loc[('airl', 'True', 1), 'normalized_return'] == pytest.approx(0.55)
+  with pytest.raises(analysis.ResultsError, match='No column'):
+    analysis.cell_curves(runs, ['regularizer'])
+  tables, _ = analyze.analyze(pd.DataFrame(out), str(tmp_path), num_halves=2, bootstrap_reps=10,
+                              min_runs=1, cells=['gail_reward', 'explicit_absorbing_state'])
+  assert len(tables['cells']) == 8 and (tmp_path / 'cells.csv').exists()
+  assert (tmp_path / 'figures' / 'cells.png').exists()
+  assert '## Curves per cell of gail_reward × explicit_absorbing_state' in (
+      tmp_path / 'report.md').read_text()
