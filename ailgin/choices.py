@@ -105,6 +105,9 @@ def main(argv):
       sys.exit(f'ailgin-choices: {e}')
   experiments = [FLAGS.experiment] if FLAGS.experiment else list(registry.EXPERIMENTS)
   data = rows(FLAGS.filter, experiments, resolved)
+  if not data:
+    sys.exit(f'ailgin-choices: no choice matches --filter={FLAGS.filter}; a filter is a C-number '
+             '(C1-C56) or part of a choice name (ailgin-choices lists them all).')
   print(render(data, FLAGS.format, FLAGS.experiment))
 
 

@@ -56,3 +56,9 @@ def run(main, doc, module, shared=GIN_FLAGS):
   for flag in own + common:
     flags.FLAGS.register_key_flag_for_module(sys.argv[0], flag)
   app.run(main)
+
+
+def one_line(error):
+  """An error's message without the context lines gin appends ("In call to configurable ...")."""
+  lines = str(error).splitlines()
+  return '\n'.join(l for l in lines if not l.strip().startswith('In call to configurable'))

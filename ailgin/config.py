@@ -255,10 +255,7 @@ def check_runnable(values):
   task = _query('%task')
   if task is None:
     raise ConfigError('No task: include a gin/env/<task>.gin fragment or bind task.')
-  try:
-    envs.check_task(task)
-  except ValueError as e:
-    raise ConfigError(str(e)) from e
+  envs.check_task(task)
   if values['obs_normalization'] is None:
     raise ConfigError('C55 obs_normalization is task dependent and no gin file set it: include '
                       "a gin/env/<task>.gin fragment or bind obs_normalization='none'|'fixed'|"

@@ -5,6 +5,8 @@ import gin
 import gymnasium as gym
 import numpy as np
 
+from ailgin import config
+
 # Task name -> gymnasium id. The Adroit tasks come from gymnasium-robotics.
 TASKS = {
     'HalfCheetah-v5': 'HalfCheetah-v5',
@@ -38,7 +40,7 @@ def check_task(task):
   if task not in TASKS:
     close = difflib.get_close_matches(task, TASKS, n=1)
     hint = f' Did you mean {close[0]!r}?' if close else ''
-    raise ValueError(f'Unknown task {task!r}.{hint} Known tasks: {", ".join(TASKS)}')
+    raise config.ConfigError(f'Unknown task {task!r}.{hint} Known tasks: {", ".join(TASKS)}')
 
 
 @gin.configurable

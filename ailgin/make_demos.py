@@ -69,6 +69,9 @@ def _policy_fn(task, params, stats):
 def load_expert(workdir):
   """(task, policy_fn(obs [E, d] raw) -> actions, env steps trained, params, stats) of an
   expert run's last checkpoint."""
+  if not os.path.isfile(os.path.join(workdir, 'config.gin')):
+    raise demos.DemonstrationError(f'{workdir!r} is not an expert run directory (no config.gin): '
+                                   'give the --workdir of an ailgin-expert run.')
   config.import_configurables()
   gin.clear_config()
   gin.parse_config_file(os.path.join(workdir, 'config.gin'))
@@ -76,7 +79,8 @@ def load_expert(workdir):
   obs_dim = envs.make_env(task).observation_space.shape[0]
   ckpt = runio.load_checkpoint(workdir, {'/state/rl': _learner(task).init(jax.random.PRNGKey(0))})
   if ckpt is None:
-    raise FileNotFoundError(f'No checkpoint in {workdir}.')
+    raise demos.DemonstrationError(f'No checkpoint in {workdir!r}: the expert run has not saved '
+                                   'one yet.')
   params = jax.device_get(ckpt['state']['rl'].policy_params)
   norm = gin.query_parameter('%obs_normalization')
   if norm == 'online':
@@ -192,12 +196,21 @@ def score_dataset(path, task):
 
 def main(argv):
   del argv
+  try:
+    make()
+  except (demos.DemonstrationError, config.ConfigError, runio.CheckpointError) as e:
+    sys.exit(f'ailgin-demos: {cli.one_line(e)}')
+
+
+def make():
+  """The command: demonstrations and scores from the source the flags name."""
   sources = [bool(FLAGS.expert_workdir), bool(FLAGS.expert), bool(FLAGS.task)]
   if sum(sources) != 1:
     raise app.UsageError('Give one of --expert_workdir (an expert run), --expert (a shipped '
                          'expert) and --task (with --dataset, or with --score_key alone for the '
                          'random score).')
   if FLAGS.task:
+    envs.check_task(FLAGS.task)
     score_dataset(FLAGS.dataset, FLAGS.task)
     return
   out = cli.require_out()

@@ -53,11 +53,11 @@ def main(argv, extra_files=()):
     scores = run(cli.require_workdir(), FLAGS.seed, cli.GIN_FILES.value + list(extra_files),
                  cli.GIN_BINDINGS.value, FLAGS.progress)
   except config.ConfigError as e:
-    sys.exit(f'ailgin-train: configuration error: {e}')
+    sys.exit(f'ailgin-train: configuration error: {cli.one_line(e)}')
   except demos.DemonstrationError as e:
-    sys.exit(f'ailgin-train: demonstration error: {e}')
+    sys.exit(f'ailgin-train: demonstration error: {cli.one_line(e)}')
   except runio.CheckpointError as e:
-    sys.exit(f'ailgin-train: checkpoint error: {e}')
+    sys.exit(f'ailgin-train: checkpoint error: {cli.one_line(e)}')
   print(f'done: {scores}')
 
 

@@ -2,6 +2,10 @@
 import configparser
 import importlib
 import os
+import subprocess
+import sys
+
+import pytest
 
 from ailgin import config
 
@@ -15,3 +19,25 @@ def test_every_console_script_imports_together():
   for target in scripts:
     module, func = target.split(':')
     assert callable(getattr(importlib.import_module(module), func))
+
+
+BAD_INPUTS = [
+    ('ailgin.train', ['--gin_files=launch/quickstart.gin', '--workdir={tmp}/run',
+                      "--gin_bindings=demonstrations='/nope.h5'"],
+     "ailgin-train: demonstration error: Demonstration file '/nope.h5' does not exist"),
+    ('ailgin.make_demos', ['--expert=/nope', '--out={tmp}/x.h5'],
+     "ailgin-demos: No shipped expert '/nope.npz'"),
+    ('ailgin.make_demos', ['--expert_workdir=/nope', '--out={tmp}/x.h5'],
+     "ailgin-demos: '/nope' is not an expert run"),
+    ('ailgin.make_demos', ['--task=Hoper-v5', '--score_key=x'],
+     "ailgin-demos: Unknown task 'Hoper-v5'. Did you mean 'Hopper-v5'?"),
+    ('ailgin.choices', ['--filter=C99'], 'ailgin-choices: no choice matches'),
+]
+
+
+@pytest.mark.parametrize('module,args,message', BAD_INPUTS)
+def test_bad_input_is_one_line_without_a_traceback(tmp_path, module, args, message):
+  out = subprocess.run([sys.executable, '-m', module] + [a.format(tmp=tmp_path) for a in args],
+                       cwd=config.REPO_ROOT, capture_output=True, text=True)
+  assert out.returncode != 0 and 'Traceback' not in out.stderr, out.stderr
+  assert out.stderr.strip().splitlines()[-1].startswith(message), out.stderr
