@@ -103,6 +103,7 @@ def write_results(runs):
 def draw_figure():
   """One panel per results file: normalized evaluations of every seed against env steps."""
   import matplotlib  # pylint: disable=import-outside-toplevel
+  import matplotlib.ticker  # pylint: disable=import-outside-toplevel
   matplotlib.use('Agg')
   import matplotlib.pyplot as plt  # pylint: disable=import-outside-toplevel
   paths = sorted(glob.glob(os.path.join(FLAGS.results, 'learning-*.json')))
@@ -118,6 +119,7 @@ def draw_figure():
       ax.plot(run['env_steps'], norm, marker='o', ms=3, label=f'seed {run["seed"]}')
     ax.axhline(1.0, color='gray', lw=0.8, ls='--')
     ax.set_title(f'{record["check"]} ({record["algorithm"].upper()})')
+    ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda x, _: f'{x / 1e3:.0f}k'))
     ax.set_xlabel('env steps')
     ax.set_ylabel('normalized return')
     ax.legend(fontsize=7)
