@@ -78,8 +78,7 @@ class Agent:
     weights = 1.0 - batch['obs'][..., -1]
     if 'mask' in batch:  # n-step windows: padded steps are not transitions.
       weights = weights * batch['mask']
-    return {'reward_mean': batch['reward'].mean(),
-            'reward_ordinary': jnp.sum(weights * batch['reward']) / jnp.maximum(weights.sum(), 1.0),
+    return {'reward_ordinary': jnp.sum(weights * batch['reward']) / jnp.maximum(weights.sum(), 1.0),
             'reward_absorbing': self.absorbing_reward(disc_state, stats, logp_fn)}
 
   def _update(self, rl_state, disc_state, batches, stats, keys):
@@ -111,7 +110,7 @@ class Agent:
         info.update(self.reward_info(disc_state, rl_batch, stats, logp_fn))
       rl_state, rl_info = self.rl.update(rl_state, rl_batch, k_rl)
       info.update(rl_info)
-      info.setdefault('reward_mean', rl_batch['reward'].mean())
+      info['reward_mean'] = rl_batch['reward'].mean()
       return (rl_state, disc_state), info
 
     (rl_state, disc_state), infos = jax.lax.scan(step, (rl_state, disc_state),

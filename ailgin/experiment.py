@@ -74,9 +74,7 @@ class Experiment:
                discriminator_to_rl_updates_ratio, obs_normalization, grad_updates_per_batch,
                num_env_steps, num_evaluations, eval_episodes, min_replay_size, bc_steps,
                score_key=None, checkpoint_interval=25000, log_interval=1000, progress=True):
-    if task is None:
-      raise ValueError('No task: include a gin/env/<task>.gin fragment or bind task.')
-    envs.check_task(task)
+    envs.check_task(task)  # A missing one is refused by config.check_runnable before this.
     if obs_normalization not in normalization.MODES:
       raise ValueError(f'Unknown obs_normalization {obs_normalization!r}; '
                        f'allowed: {normalization.MODES}')

@@ -59,9 +59,8 @@ def _learner(task):
                         gin.query_parameter('%discount'))
 
 
-def _policy_fn(task, params, stats):
+def _policy_fn(learner, params, stats):
   """policy_fn(raw obs [E, d]) -> the SAC policy's mode actions."""
-  learner = _learner(task)
   act = jax.jit(lambda o: learner.act(params, normalization.normalize(stats, o), None, 'mode'))
   return lambda obs: np.asarray(act(jnp.asarray(absorbing.add_flag(obs))))
 
@@ -76,8 +75,9 @@ def load_expert(workdir):
   gin.clear_config()
   gin.parse_config_file(os.path.join(workdir, 'config.gin'))
   task = gin.query_parameter('%task')
-  obs_dim = envs.make_env(task).observation_space.shape[0]
-  ckpt = runio.load_checkpoint(workdir, {'/state/rl': _learner(task).init(jax.random.PRNGKey(0))})
+  learner = _learner(task)
+  obs_dim = learner.obs_dim - 1  # Without the absorbing indicator.
+  ckpt = runio.load_checkpoint(workdir, {'/state/rl': learner.init(jax.random.PRNGKey(0))})
   if ckpt is None:
     raise demos.DemonstrationError(f'No checkpoint in {workdir!r}: the expert run has not saved '
                                    'one yet.')
@@ -91,7 +91,7 @@ def load_expert(workdir):
     stats = normalization.identity_stats(obs_dim)
   else:
     raise ValueError(f'Expert runs use obs_normalization none or online, not {norm!r}.')
-  return task, _policy_fn(task, params, stats), int(ckpt['state']['step']), params, stats
+  return task, _policy_fn(learner, params, stats), int(ckpt['state']['step']), params, stats
 
 
 def save_policy(prefix, params, stats, metadata):
@@ -126,7 +126,7 @@ def load_policy(prefix):
       {tuple(k.split('/')[1:]): v for k, v in arrays.items() if k.startswith('params/')})
   stats = {k[len('stats/'):]: v for k, v in arrays.items() if k.startswith('stats/')}
   task = gin.query_parameter('%task')
-  return task, _policy_fn(task, params, stats), params, stats
+  return task, _policy_fn(_learner(task), params, stats), params, stats
 
 
 def rollout(env, policy_fn, seed):

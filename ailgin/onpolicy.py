@@ -42,7 +42,7 @@ def make_update(exp):
       r_abs = info['reward_absorbing']
     else:
       rewards, r_abs = batch['reward'], 0.0
-      info['reward_mean'] = rewards.mean()
+    info['reward_mean'] = rewards.mean()
     values = learner.values(rl_state.value_params, batch['obs'])
     next_values = learner.values(rl_state.value_params, batch['next_obs'])
     into_absorbing = rollout['next_obs'][..., -1] > 0.5
