@@ -10,9 +10,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ailgin import absorbing, agent as agent_lib, config, demos, discriminator, envs, evaluation
-from ailgin import d4pg, networks, normalization, onpolicy, ppo, replay as replay_lib, rewards
-from ailgin import runio, sac, td3
+from ailgin import absorbing, agent as agent_lib, config, d4pg, demos, discriminator, envs
+from ailgin import evaluation, expert_policy, networks, normalization, onpolicy, ppo
+from ailgin import replay as replay_lib, rewards, runio, sac, td3
 
 # C8 -> (hyperparameter configurable, learner). PPO is on-policy: ailgin.onpolicy runs it.
 LEARNERS = {'sac': (sac.SAC, sac.SACLearner), 'td3': (td3.TD3, td3.TD3Learner),
@@ -73,7 +73,8 @@ class Experiment:
                explicit_absorbing_state, expert_replay, pretrain_with_bc, gail_max_replay_size,
                discriminator_to_rl_updates_ratio, obs_normalization, grad_updates_per_batch,
                num_env_steps, num_evaluations, eval_episodes, min_replay_size, bc_steps,
-               score_key=None, checkpoint_interval=25000, log_interval=1000, progress=True):
+               score_key=None, policy_snapshots=False, checkpoint_interval=25000, log_interval=1000,
+               progress=True):
     envs.check_task(task)  # A missing one is refused by config.check_runnable before this.
     if obs_normalization not in normalization.MODES:
       raise ValueError(f'Unknown obs_normalization {obs_normalization!r}; '
@@ -99,6 +100,8 @@ class Experiment:
     self.grad_updates_per_batch = grad_updates_per_batch
     self.num_env_steps, self.num_evaluations = num_env_steps, num_evaluations
     self.eval_episodes, self.min_replay_size = eval_episodes, min_replay_size
+    # Expert runs keep the policy of every evaluation (ailgin.expert_policy) to pick from.
+    self.policy_snapshots = policy_snapshots
     self.checkpoint_interval, self.log_interval, self.progress = (
         checkpoint_interval, log_interval, progress)
 
@@ -220,6 +223,14 @@ class Experiment:
     returns = evaluation.run_episodes(self.eval_envs, policy_fn, seeds)
     raw = float(np.mean(returns))
     lengths, state['since_eval'] = state['since_eval'], []
+    if self.policy_snapshots:
+      with open(os.path.join(self.workdir, 'command.txt')) as f:
+        command = f.read().strip()
+      expert_policy.save(expert_policy.snapshot_prefix(self.workdir, state['step']),
+                         jax.device_get(state['rl'].policy_params), stats,
+                         {'expert_command': command, 'expert_env_steps': state['step'],
+                          'eval_return': raw, 'eval_return_std': float(np.std(returns)),
+                          'eval_episodes': self.eval_episodes})
     return {'step': state['step'], 'eval_index': index, 'return': raw,
             'return_std': float(np.std(returns)),
             'normalized_return': evaluation.normalize(self.score_key, raw),

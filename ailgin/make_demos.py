@@ -15,27 +15,29 @@ With ``--dataset``: the expert score is the dataset's own mean return over all i
 score that of a uniform random policy on ``--task``; ``--update_scores`` records both under
 ``--score_key`` (the key the task's launch file binds as ``score_key``).
 """
-import io
 import json
 import os
 import sys
 
 from absl import app
 from absl import flags
-import flax
 import gin
 import jax
-import jax.numpy as jnp
 import numpy as np
 
-from ailgin import absorbing, cli, config, demos, envs, evaluation, networks, normalization
-from ailgin import runio, sac
+from ailgin import cli, config, demos, envs, evaluation, expert_policy, normalization, runio
 
 flags.DEFINE_string('expert_workdir', None, 'Workdir of an ailgin-train run (imitation=False).')
 flags.DEFINE_string('expert', None, 'A shipped expert policy to roll out: the path of its .npz / '
                     '.gin pair without the extension, e.g. ailgin/data/experts/Hopper-v5.')
 flags.DEFINE_string('policy_out', None, 'With --expert_workdir: also ship the expert\'s policy '
                     'as <policy_out>.npz and <policy_out>.gin (e.g. ailgin/data/experts/Task).')
+flags.DEFINE_boolean('pick_snapshot', False, 'With --expert_workdir: roll out the run\'s best '
+                     'policy snapshot (<expert_workdir>/policies/) instead of its last checkpoint: '
+                     'of the --snapshot_candidates with the highest training evaluations, the one '
+                     'whose mean minus standard deviation over --score_episodes fresh episodes is '
+                     'highest; the table goes to <expert_workdir>/policies/selection.json.')
+flags.DEFINE_integer('snapshot_candidates', 5, 'With --pick_snapshot: snapshots evaluated.')
 flags.DEFINE_string('dataset', None, 'A D4RL HDF5 file or Minari dataset directory to score.')
 flags.DEFINE_string('task', None, 'With --dataset: the task the dataset was recorded on.')
 flags.DEFINE_string('score_key', None, 'With --dataset: the scores.json row to write '
@@ -45,24 +47,6 @@ flags.DEFINE_integer('score_episodes', 50, 'Episodes for the expert and random s
 flags.DEFINE_integer('rollout_seed', 12345, 'Seed of the rollouts.')
 flags.DEFINE_boolean('update_scores', False, 'Write the scores into ailgin/data/scores.json.')
 FLAGS = flags.FLAGS
-
-
-# What builds an expert's policy network: shipped beside its parameters (``save_policy``).
-POLICY_MACROS = ('task', 'discount', 'num_policy_layers', 'policy_layer_size', 'activation')
-
-
-def _learner(task):
-  """The expert's SAC learner for ``task``, its networks from gin's bindings."""
-  env = envs.make_env(task)
-  obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
-  return sac.SACLearner(sac.SAC(), networks.NetworkSpec(), obs_dim + 1, action_dim,
-                        gin.query_parameter('%discount'))
-
-
-def _policy_fn(learner, params, stats):
-  """policy_fn(raw obs [E, d]) -> the SAC policy's mode actions."""
-  act = jax.jit(lambda o: learner.act(params, normalization.normalize(stats, o), None, 'mode'))
-  return lambda obs: np.asarray(act(jnp.asarray(absorbing.add_flag(obs))))
 
 
 def load_expert(workdir):
@@ -75,7 +59,7 @@ def load_expert(workdir):
   gin.clear_config()
   gin.parse_config_file(os.path.join(workdir, 'config.gin'))
   task = gin.query_parameter('%task')
-  learner = _learner(task)
+  learner = expert_policy.learner(task)
   obs_dim = learner.obs_dim - 1  # Without the absorbing indicator.
   ckpt = runio.load_checkpoint(workdir, {'/state/rl': learner.init(jax.random.PRNGKey(0))})
   if ckpt is None:
@@ -91,42 +75,8 @@ def load_expert(workdir):
     stats = normalization.identity_stats(obs_dim)
   else:
     raise ValueError(f'Expert runs use obs_normalization none or online, not {norm!r}.')
-  return task, _policy_fn(learner, params, stats), int(ckpt['state']['step']), params, stats
-
-
-def save_policy(prefix, params, stats, metadata):
-  """Ships an expert's policy: ``<prefix>.npz`` holds its parameters (``params/<path>``) and
-  normalization statistics (``stats/mean``, ``stats/std``) as plain arrays, no pickle;
-  ``<prefix>.gin`` the bindings that build its network (POLICY_MACROS) and, as comments, its
-  provenance (``metadata``)."""
-  arrays = {f'params/{"/".join(k)}': np.asarray(v)
-            for k, v in flax.traverse_util.flatten_dict(params).items()}
-  arrays.update({f'stats/{k}': np.asarray(v) for k, v in stats.items()})
-  buffer = io.BytesIO()
-  np.savez_compressed(buffer, **arrays)
-  runio.atomic_write(prefix + '.npz', buffer.getvalue())
-  lines = [f'# {k}: {json.dumps(v)}' for k, v in metadata.items()]
-  lines += [f'{m} = {gin.query_parameter("%" + m)!r}' for m in POLICY_MACROS]
-  runio.atomic_write(prefix + '.gin', '\n'.join(lines) + '\n')
-
-
-def load_policy(prefix):
-  """(task, policy_fn, params, stats) of a policy shipped by ``save_policy``."""
-  for ext in ('.npz', '.gin'):
-    if not os.path.isfile(prefix + ext):
-      raise demos.DemonstrationError(f'No shipped expert {prefix + ext!r}: an expert is a '
-                                     '<name>.npz and <name>.gin pair (ailgin/data/experts/).')
-  config.parse([os.path.abspath(prefix + '.gin')], [], finalize=False)
-  try:
-    with np.load(prefix + '.npz', allow_pickle=False) as f:
-      arrays = dict(f)
-  except (OSError, ValueError) as e:
-    raise demos.DemonstrationError(f'{prefix}.npz is not a readable expert: {e}') from e
-  params = flax.traverse_util.unflatten_dict(
-      {tuple(k.split('/')[1:]): v for k, v in arrays.items() if k.startswith('params/')})
-  stats = {k[len('stats/'):]: v for k, v in arrays.items() if k.startswith('stats/')}
-  task = gin.query_parameter('%task')
-  return task, _policy_fn(_learner(task), params, stats), params, stats
+  return (task, expert_policy.policy_fn(learner, params, stats), int(ckpt['state']['step']),
+          params, stats)
 
 
 def rollout(env, policy_fn, seed):
@@ -141,15 +91,6 @@ def rollout(env, policy_fn, seed):
     obs, done = next_obs, terminated or truncated
   return {k: np.asarray(v, np.float32 if k not in ('terminations', 'truncations') else bool)
           for k, v in traj.items()}
-
-
-def gin_comment(prefix, key):
-  """A provenance value ``save_policy`` wrote as a ``# key: json`` comment of ``<prefix>.gin``."""
-  with open(prefix + '.gin') as f:
-    for line in f:
-      if line.startswith(f'# {key}: '):
-        return json.loads(line[len(f'# {key}: '):])
-  return None
 
 
 def random_score(task, episodes, seed):
@@ -194,6 +135,40 @@ def score_dataset(path, task):
       'how': how + f'; expert: mean return of the {len(returns)} trajectories of {name}'})
 
 
+def steadiest(rows):
+  """The evaluation row with the highest mean - std: a demonstrator's episodes should all be
+  good, not good on average (an expert at 5,000 +- 700 is worse than one at 4,800 +- 100)."""
+  return max(rows, key=lambda r: r['mean'] - r['std'])
+
+
+def pick_snapshot(workdir):
+  """The prefix of the expert run's snapshot to roll out (see --pick_snapshot); writes the
+  evaluation of every candidate to <workdir>/policies/selection.json."""
+  prefixes = expert_policy.snapshots(workdir)
+  if not prefixes:
+    raise demos.DemonstrationError(
+        f'{workdir!r} has no policy snapshots ({expert_policy.SNAPSHOT_DIR}/): expert runs write '
+        'one per evaluation (Experiment.policy_snapshots, bound by gin/expert/sac.gin).')
+  candidates = sorted(prefixes, key=lambda p: -expert_policy.metadata(p, 'eval_return'))
+  rows = []
+  for prefix in candidates[:FLAGS.snapshot_candidates]:
+    task, policy_fn, _, _ = expert_policy.load(prefix)
+    score_envs = [envs.make_env(task) for _ in range(FLAGS.score_episodes)]
+    # Seed stream 4: not the episodes the training evaluation or the scores (stream 3) saw.
+    seeds = [evaluation.episode_seed(FLAGS.rollout_seed, 4, i) for i in range(FLAGS.score_episodes)]
+    returns = evaluation.run_episodes(score_envs, policy_fn, seeds)
+    rows.append({'snapshot': prefix, 'env_steps': expert_policy.metadata(prefix, 'expert_env_steps'),
+                 'train_eval_return': expert_policy.metadata(prefix, 'eval_return'),
+                 'mean': float(returns.mean()), 'std': float(returns.std()),
+                 'episodes': FLAGS.score_episodes})
+    print(f'snapshot {prefix}: {rows[-1]["mean"]:.1f} +- {rows[-1]["std"]:.1f}')
+  best = steadiest(rows)
+  runio.write_json(os.path.join(workdir, expert_policy.SNAPSHOT_DIR, 'selection.json'),
+                   {'command': runio.command_line(sys.argv), 'criterion': 'mean - std',
+                    'chosen': best['snapshot'], 'candidates': rows})
+  return best['snapshot']
+
+
 def main(argv):
   del argv
   try:
@@ -214,18 +189,26 @@ def make():
     score_dataset(FLAGS.dataset, FLAGS.task)
     return
   out = cli.require_out()
-  if FLAGS.expert:
-    task, policy_fn, params, stats = load_policy(FLAGS.expert)
-    provenance = {k: gin_comment(FLAGS.expert, k) for k in ('expert_command', 'expert_env_steps')}
-    provenance['expert_policy'] = FLAGS.expert
+  expert = FLAGS.expert
+  if FLAGS.pick_snapshot:
+    if not FLAGS.expert_workdir:
+      raise app.UsageError('--pick_snapshot picks among the snapshots of --expert_workdir.')
+    expert = pick_snapshot(FLAGS.expert_workdir)
+  if expert:
+    task, policy_fn, params, stats = expert_policy.load(expert)
+    provenance = {k: expert_policy.metadata(expert, k)
+                  for k in ('expert_command', 'expert_env_steps')}
+    provenance['expert_policy'] = expert
   else:
     task, policy_fn, expert_steps, params, stats = load_expert(FLAGS.expert_workdir)
     with open(os.path.join(FLAGS.expert_workdir, 'command.txt')) as f:
       provenance = {'expert_command': f.read().strip(), 'expert_env_steps': expert_steps,
                     'expert_checkpoint': os.path.join(FLAGS.expert_workdir, runio.CHECKPOINT)}
-    if FLAGS.policy_out:
-      save_policy(FLAGS.policy_out, params, stats,
-                  {k: provenance[k] for k in ('expert_command', 'expert_env_steps')})
+  if FLAGS.policy_out:
+    if not FLAGS.expert_workdir:
+      raise app.UsageError('--policy_out ships the expert of --expert_workdir.')
+    expert_policy.save(FLAGS.policy_out, params, stats,
+                       {k: provenance[k] for k in ('expert_command', 'expert_env_steps')})
   expert_command, expert_steps = provenance['expert_command'], provenance['expert_env_steps']
   env = envs.make_env(task)
   trajs = [rollout(env, policy_fn, evaluation.episode_seed(FLAGS.rollout_seed, 2, i))

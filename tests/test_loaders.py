@@ -178,3 +178,34 @@ def test_a_shipped_expert_rolls_out_the_demonstrations_of_its_run(tmp_path):
   _assert_same(a, b)
   assert meta_b['expert_env_steps'] == meta_a['expert_env_steps'] == 300
   assert meta_b['expert_command'] == meta_a['expert_command']
+
+
+def test_expert_runs_snapshot_each_evaluation_and_the_steadiest_is_rolled_out(tmp_path):
+  """An expert run keeps one policy per evaluation; --pick_snapshot rolls out the candidate
+  with the best mean - std over fresh episodes and records the table it chose from."""
+  import json  # pylint: disable=import-outside-toplevel
+  import subprocess  # pylint: disable=import-outside-toplevel
+  import sys  # pylint: disable=import-outside-toplevel
+  from ailgin import config, expert_policy, make_demos, train  # pylint: disable=import-outside-toplevel
+  run = tmp_path / 'expert'
+  train.run(str(run), 0, ['launch/expert_inverted_pendulum.gin', 'expert/sac.gin'],
+            ['num_env_steps = 400', 'min_replay_size = 200', 'eval_episodes = 1',
+             'num_evaluations = 2', 'policy_layer_size = 16', 'critic_layer_size = 16'],
+            progress=False)
+  prefixes = expert_policy.snapshots(str(run))
+  assert [expert_policy.metadata(p, 'expert_env_steps') for p in prefixes] == [200, 400]
+  evals = [json.loads(line)['return'] for line in (run / 'eval.jsonl').read_text().splitlines()]
+  assert [expert_policy.metadata(p, 'eval_return') for p in prefixes] == evals
+  subprocess.run([sys.executable, '-m', 'ailgin.make_demos', '--num_trajectories=1',
+                  '--score_episodes=3', f'--expert_workdir={run}', '--pick_snapshot',
+                  f'--out={tmp_path / "d.h5"}'], cwd=config.REPO_ROOT, check=True,
+                 capture_output=True)
+  table = json.loads((run / 'policies' / 'selection.json').read_text())
+  assert len(table['candidates']) == 2
+  assert table['chosen'] == make_demos.steadiest(table['candidates'])['snapshot']
+  _, meta = demos.load(str(tmp_path / 'd.h5'))
+  assert meta['expert_policy'] == table['chosen']
+  # The rule: mean - std, not the mean.
+  rows = [{'snapshot': 'a', 'mean': 5000.0, 'std': 700.0},
+          {'snapshot': 'b', 'mean': 4800.0, 'std': 100.0}]
+  assert make_demos.steadiest(rows)['snapshot'] == 'b'

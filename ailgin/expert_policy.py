@@ -1,0 +1,94 @@
+"""Expert policies as files: a SAC expert's policy parameters and normalization statistics as
+plain arrays (``<prefix>.npz``, no pickle) beside the gin bindings that build its network
+(``<prefix>.gin``, with the provenance as ``# key: json`` comments).
+
+ailgin-demos ships an expert this way (``--policy_out``) and rolls one out (``--expert``); an
+expert run (``Experiment.policy_snapshots``) writes one per evaluation under
+``<workdir>/policies/``, so that the demonstrator can be chosen by a many-episode evaluation
+rather than be the last checkpoint (``ailgin-demos --pick_snapshot``).
+"""
+import io
+import json
+import os
+
+import flax
+import gin
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ailgin import absorbing, config, demos, envs, networks, normalization, runio, sac
+
+# What builds an expert's policy network.
+POLICY_MACROS = ('task', 'discount', 'num_policy_layers', 'policy_layer_size', 'activation')
+SNAPSHOT_DIR = 'policies'
+
+
+def learner(task):
+  """The expert's SAC learner for ``task``, its networks from gin's bindings."""
+  env = envs.make_env(task)
+  obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
+  return sac.SACLearner(sac.SAC(), networks.NetworkSpec(), obs_dim + 1, action_dim,
+                        gin.query_parameter('%discount'))
+
+
+def policy_fn(sac_learner, params, stats):
+  """policy_fn(raw obs [E, d]) -> the SAC policy's mode actions."""
+  act = jax.jit(lambda o: sac_learner.act(params, normalization.normalize(stats, o), None, 'mode'))
+  return lambda obs: np.asarray(act(jnp.asarray(absorbing.add_flag(obs))))
+
+
+def save(prefix, params, stats, metadata):
+  """Writes ``<prefix>.npz`` (``params/<path>``, ``stats/mean``, ``stats/std``) and
+  ``<prefix>.gin`` (POLICY_MACROS as bound now, ``metadata`` as comments), atomically."""
+  arrays = {f'params/{"/".join(k)}': np.asarray(v)
+            for k, v in flax.traverse_util.flatten_dict(params).items()}
+  arrays.update({f'stats/{k}': np.asarray(v) for k, v in stats.items()})
+  buffer = io.BytesIO()
+  np.savez_compressed(buffer, **arrays)
+  os.makedirs(os.path.dirname(os.path.abspath(prefix)), exist_ok=True)
+  runio.atomic_write(prefix + '.npz', buffer.getvalue())
+  lines = [f'# {k}: {json.dumps(v)}' for k, v in metadata.items()]
+  lines += [f'{m} = {gin.query_parameter("%" + m)!r}' for m in POLICY_MACROS]
+  runio.atomic_write(prefix + '.gin', '\n'.join(lines) + '\n')
+
+
+def load(prefix):
+  """(task, policy_fn, params, stats) of a policy written by ``save``."""
+  for ext in ('.npz', '.gin'):
+    if not os.path.isfile(prefix + ext):
+      raise demos.DemonstrationError(f'No expert policy {prefix + ext!r}: an expert is a '
+                                     '<name>.npz and <name>.gin pair (ailgin/data/experts/).')
+  config.parse([os.path.abspath(prefix + '.gin')], [], finalize=False)
+  try:
+    with np.load(prefix + '.npz', allow_pickle=False) as f:
+      arrays = dict(f)
+  except (OSError, ValueError) as e:
+    raise demos.DemonstrationError(f'{prefix}.npz is not a readable expert: {e}') from e
+  params = flax.traverse_util.unflatten_dict(
+      {tuple(k.split('/')[1:]): v for k, v in arrays.items() if k.startswith('params/')})
+  stats = {k[len('stats/'):]: v for k, v in arrays.items() if k.startswith('stats/')}
+  task = gin.query_parameter('%task')
+  return task, policy_fn(learner(task), params, stats), params, stats
+
+
+def metadata(prefix, key):
+  """A provenance value ``save`` wrote as a ``# key: json`` comment of ``<prefix>.gin``."""
+  with open(prefix + '.gin') as f:
+    for line in f:
+      if line.startswith(f'# {key}: '):
+        return json.loads(line[len(f'# {key}: '):])
+  return None
+
+
+def snapshots(workdir):
+  """Prefixes of the policy snapshots of an expert run, oldest first."""
+  folder = os.path.join(workdir, SNAPSHOT_DIR)
+  if not os.path.isdir(folder):
+    return []
+  return [os.path.join(folder, name[:-len('.gin')]) for name in sorted(os.listdir(folder))
+          if name.endswith('.gin') and os.path.isfile(os.path.join(folder, name[:-4] + '.npz'))]
+
+
+def snapshot_prefix(workdir, step):
+  return os.path.join(workdir, SNAPSHOT_DIR, f'{step:09d}')
