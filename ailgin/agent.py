@@ -9,7 +9,8 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from ailgin import absorbing, normalization
+from ailgin.discriminator import absorbing
+from ailgin.run import normalization
 
 BC_LEARNING_RATE = 1e-4
 BC_BATCH_SIZE = 256

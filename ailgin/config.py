@@ -22,7 +22,7 @@ SEARCH_PATHS = (os.path.join(REPO_ROOT, 'gin'), os.path.join(REPO_ROOT, 'launch'
 
 # Run settings that are not paper choices: plain gin macros -> (consumer, default, meaning).
 RUN_SETTINGS = {
-    'task': ('Experiment.task', None, 'Task name (see ailgin.envs.TASKS); set by gin/env/*.gin.'),
+    'task': ('Experiment.task', None, 'Task name (see ailgin.tasks.envs.TASKS); set by gin/env/*.gin.'),
     'demonstrations': ('Experiment.demonstrations', None, 'Path of the demonstration file.'),
     'score_key': ('Experiment.score_key', None, 'Row of ailgin/data/scores.json that normalizes '
                   'returns: the task by default; "<task>/<dataset>" where datasets of one task '
@@ -37,9 +37,9 @@ RUN_SETTINGS = {
     'subsampling': ('select.subsampling', 20, 'Keep every n-th demonstration transition.'),
 }
 
-CONFIGURABLE_MODULES = ('ailgin.networks', 'ailgin.sac', 'ailgin.td3', 'ailgin.d4pg', 'ailgin.ppo',
-                        'ailgin.discriminator', 'ailgin.rewards', 'ailgin.experiment',
-                        'ailgin.envs', 'ailgin.demos')
+CONFIGURABLE_MODULES = ('ailgin.rl.networks', 'ailgin.rl.sac', 'ailgin.rl.td3', 'ailgin.rl.d4pg', 'ailgin.rl.ppo',
+                        'ailgin.discriminator.learner', 'ailgin.discriminator.rewards', 'ailgin.run.experiment',
+                        'ailgin.tasks.envs', 'ailgin.tasks.demos')
 
 
 class _DropNoise(logging.Filter):
@@ -243,7 +243,7 @@ def validate(values):
     raise ConfigError(f"C40 subtract_logp=True needs a stochastic policy (sac or ppo); "
                       f"direct_rl_algorithm={algo!r} has a deterministic one.")
   if values['gail_discriminator_learning_rate'] is None:
-    from ailgin import discriminator  # pylint: disable=import-outside-toplevel
+    from ailgin.discriminator import learner as discriminator  # pylint: disable=import-outside-toplevel
     values['gail_discriminator_learning_rate'] = discriminator.default_learning_rate(
         values['regularizer'])
 
@@ -251,7 +251,7 @@ def validate(values):
 def check_runnable(values):
   """What a run needs beyond valid values: a known task and a normalization mode (task
   dependent, C55)."""
-  from ailgin import envs  # pylint: disable=import-outside-toplevel
+  from ailgin.tasks import envs  # pylint: disable=import-outside-toplevel
   task = _query('%task')
   if task is None:
     raise ConfigError('No task: include a gin/env/<task>.gin fragment or bind task.')

@@ -18,8 +18,9 @@ from absl import app
 from absl import flags
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-# ailgin.analyze also defines --figures (time the figures and the report too).
-from ailgin import analysis, analyze, sweeps  # pylint: disable=wrong-import-position
+# ailgin.commands.analyze also defines --figures (time the figures and the report too).
+from ailgin.commands import analyze  # pylint: disable=wrong-import-position
+from ailgin.study import analysis, sweeps
 
 flags.DEFINE_string('sweep', 'launch/sweeps/main.toml', 'Sweep whose design the table follows.')
 flags.DEFINE_integer('num_configs', 25334, 'Configurations (each run on every task).')

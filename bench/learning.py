@@ -25,7 +25,7 @@ from absl import flags
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
-from ailgin import runio  # pylint: disable=wrong-import-position
+from ailgin.run import runio  # pylint: disable=wrong-import-position
 
 flags.DEFINE_string('task', 'hopper', 'Task launch file: launch/<task>.gin.')
 flags.DEFINE_enum('algorithm', 'sac', ['sac', 'td3', 'd4pg'], 'C8, the RL algorithm.')
@@ -53,7 +53,7 @@ def train_command(seed, workdir):
               f'num_evaluations={FLAGS.num_evaluations}', f'eval_episodes={FLAGS.eval_episodes}']
   if FLAGS.algorithm != 'sac':
     bindings.append(f"direct_rl_algorithm='{FLAGS.algorithm}'")
-  return ([sys.executable, '-m', 'ailgin.train', f'--gin_files=launch/{FLAGS.task}.gin']
+  return ([sys.executable, '-m', 'ailgin.commands.train', f'--gin_files=launch/{FLAGS.task}.gin']
           + [f'--gin_bindings={b}' for b in bindings]
           + [f'--workdir={workdir}', f'--seed={seed}', '--noprogress'])
 

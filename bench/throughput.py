@@ -42,7 +42,9 @@ import jax.numpy as jnp
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from ailgin import config, demos, envs, experiment, runio  # pylint: disable=wrong-import-position
+from ailgin import config  # pylint: disable=wrong-import-position
+from ailgin.run import experiment, runio
+from ailgin.tasks import demos, envs
 
 flags.DEFINE_string('task', 'HalfCheetah-v5', 'Task.')
 flags.DEFINE_list('algorithms', ['sac', 'td3', 'd4pg', 'ppo'], 'RL algorithms (C8) to measure.')
@@ -81,7 +83,7 @@ def update_cost(exp, state):
   """(seconds per update call, FLOPs per call, env steps per call) of ``exp``'s learner."""
   stats = exp.stats()
   if exp.on_policy:
-    from ailgin import onpolicy  # pylint: disable=import-outside-toplevel
+    from ailgin.run import onpolicy  # pylint: disable=import-outside-toplevel
     update, sample = onpolicy.make_update(exp)
     roll = onpolicy.collect(exp, state, sample, stats)
     rollout, transitions = onpolicy.to_transitions(exp, roll)
@@ -126,7 +128,7 @@ def measure(algorithm, demo_path, tmp):
   loop_sps = float(np.mean([r['steps_per_sec'] for r in timed_rows]))
   state = exp.load_checkpoint()['state']
   if exp.on_policy:
-    from ailgin import onpolicy  # pylint: disable=import-outside-toplevel
+    from ailgin.run import onpolicy  # pylint: disable=import-outside-toplevel
     onpolicy.restore_envs(exp, state)
   seconds, flops, steps_per_call = update_cost(exp, state)
 
@@ -152,7 +154,7 @@ def measure(algorithm, demo_path, tmp):
 
 def two_at_once():
   """Loop env steps/s of two concurrent copies of this benchmark, unpinned and one per core."""
-  from ailgin import sweep_runner  # pylint: disable=import-outside-toplevel
+  from ailgin.study import runner as sweep_runner  # pylint: disable=import-outside-toplevel
   cores = sorted(os.sched_getaffinity(0))[:2]
   if len(cores) < 2:
     raise app.UsageError('--two_at_once needs two cores.')

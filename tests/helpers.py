@@ -1,5 +1,7 @@
 """Shared test helpers: configurables built with registry defaults plus overrides."""
-from ailgin import discriminator, networks, registry, sac
+from ailgin import registry
+from ailgin.discriminator import learner as discriminator
+from ailgin.rl import networks, sac
 
 
 def registry_kwargs(configurable):

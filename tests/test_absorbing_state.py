@@ -4,8 +4,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ailgin import absorbing, agent as agent_lib, discriminator, normalization, registry
-from ailgin import d4pg, sac, td3
+from ailgin import agent as agent_lib, registry
+from ailgin.discriminator import absorbing, learner as discriminator
+from ailgin.run import normalization
+from ailgin.rl import d4pg, sac, td3
 from helpers import disc_config, network_spec, registry_kwargs, sac_config
 
 OBS, ACT = 4, 2

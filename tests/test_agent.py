@@ -4,7 +4,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ailgin import agent as agent_lib, config, discriminator, experiment, networks, registry, rewards, sac
+from ailgin import agent as agent_lib, config, registry
+from ailgin.discriminator import learner as discriminator, rewards
+from ailgin.rl import networks, sac
+from ailgin.run import experiment
 
 OBS, ACT = 4, 2
 

@@ -8,7 +8,8 @@ import pandas as pd
 import pytest
 import scipy.stats
 
-from ailgin import analysis, analyze, sweeps
+from ailgin.commands import analyze
+from ailgin.study import analysis, sweeps
 
 
 def table(rows, choices):

@@ -22,16 +22,16 @@ def test_every_console_script_imports_together():
 
 
 BAD_INPUTS = [
-    ('ailgin.train', ['--gin_files=launch/quickstart.gin', '--workdir={tmp}/run',
+    ('ailgin.commands.train', ['--gin_files=launch/quickstart.gin', '--workdir={tmp}/run',
                       "--gin_bindings=demonstrations='/nope.h5'"],
      "ailgin-train: demonstration error: Demonstration file '/nope.h5' does not exist"),
-    ('ailgin.make_demos', ['--expert=/nope', '--out={tmp}/x.h5'],
+    ('ailgin.commands.demos', ['--expert=/nope', '--out={tmp}/x.h5'],
      "ailgin-demos: No shipped expert '/nope.npz'"),
-    ('ailgin.make_demos', ['--expert_workdir=/nope', '--out={tmp}/x.h5'],
+    ('ailgin.commands.demos', ['--expert_workdir=/nope', '--out={tmp}/x.h5'],
      "ailgin-demos: '/nope' is not an expert run"),
-    ('ailgin.make_demos', ['--task=Hoper-v5', '--score_key=x'],
+    ('ailgin.commands.demos', ['--task=Hoper-v5', '--score_key=x'],
      "ailgin-demos: Unknown task 'Hoper-v5'. Did you mean 'Hopper-v5'?"),
-    ('ailgin.choices', ['--filter=C99'], 'ailgin-choices: no choice matches'),
+    ('ailgin.commands.choices', ['--filter=C99'], 'ailgin-choices: no choice matches'),
 ]
 
 

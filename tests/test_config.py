@@ -9,7 +9,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ailgin import choices as choices_cli, config, d4pg, discriminator, networks, ppo, registry, rewards, sac, td3
+from ailgin import config, registry
+from ailgin.commands import choices as choices_cli
+from ailgin.discriminator import learner as discriminator, rewards
+from ailgin.rl import d4pg, networks, ppo, sac, td3
 
 REPO = config.REPO_ROOT
 NAMES = ('num_policy_layers policy_layer_size num_critic_layers critic_layer_size activation '
@@ -82,7 +85,7 @@ def _bindings(values):
 
 def _consumers(tmp_path):
   """Objects built by gin, keyed by configurable name."""
-  from ailgin import experiment  # pylint: disable=import-outside-toplevel
+  from ailgin.run import experiment  # pylint: disable=import-outside-toplevel
   return {'NetworkSpec': networks.NetworkSpec(), 'SAC': sac.SAC(), 'TD3': td3.TD3(),
           'D4PG': d4pg.D4PG(), 'PPO': ppo.PPO(),
           'Discriminator': discriminator.Discriminator(),
@@ -188,7 +191,7 @@ def test_listing_json(capsys):
 
 
 def test_listing_command_runs():
-  out = subprocess.run([sys.executable, '-m', 'ailgin.choices', '--format=markdown',
+  out = subprocess.run([sys.executable, '-m', 'ailgin.commands.choices', '--format=markdown',
                         '--experiment=tradeoffs', '--filter=C56',
                         "--gin_bindings=grad_updates_per_batch = 16"],
                        capture_output=True, text=True, check=True, cwd=REPO).stdout
@@ -196,11 +199,11 @@ def test_listing_command_runs():
 
 
 @pytest.mark.parametrize('module,shown,hidden', [
-    ('ailgin.train', ['--workdir', '--gin_files', '--seed'], ['--out']),
-    ('ailgin.choices', ['--experiment', '--gin_files'], ['--workdir']),
-    ('ailgin.make_demos', ['--expert_workdir', '--out'], ['--gin_files']),
-    ('ailgin.sweep_runner', ['--dry_run', '--backend', '--workdir'], ['--gin_files']),
-    ('ailgin.analyze', ['--results', '--out', '--best_variant'], ['--gin_files', '--seed'])])
+    ('ailgin.commands.train', ['--workdir', '--gin_files', '--seed'], ['--out']),
+    ('ailgin.commands.choices', ['--experiment', '--gin_files'], ['--workdir']),
+    ('ailgin.commands.demos', ['--expert_workdir', '--out'], ['--gin_files']),
+    ('ailgin.study.runner', ['--dry_run', '--backend', '--workdir'], ['--gin_files']),
+    ('ailgin.commands.analyze', ['--results', '--out', '--best_variant'], ['--gin_files', '--seed'])])
 def test_entry_points_import_and_document_their_flags(module, shown, hidden):
   out = subprocess.run([sys.executable, '-c', f'import sys; sys.argv = ["{module}", "--help"]; '
                         f'import {module} as m; m.console_main()'],
@@ -212,4 +215,4 @@ def test_entry_points_import_and_document_their_flags(module, shown, hidden):
 
 def test_all_entry_points_import_together():
   # absl flags are process-global: two modules defining one flag would fail here.
-  import ailgin.choices, ailgin.make_demos, ailgin.sweep_runner, ailgin.train  # pylint: disable=import-outside-toplevel,unused-import,multiple-imports
+  import ailgin.commands.choices, ailgin.commands.demos, ailgin.study.runner, ailgin.commands.train  # pylint: disable=import-outside-toplevel,unused-import,multiple-imports

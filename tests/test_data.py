@@ -2,7 +2,9 @@ import numpy as np
 import jax.numpy as jnp
 import pytest
 
-from ailgin import absorbing, demos, normalization, replay
+from ailgin.discriminator import absorbing
+from ailgin.run import normalization, replay
+from ailgin.tasks import demos
 
 
 def test_absorbing_state_replaces_terminal_transitions():

@@ -3,7 +3,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ailgin import discriminator, discriminator_net, losses
+from ailgin.discriminator import learner as discriminator, net as discriminator_net, losses
 from helpers import disc_config
 
 OBS, ACT = 3, 2

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from ailgin import envs
+from ailgin.tasks import envs
 
 
 @pytest.mark.parametrize('task', list(envs.TASKS))

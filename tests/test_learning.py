@@ -1,5 +1,5 @@
 """Learning check: AIL with the paper's best choices (sized down) imitates the quickstart expert."""
-from ailgin import train
+from ailgin.commands import train
 
 
 def test_quickstart_ail_reaches_expert_level(tmp_path):

@@ -6,7 +6,7 @@ import h5py
 import numpy as np
 import pytest
 
-from ailgin import demos
+from ailgin.tasks import demos
 
 
 def _trajectories(rng, lengths, obs_dim=4, act_dim=1, terminal_last=(True, False)):
@@ -96,7 +96,8 @@ SHIPPED = os.path.join(os.path.dirname(__file__), '..', 'ailgin', 'data', 'demos
 
 @pytest.mark.parametrize('name', sorted(os.listdir(SHIPPED)))
 def test_shipped_demonstrations_load_for_their_task_and_are_scored(name):
-  from ailgin import envs, evaluation  # pylint: disable=import-outside-toplevel
+  from ailgin.run import evaluation  # pylint: disable=import-outside-toplevel
+  from ailgin.tasks import envs
   task = name[:-len('.h5')]
   env = envs.make_env(task)
   trajectories, meta = demos.load(os.path.join(SHIPPED, name), env.observation_space.shape[0],
@@ -117,7 +118,7 @@ def test_a_dataset_is_scored_with_its_own_mean_return(tmp_path):
   trajs = _trajectories(np.random.default_rng(0), [30, 20])
   _write_d4rl(tmp_path / 'ip-human.hdf5', trajs, with_next=True)
   out = subprocess.run(
-      [sys.executable, '-m', 'ailgin.make_demos', f'--dataset={tmp_path / "ip-human.hdf5"}',
+      [sys.executable, '-m', 'ailgin.commands.demos', f'--dataset={tmp_path / "ip-human.hdf5"}',
        '--task=InvertedPendulum-v5', '--score_episodes=2'],
       cwd=config.REPO_ROOT, capture_output=True, text=True, check=True).stdout
   row = json.loads(out)['InvertedPendulum-v5/ip-human']
@@ -128,7 +129,8 @@ def test_a_dataset_is_scored_with_its_own_mean_return(tmp_path):
 
 def test_adroit_datasets_have_score_rows_of_their_own():
   import gin  # pylint: disable=import-outside-toplevel
-  from ailgin import config, evaluation  # pylint: disable=import-outside-toplevel
+  from ailgin import config  # pylint: disable=import-outside-toplevel
+  from ailgin.run import evaluation
   keys = {}
   for name in ('pen_expert', 'door_expert', 'door_human', 'hammer_expert', 'hammer_human'):
     config.parse([f'launch/{name}.gin'], [], finalize=False)
@@ -143,7 +145,7 @@ def test_adroit_datasets_have_score_rows_of_their_own():
 
 def test_normalization_reads_the_row_of_the_score_key(monkeypatch, tmp_path):
   import json  # pylint: disable=import-outside-toplevel
-  from ailgin import evaluation  # pylint: disable=import-outside-toplevel
+  from ailgin.run import evaluation  # pylint: disable=import-outside-toplevel
   path = tmp_path / 'scores.json'
   path.write_text(json.dumps({'T/human': {'random': 0.0, 'expert': 100.0},
                               'T/expert': {'random': 0.0, 'expert': 400.0}}))
@@ -157,13 +159,14 @@ def test_a_shipped_expert_rolls_out_the_demonstrations_of_its_run(tmp_path):
   """ailgin-demos --policy_out ships an expert as arrays + gin; --expert rolls it out again."""
   import subprocess  # pylint: disable=import-outside-toplevel
   import sys  # pylint: disable=import-outside-toplevel
-  from ailgin import config, train  # pylint: disable=import-outside-toplevel
+  from ailgin import config  # pylint: disable=import-outside-toplevel
+  from ailgin.commands import train
   run = tmp_path / 'expert'
   train.run(str(run), 0, ['launch/expert_inverted_pendulum.gin', 'expert/sac.gin'],
             ['num_env_steps = 300', 'min_replay_size = 200', 'eval_episodes = 1',
              'num_evaluations = 1', 'policy_layer_size = 16', 'critic_layer_size = 16'],
             progress=False)
-  common = [sys.executable, '-m', 'ailgin.make_demos', '--num_trajectories=2',
+  common = [sys.executable, '-m', 'ailgin.commands.demos', '--num_trajectories=2',
             '--score_episodes=2']
   subprocess.run(common + [f'--expert_workdir={run}', f'--policy_out={tmp_path / "ip"}',
                            f'--out={tmp_path / "a.h5"}'], cwd=config.REPO_ROOT, check=True,
@@ -186,7 +189,9 @@ def test_expert_runs_snapshot_each_evaluation_and_the_steadiest_is_rolled_out(tm
   import json  # pylint: disable=import-outside-toplevel
   import subprocess  # pylint: disable=import-outside-toplevel
   import sys  # pylint: disable=import-outside-toplevel
-  from ailgin import config, expert_policy, make_demos, train  # pylint: disable=import-outside-toplevel
+  from ailgin import config  # pylint: disable=import-outside-toplevel
+  from ailgin.commands import demos as make_demos, train
+  from ailgin.run import expert_policy
   run = tmp_path / 'expert'
   train.run(str(run), 0, ['launch/expert_inverted_pendulum.gin', 'expert/sac.gin'],
             ['num_env_steps = 400', 'min_replay_size = 200', 'eval_episodes = 1',
@@ -196,7 +201,7 @@ def test_expert_runs_snapshot_each_evaluation_and_the_steadiest_is_rolled_out(tm
   assert [expert_policy.metadata(p, 'expert_env_steps') for p in prefixes] == [200, 400]
   evals = [json.loads(line)['return'] for line in (run / 'eval.jsonl').read_text().splitlines()]
   assert [expert_policy.metadata(p, 'eval_return') for p in prefixes] == evals
-  subprocess.run([sys.executable, '-m', 'ailgin.make_demos', '--num_trajectories=1',
+  subprocess.run([sys.executable, '-m', 'ailgin.commands.demos', '--num_trajectories=1',
                   '--score_episodes=3', f'--expert_workdir={run}', '--pick_snapshot',
                   f'--out={tmp_path / "d.h5"}'], cwd=config.REPO_ROOT, check=True,
                  capture_output=True)

@@ -2,7 +2,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ailgin import losses
+from ailgin.discriminator import losses
 
 
 def test_cross_entropy_by_hand():

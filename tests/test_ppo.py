@@ -3,7 +3,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ailgin import ppo
+from ailgin.rl import ppo
 from helpers import network_spec, registry_kwargs
 
 

@@ -2,7 +2,7 @@ import numpy as np
 import jax.numpy as jnp
 import pytest
 
-from ailgin import rewards
+from ailgin.discriminator import rewards
 
 H = jnp.array([-1.0, 0.0, 2.0])
 

@@ -2,7 +2,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ailgin import networks, sac
+from ailgin.rl import networks, sac
 from helpers import network_spec, sac_config
 
 

@@ -8,7 +8,9 @@ import time
 import pandas as pd
 import pytest
 
-from ailgin import analysis, analyze, cli, config, sweep_runner, sweeps
+from ailgin import config
+from ailgin.commands import analyze, cli
+from ailgin.study import analysis, runner as sweep_runner, sweeps
 
 SMOKE = os.path.join(config.REPO_ROOT, 'launch', 'sweeps', 'smoke.toml')
 
@@ -76,7 +78,7 @@ def _runs_started_by(pid):
 @pytest.mark.skipif(not sys.platform.startswith('linux'), reason='PR_SET_PDEATHSIG is Linux')
 def test_a_killed_driver_takes_its_runs_with_it_and_a_restart_finishes_them(tmp_path):
   workdir = tmp_path / 'sweep'
-  driver = subprocess.Popen([sys.executable, '-m', 'ailgin.sweep_runner', f'--sweep={SMOKE}',
+  driver = subprocess.Popen([sys.executable, '-m', 'ailgin.commands.sweep', f'--sweep={SMOKE}',
                              f'--workdir={workdir}', '--workers=1'], cwd=config.REPO_ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
   deadline = time.time() + 120

@@ -5,7 +5,8 @@ import os
 import gin
 import pytest
 
-from ailgin import config, registry, sweeps
+from ailgin import config, registry
+from ailgin.study import sweeps
 
 SWEEPS = sorted(glob.glob(os.path.join(config.REPO_ROOT, 'launch', 'sweeps', '*.toml')))
 

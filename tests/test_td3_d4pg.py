@@ -3,7 +3,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from ailgin import d4pg, td3
+from ailgin.rl import d4pg, td3
 from helpers import network_spec, registry_kwargs
 
 SPEC = dict(policy_layer_size=16, critic_layer_size=16)

@@ -8,7 +8,9 @@ import jax
 import numpy as np
 import pytest
 
-from ailgin import config, experiment, runio, train
+from ailgin import config
+from ailgin.commands import train
+from ailgin.run import experiment, runio
 
 TINY = ['num_env_steps = 600', 'min_replay_size = 200', 'bc_steps = 10', 'eval_episodes = 2',
         'num_evaluations = 2', 'policy_layer_size = 16', 'critic_layer_size = 16',
@@ -28,7 +30,7 @@ def _drop_timing(rows):
 
 def test_entry_point_writes_the_run_record(tmp_path):
   workdir = tmp_path / 'run'
-  cmd = [sys.executable, '-m', 'ailgin.train', f'--workdir={workdir}', '--seed=3', '--noprogress',
+  cmd = [sys.executable, '-m', 'ailgin.commands.train', f'--workdir={workdir}', '--seed=3', '--noprogress',
          '--gin_files=launch/quickstart.gin'] + [f'--gin_bindings={b}' for b in TINY]
   subprocess.run(cmd, check=True, cwd=config.REPO_ROOT, capture_output=True)
   names = set(os.listdir(workdir))
@@ -53,7 +55,7 @@ def test_entry_point_writes_the_run_record(tmp_path):
 
 
 def test_bad_configuration_fails_before_training(tmp_path):
-  cmd = [sys.executable, '-m', 'ailgin.train', f'--workdir={tmp_path}', '--gin_files=launch/quickstart.gin',
+  cmd = [sys.executable, '-m', 'ailgin.commands.train', f'--workdir={tmp_path}', '--gin_files=launch/quickstart.gin',
          "--gin_bindings=regularizer='l2'"]
   out = subprocess.run(cmd, cwd=config.REPO_ROOT, capture_output=True, text=True)
   assert out.returncode != 0 and "C45 regularizer got 'l2'" in out.stderr
@@ -61,7 +63,7 @@ def test_bad_configuration_fails_before_training(tmp_path):
 
 
 def test_an_unknown_task_is_one_line_without_a_traceback(tmp_path):
-  cmd = [sys.executable, '-m', 'ailgin.train', f'--workdir={tmp_path}',
+  cmd = [sys.executable, '-m', 'ailgin.commands.train', f'--workdir={tmp_path}',
          '--gin_files=launch/quickstart.gin', "--gin_bindings=task='Hoper-v5'"]
   out = subprocess.run(cmd, cwd=config.REPO_ROOT, capture_output=True, text=True)
   assert out.returncode != 0 and 'Traceback' not in out.stderr
@@ -135,7 +137,7 @@ PPO_TINY = [b for b in TINY if not b.startswith(('batch_size', 'samples_per_inse
 
 
 def test_ppo_run_resumes_with_the_same_metrics(tmp_path, monkeypatch):
-  from ailgin import onpolicy  # pylint: disable=import-outside-toplevel
+  from ailgin.run import onpolicy  # pylint: disable=import-outside-toplevel
   full = tmp_path / 'full'
   train.run(str(full), 0, FILES, PPO_TINY, progress=False)
   gin.clear_config()
@@ -249,7 +251,7 @@ def test_after_bc_every_copy_of_the_policy_is_the_pretrained_policy(tmp_path, al
 
 
 def test_bc_and_the_first_acting_steps_see_the_same_online_normalization(tmp_path):
-  from ailgin import absorbing  # pylint: disable=import-outside-toplevel
+  from ailgin.discriminator import absorbing  # pylint: disable=import-outside-toplevel
   exp = _experiment(tmp_path, ["obs_normalization = 'online'", 'bc_steps = 200'])
   state = exp._fresh_state()
   obs = jax.numpy.asarray(absorbing.add_flag(exp.demo_obs[:20]))

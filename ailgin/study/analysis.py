@@ -575,7 +575,7 @@ def synthetic_results(sweep, num_configs, effects=None, noise=0.1, num_evals=10,
   {(value, value): shift} for an interaction; each run scores 0.3 + the shifts of its
   configuration + N(0, noise), its curve rising linearly to that score.
   """
-  from ailgin import sweeps  # pylint: disable=import-outside-toplevel
+  from ailgin.study import sweeps  # pylint: disable=import-outside-toplevel
   rng = np.random.default_rng(seed)
   configs = [sweeps.sample(sweep, k) for k in range(num_configs)]
   names = sorted({n for c in configs for n in c},

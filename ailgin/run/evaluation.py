@@ -4,7 +4,8 @@ import os
 
 import numpy as np
 
-SCORES_PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'data', 'scores.json')
+SCORES_PATH = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'data',
+                           'scores.json')
 
 
 def load_scores():

@@ -6,7 +6,7 @@ score a D4RL / Minari dataset.
     --score_key=AdroitHandDoor-v1/door-human --update_scores
 
 With ``--expert_workdir``: rolls out ``--num_trajectories`` episodes with the policy's mode and
-writes them in the ailgin HDF5 format (ailgin.demos) with their provenance; then scores the
+writes them in the ailgin HDF5 format (ailgin.tasks.demos) with their provenance; then scores the
 expert (mode) and a uniform random policy over ``--score_episodes`` episodes each and, with
 ``--update_scores``, records both in ailgin/data/scores.json under the task.
 
@@ -25,7 +25,10 @@ import gin
 import jax
 import numpy as np
 
-from ailgin import cli, config, demos, envs, evaluation, expert_policy, normalization, runio
+from ailgin import config
+from ailgin.commands import cli
+from ailgin.run import evaluation, expert_policy, normalization, runio
+from ailgin.tasks import demos, envs
 
 flags.DEFINE_string('expert_workdir', None, 'Workdir of an ailgin-train run (imitation=False).')
 flags.DEFINE_string('expert', None, 'A shipped expert policy to roll out: the path of its .npz / '

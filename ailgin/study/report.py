@@ -9,7 +9,7 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # pylint: disable=wrong-import-position
 import numpy as np  # pylint: disable=wrong-import-position
 
-from ailgin import runio  # pylint: disable=wrong-import-position
+from ailgin.run import runio  # pylint: disable=wrong-import-position
 
 PANEL_W, PANEL_H = 2.4, 2.2
 COLORS = plt.get_cmap('tab10').colors

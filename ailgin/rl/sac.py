@@ -8,7 +8,8 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from ailgin import absorbing, networks
+from ailgin.discriminator import absorbing
+from ailgin.rl import networks
 
 
 @flax.struct.dataclass
@@ -67,7 +68,7 @@ class SACLearner(networks.TanhGaussianPolicy):
     alpha = jnp.exp(state.log_alpha)
     next_obs = batch['next_obs']
     next_actions, next_logp = self.dist(state.policy_params, next_obs).sample_and_log_prob(key)
-    # The absorbing state's one action is zero: no sample, no entropy term (ailgin.absorbing).
+    # The absorbing state's one action is zero: no sample, no entropy term (ailgin.discriminator.absorbing).
     next_actions = absorbing.zero_action_at_absorbing(next_actions, next_obs)
     next_logp = next_logp * (1.0 - next_obs[..., -1])
     next_q = self.critic.apply(state.target_critic_params, next_obs, next_actions).min(0)

@@ -9,7 +9,8 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from ailgin import absorbing, networks
+from ailgin.discriminator import absorbing
+from ailgin.rl import networks
 
 # TD3's target policy smoothing (Fujimoto et al., 2018): noise N(0, 0.2) clipped to +-0.5.
 TARGET_NOISE = 0.2

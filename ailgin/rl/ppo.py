@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from ailgin import networks
+from ailgin.rl import networks
 
 
 @gin.configurable

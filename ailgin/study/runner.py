@@ -1,4 +1,4 @@
-"""ailgin-sweep: run a sweep's (configuration, task, seed) runs, each as its own process.
+"""The sweep runner behind ailgin-sweep (ailgin.commands.sweep): run a sweep's (configuration, task, seed) runs, each as its own process.
 
   ailgin-sweep --sweep=launch/sweeps/smoke.toml --workdir=DIR [--workers=2]
   ailgin-sweep --sweep=... --workdir=DIR --dry_run      # print the commands only
@@ -28,30 +28,12 @@ import tempfile
 import threading
 import time
 
-from absl import app
-from absl import flags
 import pandas as pd
 
-from ailgin import cli, config, sweeps
+from ailgin import config
+from ailgin.commands import cli
+from ailgin.study import sweeps
 
-flags.DEFINE_string('sweep', None, 'Sweep file (TOML, e.g. launch/sweeps/main.toml).')
-flags.DEFINE_integer('workers', 1, 'Runs at once (local backend).')
-flags.DEFINE_enum('backend', 'local', ['local', 'ray'], 'local: a pool of --workers subprocesses; '
-                  'ray: one Ray task per run (pip install -e .[ray]).')
-flags.DEFINE_string('ray_address', None, 'Ray cluster to join (e.g. "auto" or "ray://host:10001"); '
-                    'default: start Ray on this machine.')
-flags.DEFINE_integer('cores_per_run', 1, 'CPU cores each run is pinned to (its affinity, which '
-                     "also sizes XLA's thread pools), claimed so that no two runs of any sweep on "
-                     'a machine share one; a run waits for free cores. 0: no pinning.')
-flags.DEFINE_float('ray_cpus_per_run', None, 'CPUs Ray reserves for each run (default: '
-                   '--cores_per_run, at least 1).')
-flags.DEFINE_float('ray_gpus_per_run', 0, 'GPUs Ray reserves for each run.')
-flags.DEFINE_integer('ray_max_retries', 3, 'Retries of a run whose Ray worker or node dies.')
-flags.DEFINE_integer('max_runs', None, 'Stop after queueing this many runs (for trying a sweep).')
-flags.DEFINE_boolean('dry_run', False, 'Print the commands of the pending runs and exit.')
-flags.DEFINE_boolean('status', False, 'Print the index summary and exit.')
-flags.DEFINE_string('export', None, 'Write the results table to this file (.csv or .parquet) and exit.')
-FLAGS = flags.FLAGS
 
 CORE_LOCK_DIR = os.path.join(tempfile.gettempdir(), 'ailgin-cores')
 
@@ -97,7 +79,7 @@ def run_id(config_id, task, seed):
 
 
 def train_args(workdir, rid, seed, files, bindings):
-  """The ailgin.train arguments of one run (its directory is DIR/runs/<run id>)."""
+  """The ailgin.commands.train arguments of one run (its directory is DIR/runs/<run id>)."""
   return ([f'--workdir={os.path.join(workdir, "runs", rid)}', f'--seed={seed}', '--noprogress']
           + [f'--gin_files={f}' for f in files] + [f'--gin_bindings={b}' for b in bindings])
 
@@ -144,7 +126,7 @@ def pinned(cores):
 
 
 def execute_run(args, log_path, cores_per_run=0):
-  """Runs ``python -m ailgin.train args`` with this process's Python, appending its output to
+  """Runs ``python -m ailgin.commands.train args`` with this process's Python, appending its output to
   ``log_path``, on ``cores_per_run`` claimed cores (0: unpinned); raises RuntimeError with the
   run's own error line when it fails. Every executor calls this (the Ray one on a cluster node,
   with that node's Python and checkout)."""
@@ -155,7 +137,7 @@ def execute_run(args, log_path, cores_per_run=0):
     cores, locks = claim_cores(cores_per_run)
     thread_env, python = pinned(cores)
     env.update(thread_env)
-  cmd = python + ['-m', 'ailgin.train', *args]
+  cmd = python + ['-m', 'ailgin.commands.train', *args]
   try:
     with open(log_path, 'a') as log:
       if cores:
@@ -252,7 +234,7 @@ def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.s
   todo = [t for t in todo if status[t[0]] != 'done']
   if dry_run:
     for rid, seed, files, bindings in todo:
-      print(shlex.join([sys.executable, '-m', 'ailgin.train',
+      print(shlex.join([sys.executable, '-m', 'ailgin.commands.train',
                         *train_args(workdir, rid, seed, files, bindings)]))
     return index.rows()
   os.makedirs(os.path.join(workdir, 'runs'), exist_ok=True)
@@ -328,43 +310,3 @@ def export(rows, path):
     except ImportError as e:
       raise ValueError('Parquet export needs pyarrow: pip install -e .[parquet]') from e
   os.replace(tmp, path)
-
-
-def main(argv):
-  if len(argv) > 1:
-    raise app.UsageError(f'Unexpected arguments: {argv[1:]}')
-  workdir = cli.require_workdir()
-  if FLAGS.status or FLAGS.export:
-    rows = Index(workdir).rows()
-    if FLAGS.export:
-      export(rows, FLAGS.export)
-      print(f'wrote {len(rows)} runs to {FLAGS.export}')
-    else:
-      print(summary(rows))
-    return
-  if not FLAGS.sweep:
-    raise app.UsageError('--sweep is required (unless --status or --export).')
-  try:
-    sweep = sweeps.load(FLAGS.sweep)
-  except (sweeps.SweepError, config.ConfigError) as e:
-    sys.exit(f'ailgin-sweep: {e}')
-  executor = None
-  if FLAGS.backend == 'ray':
-    cpus = FLAGS.ray_cpus_per_run or max(1, FLAGS.cores_per_run)
-    executor = lambda index: RayExecutor(index, FLAGS.ray_address, cpus, FLAGS.ray_gpus_per_run,
-                                         FLAGS.ray_max_retries, cores_per_run=FLAGS.cores_per_run)
-  try:
-    rows = run_sweep(sweep, workdir, FLAGS.workers, FLAGS.max_runs, FLAGS.dry_run,
-                     executor=executor, cores_per_run=FLAGS.cores_per_run)
-  except RuntimeError as e:
-    sys.exit(f'ailgin-sweep: {e}')
-  if not FLAGS.dry_run:
-    print(summary(rows))
-
-
-def console_main():
-  cli.run(main, __doc__, __name__, shared=('workdir',))
-
-
-if __name__ == '__main__':
-  console_main()

@@ -36,7 +36,11 @@ def command_line(argv):
   """The command as a user would type it: console-script or ``python -m`` form, then the args."""
   program = os.path.basename(argv[0])
   if program.endswith('.py'):
-    program = f'python -m ailgin.{program[:-3]}'
+    parts = os.path.abspath(argv[0])[:-len('.py')].split(os.sep)
+    if 'ailgin' in parts:  # python -m ailgin.commands.train ...
+      program = 'python -m ' + '.'.join(parts[len(parts) - 1 - parts[::-1].index('ailgin'):])
+    else:  # A script: python bench/learning.py ...
+      program = f'python {argv[0]}'
   return ' '.join([program] + [shlex.quote(a) for a in argv[1:]])
 
 

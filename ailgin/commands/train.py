@@ -16,7 +16,10 @@ from absl import app
 from absl import flags
 import gin
 
-from ailgin import cli, config, demos, runio
+from ailgin import config
+from ailgin.commands import cli
+from ailgin.run import runio
+from ailgin.tasks import demos
 
 flags.DEFINE_integer('seed', 0, 'Seed of the run.')
 flags.DEFINE_boolean('progress', True, 'Print a progress line every few seconds.')
@@ -34,7 +37,7 @@ def run(workdir, seed, gin_files=(), gin_bindings=(), progress=True):
   """Parses the configuration, trains, and writes the run record; returns the scores."""
   choices = config.parse(gin_files, gin_bindings)
   write_run_record(workdir, choices)
-  from ailgin import experiment  # pylint: disable=import-outside-toplevel
+  from ailgin.run import experiment  # pylint: disable=import-outside-toplevel
   exp = experiment.Experiment(workdir=workdir, seed=seed, progress=progress)
   scores = exp.run()
   runio.atomic_write(os.path.join(workdir, 'operative_config.gin'), gin.operative_config_str())

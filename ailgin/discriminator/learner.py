@@ -8,7 +8,8 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from ailgin import discriminator_net, losses, networks
+from ailgin.discriminator import net as discriminator_net, losses
+from ailgin.rl import networks
 
 REGULARIZERS = ('none', 'gp', 'spectral_norm', 'mixup', 'pugail', 'dropout', 'weight_decay',
                 'entropy')
@@ -106,7 +107,7 @@ class DiscriminatorLearner:
 
   def _shift(self, f, batch, logp_fn):
     """C40's shift -log pi(a|s), at ordinary states only: the policy does not act at the
-    absorbing state, whose one action is zero (ailgin.absorbing)."""
+    absorbing state, whose one action is zero (ailgin.discriminator.absorbing)."""
     if self.config.subtract_logp:
       ordinary = 1.0 - jax.lax.stop_gradient(batch['obs'][..., -1])  # A mask, not an input.
       return f - logp_fn(batch['obs'], batch['action']) * ordinary

@@ -17,7 +17,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ailgin import absorbing, config, demos, envs, networks, normalization, runio, sac
+from ailgin import config
+from ailgin.discriminator import absorbing
+from ailgin.rl import networks, sac
+from ailgin.run import normalization, runio
+from ailgin.tasks import demos, envs
 
 # What builds an expert's policy network.
 POLICY_MACROS = ('task', 'discount', 'num_policy_layers', 'policy_layer_size', 'activation')

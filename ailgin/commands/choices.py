@@ -12,7 +12,9 @@ import sys
 from absl import app
 from absl import flags
 
-from ailgin import cli, config, registry, runio
+from ailgin import config, registry
+from ailgin.commands import cli
+from ailgin.run import runio
 
 flags.DEFINE_enum('format', 'table', ['table', 'markdown', 'json'], 'Output format.')
 flags.DEFINE_enum('experiment', None, list(registry.EXPERIMENTS),

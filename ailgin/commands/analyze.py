@@ -31,7 +31,9 @@ from absl import app
 from absl import flags
 import pandas as pd
 
-from ailgin import analysis, cli, runio
+from ailgin.commands import cli
+from ailgin.run import runio
+from ailgin.study import analysis
 
 flags.DEFINE_string('results', None, 'The results table of ailgin-sweep --export (.csv or .parquet).')
 flags.DEFINE_enum('score', 'avg', list(analysis.SCORES), 'Score analysed: avg (mean of the '
@@ -142,7 +144,7 @@ def analyze(results, out, score='avg', failed='exclude', choices=None, pairs=(),
              'seed': seed, 'best_variant': best_variant and [best_variant[0], list(best_variant[1])],
              'stage_seconds': seconds}
   if figures:
-    from ailgin import report  # pylint: disable=import-outside-toplevel
+    from ailgin.study import report  # pylint: disable=import-outside-toplevel
     curves = analysis.top_configurations(runs, num_curves, score)
     stage('figures_and_report', report.write, out, prep, tables, chosen, curves, summary, say)
   runio.write_json(os.path.join(out, 'summary.json'), summary)

@@ -11,8 +11,9 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from ailgin import absorbing, networks, td3
-from ailgin.td3 import DeterministicPolicy, noisy_act
+from ailgin.discriminator import absorbing
+from ailgin.rl import networks, td3
+from ailgin.rl.td3 import DeterministicPolicy, noisy_act
 
 TARGET_PERIOD = 100
 

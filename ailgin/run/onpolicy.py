@@ -14,7 +14,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ailgin import absorbing, agent as agent_lib, envs, evaluation, normalization, ppo, runio
+from ailgin import agent as agent_lib
+from ailgin.discriminator import absorbing
+from ailgin.rl import ppo
+from ailgin.run import evaluation, normalization, runio
+from ailgin.tasks import envs
 
 
 def make_update(exp):

@@ -10,11 +10,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ailgin import absorbing, agent as agent_lib, config, d4pg, demos, discriminator, envs
-from ailgin import evaluation, expert_policy, networks, normalization, onpolicy, ppo
-from ailgin import replay as replay_lib, rewards, runio, sac, td3
+from ailgin import agent as agent_lib, config
+from ailgin.discriminator import absorbing, learner as discriminator
+from ailgin.rl import d4pg
+from ailgin.tasks import demos, envs
+from ailgin.rl import networks, ppo
+from ailgin.run import evaluation, expert_policy, normalization, onpolicy
+from ailgin.discriminator import rewards
+from ailgin.rl import sac, td3
+from ailgin.run import replay as replay_lib, runio
 
-# C8 -> (hyperparameter configurable, learner). PPO is on-policy: ailgin.onpolicy runs it.
+# C8 -> (hyperparameter configurable, learner). PPO is on-policy: ailgin.run.onpolicy runs it.
 LEARNERS = {'sac': (sac.SAC, sac.SACLearner), 'td3': (td3.TD3, td3.TD3Learner),
             'd4pg': (d4pg.D4PG, d4pg.D4PGLearner), 'ppo': (ppo.PPO, ppo.PPOLearner)}
 
@@ -100,7 +106,7 @@ class Experiment:
     self.grad_updates_per_batch = grad_updates_per_batch
     self.num_env_steps, self.num_evaluations = num_env_steps, num_evaluations
     self.eval_episodes, self.min_replay_size = eval_episodes, min_replay_size
-    # Expert runs keep the policy of every evaluation (ailgin.expert_policy) to pick from.
+    # Expert runs keep the policy of every evaluation (ailgin.run.expert_policy) to pick from.
     self.policy_snapshots = policy_snapshots
     self.checkpoint_interval, self.log_interval, self.progress = (
         checkpoint_interval, log_interval, progress)

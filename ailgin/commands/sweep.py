@@ -1,0 +1,86 @@
+"""ailgin-sweep: run a sweep's (configuration, task, seed) runs, each as its own process.
+
+  ailgin-sweep --sweep=launch/sweeps/smoke.toml --workdir=DIR [--workers=2]
+  ailgin-sweep --sweep=... --workdir=DIR --dry_run      # print the commands only
+  ailgin-sweep --workdir=DIR --status                   # summary of the index
+  ailgin-sweep --workdir=DIR --export=results.csv       # the analysis input (or .parquet)
+
+  ailgin-sweep --sweep=... --workdir=DIR --backend=ray [--ray_address=auto]
+
+Runs are separate processes (gin state is global) launched by an executor: the local one, a
+pool of ``--workers`` concurrent subprocesses, or the Ray one, a Ray task per run (on this
+machine, or on a cluster with --ray_address; DIR must then be on storage every node sees).
+A run's process is killed with the driver (or Ray worker) that started it. The driver is the
+only writer of the sweep index,
+DIR/index.sqlite (run id, configuration, task, seed, status, error, times, scores). Re-running
+the same command skips finished runs and re-queues failed and unfinished ones, which resume from
+their own checkpoints (DIR/runs/<run id>/).
+"""
+import sys
+
+from absl import app
+from absl import flags
+
+from ailgin import config
+from ailgin.commands import cli
+from ailgin.study import sweeps
+from ailgin.study.runner import Index, RayExecutor, export, run_sweep, summary
+
+flags.DEFINE_string('sweep', None, 'Sweep file (TOML, e.g. launch/sweeps/main.toml).')
+flags.DEFINE_integer('workers', 1, 'Runs at once (local backend).')
+flags.DEFINE_enum('backend', 'local', ['local', 'ray'], 'local: a pool of --workers subprocesses; '
+                  'ray: one Ray task per run (pip install -e .[ray]).')
+flags.DEFINE_string('ray_address', None, 'Ray cluster to join (e.g. "auto" or "ray://host:10001"); '
+                    'default: start Ray on this machine.')
+flags.DEFINE_integer('cores_per_run', 1, 'CPU cores each run is pinned to (its affinity, which '
+                     "also sizes XLA's thread pools), claimed so that no two runs of any sweep on "
+                     'a machine share one; a run waits for free cores. 0: no pinning.')
+flags.DEFINE_float('ray_cpus_per_run', None, 'CPUs Ray reserves for each run (default: '
+                   '--cores_per_run, at least 1).')
+flags.DEFINE_float('ray_gpus_per_run', 0, 'GPUs Ray reserves for each run.')
+flags.DEFINE_integer('ray_max_retries', 3, 'Retries of a run whose Ray worker or node dies.')
+flags.DEFINE_integer('max_runs', None, 'Stop after queueing this many runs (for trying a sweep).')
+flags.DEFINE_boolean('dry_run', False, 'Print the commands of the pending runs and exit.')
+flags.DEFINE_boolean('status', False, 'Print the index summary and exit.')
+flags.DEFINE_string('export', None, 'Write the results table to this file (.csv or .parquet) and exit.')
+FLAGS = flags.FLAGS
+
+
+def main(argv):
+  if len(argv) > 1:
+    raise app.UsageError(f'Unexpected arguments: {argv[1:]}')
+  workdir = cli.require_workdir()
+  if FLAGS.status or FLAGS.export:
+    rows = Index(workdir).rows()
+    if FLAGS.export:
+      export(rows, FLAGS.export)
+      print(f'wrote {len(rows)} runs to {FLAGS.export}')
+    else:
+      print(summary(rows))
+    return
+  if not FLAGS.sweep:
+    raise app.UsageError('--sweep is required (unless --status or --export).')
+  try:
+    sweep = sweeps.load(FLAGS.sweep)
+  except (sweeps.SweepError, config.ConfigError) as e:
+    sys.exit(f'ailgin-sweep: {e}')
+  executor = None
+  if FLAGS.backend == 'ray':
+    cpus = FLAGS.ray_cpus_per_run or max(1, FLAGS.cores_per_run)
+    executor = lambda index: RayExecutor(index, FLAGS.ray_address, cpus, FLAGS.ray_gpus_per_run,
+                                         FLAGS.ray_max_retries, cores_per_run=FLAGS.cores_per_run)
+  try:
+    rows = run_sweep(sweep, workdir, FLAGS.workers, FLAGS.max_runs, FLAGS.dry_run,
+                     executor=executor, cores_per_run=FLAGS.cores_per_run)
+  except RuntimeError as e:
+    sys.exit(f'ailgin-sweep: {e}')
+  if not FLAGS.dry_run:
+    print(summary(rows))
+
+
+def console_main():
+  cli.run(main, __doc__, __name__, shared=('workdir',))
+
+
+if __name__ == '__main__':
+  console_main()

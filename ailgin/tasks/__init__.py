@@ -1,0 +1,1 @@
+"""The paper's tasks (Gym MuJoCo, Adroit) and their demonstrations."""
