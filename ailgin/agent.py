@@ -28,6 +28,19 @@ def _mean_info(infos):
   return jax.tree.map(jnp.mean, infos)
 
 
+def discriminator_steps(discriminator, disc_state, expert, policy, stats, key, logp_fn=None):
+  """The discriminator steps before one RL update (C44, both loops): a scan over [k, B, ...]
+  expert and policy batches, normalized with ``stats``; returns the state and mean info."""
+  def step(state, x):
+    return discriminator.update(state, normalize_batch(stats, x['expert']),
+                                normalize_batch(stats, x['policy']), x['key'], logp_fn)
+
+  k = jax.tree.leaves(expert)[0].shape[0]
+  xs = {'expert': expert, 'policy': policy, 'key': jax.random.split(key, k)}
+  disc_state, infos = jax.lax.scan(step, disc_state, xs)
+  return disc_state, _mean_info(infos)
+
+
 class Agent:
   """Holds the learners and the pure, jitted update; no state of its own.
 
@@ -97,16 +110,9 @@ class Agent:
       info = {}
       if self.discriminator is not None:
         logp_fn = lambda o, a: self.rl.log_prob(rl_state.policy_params, o, a)
-
-        def disc_step(state, x):
-          return self.discriminator.update(state, normalize_batch(stats, x['expert']),
-                                           normalize_batch(stats, x['policy']), x['key'], logp_fn)
-
-        k = jax.tree.leaves(xs['expert'])[0].shape[0]
-        disc_xs = {'expert': xs['expert'], 'policy': xs['policy'],
-                   'key': jax.random.split(k_disc, k)}
-        disc_state, disc_info = jax.lax.scan(disc_step, disc_state, disc_xs)
-        info.update(_mean_info(disc_info))
+        disc_state, disc_info = discriminator_steps(self.discriminator, disc_state, xs['expert'],
+                                                    xs['policy'], stats, k_disc, logp_fn)
+        info.update(disc_info)
         rl_batch['reward'] = self.rewards(disc_state, rl_batch, logp_fn)
         info.update(self.reward_info(disc_state, rl_batch, stats, logp_fn))
       rl_state, rl_info = self.rl.update(rl_state, rl_batch, k_rl)

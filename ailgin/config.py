@@ -37,9 +37,9 @@ RUN_SETTINGS = {
     'subsampling': ('select.subsampling', 20, 'Keep every n-th demonstration transition.'),
 }
 
-CONFIGURABLE_MODULES = ('ailgin.rl.networks', 'ailgin.rl.sac', 'ailgin.rl.td3', 'ailgin.rl.d4pg', 'ailgin.rl.ppo',
-                        'ailgin.discriminator.learner', 'ailgin.discriminator.rewards', 'ailgin.run.experiment',
-                        'ailgin.tasks.envs', 'ailgin.tasks.demos')
+# The modules whose gin configurables the wiring binds (ailgin.rl imports every learner).
+CONFIGURABLE_MODULES = ('ailgin.rl', 'ailgin.discriminator.learner', 'ailgin.discriminator.rewards',
+                        'ailgin.run.experiment', 'ailgin.tasks.envs', 'ailgin.tasks.demos')
 
 
 class _DropNoise(logging.Filter):
@@ -238,14 +238,17 @@ def validate(values):
   """Checks every choice value and the incompatible combinations."""
   for c in registry.CHOICES:
     values[c.name] = coerce(c, values[c.name])
+  # Deferred imports: the learners and regularizers bring in JAX, which listings do not need.
+  from ailgin import rl  # pylint: disable=import-outside-toplevel
+  from ailgin.discriminator import regularizers  # pylint: disable=import-outside-toplevel
   algo = values['direct_rl_algorithm']
-  if values['subtract_logp'] and algo in ('td3', 'd4pg'):
-    raise ConfigError(f"C40 subtract_logp=True needs a stochastic policy (sac or ppo); "
+  if values['subtract_logp'] and not rl.get(algo)[1].stochastic:
+    stochastic = ' or '.join(n for n, (_, cls) in rl.LEARNERS.items() if cls.stochastic)
+    raise ConfigError(f"C40 subtract_logp=True needs a stochastic policy ({stochastic}); "
                       f"direct_rl_algorithm={algo!r} has a deterministic one.")
   if values['gail_discriminator_learning_rate'] is None:
-    from ailgin.discriminator import learner as discriminator  # pylint: disable=import-outside-toplevel
-    values['gail_discriminator_learning_rate'] = discriminator.default_learning_rate(
-        values['regularizer'])
+    values['gail_discriminator_learning_rate'] = regularizers.get(
+        values['regularizer']).default_learning_rate
 
 
 def check_runnable(values):

@@ -26,7 +26,7 @@ BAD_INPUTS = [
                       "--gin_bindings=demonstrations='/nope.h5'"],
      "ailgin-train: demonstration error: Demonstration file '/nope.h5' does not exist"),
     ('ailgin.commands.demos', ['--expert=/nope', '--out={tmp}/x.h5'],
-     "ailgin-demos: No shipped expert '/nope.npz'"),
+     "ailgin-demos: No expert policy '/nope.npz'"),
     ('ailgin.commands.demos', ['--expert_workdir=/nope', '--out={tmp}/x.h5'],
      "ailgin-demos: '/nope' is not an expert run"),
     ('ailgin.commands.demos', ['--task=Hoper-v5', '--score_key=x'],

@@ -39,9 +39,21 @@ def test_categorical_options_and_infinity():
   assert opts['direct_rl_algorithm'] == ('sac', 'td3', 'd4pg', 'ppo')
   assert opts['gail_reward'] == ('neg_log_one_minus_d', 'airl', 'log_d', 'fairl')
   assert opts['gail_input'] == ('s', 'sa', 'ss', 'sas')
-  assert set(opts['regularizer']) == set(discriminator.REGULARIZERS)
   assert opts['obs_normalization'] == ('none', 'fixed', 'online')
   assert {c.cnum for c in registry.CHOICES if c.allows_inf} == {22, 31, 33, 50}
+
+
+def test_the_registry_options_are_the_registered_parts():
+  """C8, C30 and C45 list exactly the learners, rewards and regularizers that exist, and C40's
+  condition names exactly the learners with a stochastic policy."""
+  from ailgin import rl  # pylint: disable=import-outside-toplevel
+  from ailgin.discriminator import regularizers, rewards  # pylint: disable=import-outside-toplevel
+  by = registry.BY_NAME
+  assert by['direct_rl_algorithm'].options == tuple(rl.LEARNERS)
+  assert by['gail_reward'].options == tuple(rewards.REWARDS)
+  assert by['regularizer'].options == tuple(regularizers.REGULARIZERS)
+  stochastic = tuple(n for n, (_, cls) in rl.LEARNERS.items() if cls.stochastic)
+  assert by['subtract_logp'].condition == ('direct_rl_algorithm', stochastic)
 
 
 def test_sweep_values_follow_the_appendix():
@@ -202,7 +214,7 @@ def test_listing_command_runs():
     ('ailgin.commands.train', ['--workdir', '--gin_files', '--seed'], ['--out']),
     ('ailgin.commands.choices', ['--experiment', '--gin_files'], ['--workdir']),
     ('ailgin.commands.demos', ['--expert_workdir', '--out'], ['--gin_files']),
-    ('ailgin.study.runner', ['--dry_run', '--backend', '--workdir'], ['--gin_files']),
+    ('ailgin.commands.sweep', ['--dry_run', '--backend', '--workdir'], ['--gin_files']),
     ('ailgin.commands.analyze', ['--results', '--out', '--best_variant'], ['--gin_files', '--seed'])])
 def test_entry_points_import_and_document_their_flags(module, shown, hidden):
   out = subprocess.run([sys.executable, '-c', f'import sys; sys.argv = ["{module}", "--help"]; '
@@ -213,6 +225,20 @@ def test_entry_points_import_and_document_their_flags(module, shown, hidden):
   assert set(shown) <= flags_shown and not set(hidden) & flags_shown, out.stdout + out.stderr
 
 
+def test_console_commands_live_in_one_package_named_after_them():
+  import configparser  # pylint: disable=import-outside-toplevel
+  cfg = configparser.ConfigParser()
+  cfg.read(os.path.join(REPO, 'setup.cfg'))
+  scripts = dict(line.split(' = ') for line in
+                 cfg['options.entry_points']['console_scripts'].strip().splitlines())
+  for command, target in scripts.items():
+    module = target.split(':')[0]
+    assert module.startswith('ailgin.commands.'), (command, target)
+    # ailgin-expert is ailgin-train with the expert fragment.
+    assert command.split('-')[1] in (module.rsplit('.', 1)[1], 'expert'), (command, target)
+
+
 def test_all_entry_points_import_together():
   # absl flags are process-global: two modules defining one flag would fail here.
-  import ailgin.commands.choices, ailgin.commands.demos, ailgin.study.runner, ailgin.commands.train  # pylint: disable=import-outside-toplevel,unused-import,multiple-imports
+  import ailgin.commands.analyze, ailgin.commands.choices, ailgin.commands.demos  # pylint: disable=import-outside-toplevel,unused-import,multiple-imports
+  import ailgin.commands.sweep, ailgin.commands.train  # pylint: disable=import-outside-toplevel,unused-import,multiple-imports

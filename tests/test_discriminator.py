@@ -3,7 +3,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ailgin.discriminator import learner as discriminator, net as discriminator_net, losses
+from ailgin.discriminator import learner as discriminator, losses, net as discriminator_net
+from ailgin.discriminator import regularizers
 from helpers import disc_config
 
 OBS, ACT = 3, 2
@@ -137,7 +138,7 @@ def test_weight_decay_uses_adamw():
 
 
 def test_every_regularizer_trains():
-  for reg in discriminator.REGULARIZERS:
+  for reg in regularizers.REGULARIZERS:
     learner = discriminator.DiscriminatorLearner(disc_config(regularizer=reg, learning_rate=1e-2),
                                                  OBS, ACT, 0.9)
     state = learner.init(jax.random.PRNGKey(0))

@@ -1,4 +1,5 @@
-"""The discriminator: parameterization, training loss and regularizer (C35-C42, C45-C54)."""
+"""The discriminator: parameterization and training (C35-C42, C45-C54); its regularizers are
+the table of ailgin.discriminator.regularizers."""
 import dataclasses
 from typing import Any, Optional
 
@@ -8,18 +9,8 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from ailgin.discriminator import net as discriminator_net, losses
+from ailgin.discriminator import net as discriminator_net, regularizers
 from ailgin.rl import networks
-
-REGULARIZERS = ('none', 'gp', 'spectral_norm', 'mixup', 'pugail', 'dropout', 'weight_decay',
-                'entropy')
-# The paper's best learning rate per regularizer (App. D): 1e-6 with PUGAIL, entropy or no
-# regularizer, 3e-5 otherwise.
-LOW_LR_REGULARIZERS = ('none', 'pugail', 'entropy')
-
-
-def default_learning_rate(regularizer):
-  return 1e-6 if regularizer in LOW_LR_REGULARIZERS else 3e-5
 
 
 @flax.struct.dataclass
@@ -57,7 +48,7 @@ class Discriminator:
 
   def resolved_learning_rate(self):
     if self.learning_rate is None:
-      return default_learning_rate(self.regularizer)
+      return regularizers.get(self.regularizer).default_learning_rate
     return float(self.learning_rate)
 
 
@@ -67,26 +58,20 @@ class DiscriminatorLearner:
   def __init__(self, config: Discriminator, obs_dim, action_dim, discount):
     if config.input not in discriminator_net.INPUTS:
       raise ValueError(f'Unknown gail_input {config.input!r}; allowed: {discriminator_net.INPUTS}')
-    if config.regularizer not in REGULARIZERS:
-      raise ValueError(f'Unknown regularizer {config.regularizer!r}; allowed: {REGULARIZERS}')
+    self.regularizer = reg = regularizers.get(config.regularizer)
     self.config = config
     self.obs_dim, self.action_dim = obs_dim, action_dim
-    reg = config.regularizer
-    dropout = reg == 'dropout'
+    dropout = reg.dropout
     mlp_kwargs = dict(
         num_layers=config.num_layers, width=config.width,
         activation=networks.activation_fn(config.activation),
         last_layer_init_scale=config.last_layer_init_scale,
-        spectral_norm=reg == 'spectral_norm',
+        spectral_norm=reg.spectral_norm,
         dropout_input_rate=config.dropout_input_rate if dropout else 0.0,
         dropout_hidden_rate=config.dropout_hidden_rate if dropout else 0.0)
     self.net = discriminator_net.DiscriminatorNet(config.input, mlp_kwargs, config.airl_shaping,
                                                   discount)
-    lr = config.resolved_learning_rate()
-    if reg == 'weight_decay':
-      self.optimizer = optax.adamw(lr, weight_decay=config.weight_decay)
-    else:
-      self.optimizer = optax.adam(lr)
+    self.optimizer = reg.optimizer(config.resolved_learning_rate(), config)
 
   def init(self, key):
     obs = jnp.zeros((1, self.obs_dim))
@@ -102,8 +87,7 @@ class DiscriminatorLearner:
 
   def logits(self, state, batch, logp_fn=None):
     """Evaluation-mode logits h (no dropout, no state update), shifted by -log pi with C40."""
-    f, _ = self._apply(state.params, state.spectral, batch, False, jax.random.PRNGKey(0))
-    return self._shift(f, batch, logp_fn)
+    return self.eval_logits(state.params, state.spectral, batch, jax.random.PRNGKey(0), logp_fn)
 
   def _shift(self, f, batch, logp_fn):
     """C40's shift -log pi(a|s), at ordinary states only: the policy does not act at the
@@ -113,37 +97,18 @@ class DiscriminatorLearner:
       return f - logp_fn(batch['obs'], batch['action']) * ordinary
     return f
 
+  def train_logits(self, params, spectral, batch, key, logp_fn=None):
+    """Training-mode logits (dropout with ``key``) and the updated spectral-norm state."""
+    f, spectral = self._apply(params, spectral, batch, True, key)
+    return self._shift(f, batch, logp_fn), spectral
+
+  def eval_logits(self, params, spectral, batch, key, logp_fn=None):
+    """Evaluation-mode logits of ``params`` (no dropout, spectral state left as it is)."""
+    return self._shift(self._apply(params, spectral, batch, False, key)[0], batch, logp_fn)
+
   def loss(self, params, spectral, expert, policy, key, logp_fn=None):
-    """The regularized training loss for one batch of expert and one of policy transitions."""
-    cfg, reg = self.config, self.config.regularizer
-    k_drop, k_reg = jax.random.split(key)
-    n = expert['obs'].shape[0]
-    if reg == 'mixup':
-      mixed, labels = losses.mixup(expert, policy, k_reg, cfg.mixup_alpha)
-      f, spectral = self._apply(params, spectral, mixed, True, k_drop)
-      logits = self._shift(f, mixed, logp_fn)
-      loss = losses.soft_cross_entropy(logits, labels)
-      acc = jnp.mean((logits > 0) == (labels > 0.5))
-      return loss, (spectral, {'disc_loss': loss, 'disc_accuracy': acc})
-    both = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), expert, policy)
-    f, spectral = self._apply(params, spectral, both, True, k_drop)
-    logits = self._shift(f, both, logp_fn)
-    expert_logits, policy_logits = logits[:n], logits[n:]
-    if reg == 'pugail':
-      loss = losses.pugail(expert_logits, policy_logits, cfg.pugail_positive_class_prior,
-                           cfg.pugail_beta)
-    else:
-      loss = losses.cross_entropy(expert_logits, policy_logits)
-    if reg == 'gp':
-      # The penalty is on the gradient of the logit, C40's shift -log pi(a|s) included.
-      logit_fn = lambda x: self._shift(self._apply(params, spectral, x, False, k_drop)[0], x,
-                                       logp_fn)
-      loss = loss + losses.gradient_penalty(logit_fn, expert, policy, k_reg, cfg.gp_target,
-                                            cfg.gp_coef)
-    elif reg == 'entropy':
-      loss = loss + losses.entropy_bonus(logits, cfg.entropy_coef)
-    acc = 0.5 * (jnp.mean(expert_logits > 0) + jnp.mean(policy_logits < 0))
-    return loss, (spectral, {'disc_loss': loss, 'disc_accuracy': acc})
+    """The regularized training loss (C45) for one batch of expert and one of policy ones."""
+    return self.regularizer.loss(self, params, spectral, expert, policy, key, logp_fn)
 
   def update(self, state, expert, policy, key, logp_fn=None):
     grads, (spectral, info) = jax.grad(self.loss, has_aux=True)(

@@ -15,8 +15,6 @@ from ailgin.discriminator import absorbing
 from ailgin.rl import networks, td3
 from ailgin.rl.td3 import DeterministicPolicy, noisy_act
 
-TARGET_PERIOD = 100
-
 
 @gin.configurable
 @dataclasses.dataclass(frozen=True)
@@ -28,6 +26,7 @@ class D4PG:
   num_atoms: int
   vmax: float
   n_step: int
+  target_period: int = 100  # Not a paper choice: minibatches between target network copies.
 
 
 class DistributionalCritic(nn.Module):
@@ -69,6 +68,8 @@ def n_step_return(rewards, terminals, mask, discount):
 
 
 class D4PGLearner:
+  on_policy = False  # Trained from the replay.
+  stochastic = False  # Deterministic: no log-probability, so no C40.
 
   def __init__(self, config: D4PG, spec: networks.NetworkSpec, obs_dim, action_dim, discount):
     self.config, self.discount = config, discount
@@ -118,7 +119,7 @@ class D4PGLearner:
     upd, policy_opt = self.optimizer.update(g, state.policy_opt)
     policy_params = optax.apply_updates(state.policy_params, upd)
     step = state.step + 1
-    copy = step % TARGET_PERIOD == 0
+    copy = step % self.config.target_period == 0
     pick = lambda new, old: jax.tree.map(lambda n, o: jnp.where(copy, n, o), new, old)
     state = td3.ActorCriticState(policy_params, pick(policy_params, state.target_policy_params),
                       critic_params, pick(critic_params, state.target_critic_params),

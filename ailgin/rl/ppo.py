@@ -62,6 +62,8 @@ def clipped_surrogate(ratio, advantages, epsilon):
 
 
 class PPOLearner(networks.TanhGaussianPolicy):
+  on_policy = True  # Trained on its own fresh rollouts (ailgin.run.onpolicy).
+  stochastic = True  # Has log-probabilities: C40 applies.
 
   def __init__(self, config: PPO, spec: networks.NetworkSpec, obs_dim, action_dim, discount):
     self.config, self.discount = config, discount

@@ -41,6 +41,8 @@ class SAC:
 
 class SACLearner(networks.TanhGaussianPolicy):
   """Builds the networks of ``spec`` and exposes pure init / update / act functions."""
+  on_policy = False  # Trained from the replay.
+  stochastic = True  # Has log-probabilities: C40 applies.
 
   def __init__(self, config: SAC, spec: networks.NetworkSpec, obs_dim, action_dim, discount):
     self.config = config
@@ -68,7 +70,7 @@ class SACLearner(networks.TanhGaussianPolicy):
     alpha = jnp.exp(state.log_alpha)
     next_obs = batch['next_obs']
     next_actions, next_logp = self.dist(state.policy_params, next_obs).sample_and_log_prob(key)
-    # The absorbing state's one action is zero: no sample, no entropy term (ailgin.discriminator.absorbing).
+    # The absorbing state's one action is zero: no sample, no entropy term (see absorbing).
     next_actions = absorbing.zero_action_at_absorbing(next_actions, next_obs)
     next_logp = next_logp * (1.0 - next_obs[..., -1])
     next_q = self.critic.apply(state.target_critic_params, next_obs, next_actions).min(0)

@@ -12,12 +12,6 @@ import optax
 from ailgin.discriminator import absorbing
 from ailgin.rl import networks
 
-# TD3's target policy smoothing (Fujimoto et al., 2018): noise N(0, 0.2) clipped to +-0.5.
-TARGET_NOISE = 0.2
-TARGET_NOISE_CLIP = 0.5
-# Polyak coefficient of every target network, updated after each minibatch (App. C.1).
-TARGET_TAU = 0.005
-POLICY_DELAY = 2
 
 
 @flax.struct.dataclass
@@ -42,6 +36,11 @@ class TD3:
   critic_learning_rate: float
   sigma: float
   gradient_clipping: float
+  # Not paper choices (Fujimoto et al., 2018), bound as ``TD3.policy_delay = 3`` etc.:
+  target_noise: float = 0.2  # Target policy smoothing noise N(0, 0.2)...
+  target_noise_clip: float = 0.5  # ...clipped to +-0.5.
+  tau: float = 0.005  # Polyak coefficient of every target network, after each minibatch.
+  policy_delay: int = 2  # The actor learns on every policy_delay-th minibatch.
 
 
 class DeterministicPolicy(nn.Module):
@@ -75,6 +74,8 @@ def smoothed_target(reward, terminal, discount, next_q1, next_q2):
 
 
 class TD3Learner:
+  on_policy = False  # Trained from the replay.
+  stochastic = False  # Deterministic: no log-probability, so no C40.
 
   def __init__(self, config: TD3, spec: networks.NetworkSpec, obs_dim, action_dim, discount):
     self.config, self.discount = config, discount
@@ -96,8 +97,9 @@ class TD3Learner:
     return self.policy.apply(policy_params, obs)
 
   def target_action(self, state, next_obs, key):
-    noise = jnp.clip(TARGET_NOISE * jax.random.normal(key, (next_obs.shape[0], self.action_dim)),
-                     -TARGET_NOISE_CLIP, TARGET_NOISE_CLIP)
+    cfg = self.config
+    noise = jnp.clip(cfg.target_noise * jax.random.normal(key, (next_obs.shape[0], self.action_dim)),
+                     -cfg.target_noise_clip, cfg.target_noise_clip)
     action = jnp.clip(self.policy.apply(state.target_policy_params, next_obs) + noise, -1.0, 1.0)
     return absorbing.zero_action_at_absorbing(action, next_obs)
 
@@ -129,13 +131,14 @@ class TD3Learner:
       return (state.policy_params, state.policy_opt,
               self.policy_loss(state.policy_params, critic_params, batch['obs']))
 
-    update_actor = state.step % POLICY_DELAY == POLICY_DELAY - 1
+    delay, tau = self.config.policy_delay, self.config.tau
+    update_actor = state.step % delay == delay - 1
     policy_params, policy_opt, policy_loss = jax.lax.cond(update_actor, actor_step, skip, None)
     state = ActorCriticState(
         policy_params,
-        optax.incremental_update(policy_params, state.target_policy_params, TARGET_TAU),
+        optax.incremental_update(policy_params, state.target_policy_params, tau),
         critic_params,
-        optax.incremental_update(critic_params, state.target_critic_params, TARGET_TAU),
+        optax.incremental_update(critic_params, state.target_critic_params, tau),
         policy_opt, critic_opt, state.step + 1)
     return state, {**info, 'policy_loss': policy_loss}
 

@@ -10,20 +10,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ailgin import agent as agent_lib, config
-from ailgin.discriminator import absorbing, learner as discriminator
-from ailgin.rl import d4pg
+from ailgin import agent as agent_lib, config, rl as rl_lib
+from ailgin.discriminator import absorbing, learner as discriminator, rewards
+from ailgin.rl import networks
+from ailgin.run import evaluation, expert_policy, normalization, onpolicy, replay as replay_lib
+from ailgin.run import runio
 from ailgin.tasks import demos, envs
-from ailgin.rl import networks, ppo
-from ailgin.run import evaluation, expert_policy, normalization, onpolicy
-from ailgin.discriminator import rewards
-from ailgin.rl import sac, td3
-from ailgin.run import replay as replay_lib, runio
-
-# C8 -> (hyperparameter configurable, learner). PPO is on-policy: ailgin.run.onpolicy runs it.
-LEARNERS = {'sac': (sac.SAC, sac.SACLearner), 'td3': (td3.TD3, td3.TD3Learner),
-            'd4pg': (d4pg.D4PG, d4pg.D4PGLearner), 'ppo': (ppo.PPO, ppo.PPOLearner)}
-
 
 class NonFiniteLossError(RuntimeError):
   """A loss became NaN or infinite; the last good checkpoint is kept."""
@@ -130,10 +122,7 @@ class Experiment:
       self.demo_obs = kept['obs']
     self.rng = rng
     flag_dim = self.obs_dim + 1
-    if direct_rl_algorithm not in LEARNERS:
-      raise ValueError(f'direct_rl_algorithm={direct_rl_algorithm!r} has no learner in this '
-                       f'version; available: {sorted(LEARNERS)}')
-    config_cls, learner_cls = LEARNERS[direct_rl_algorithm]
+    config_cls, learner_cls = rl_lib.get(direct_rl_algorithm)
     self.rl = learner_cls(config_cls(), networks.NetworkSpec(), flag_dim, self.action_dim, discount)
     self.disc = None
     reward_fn = None
@@ -154,7 +143,7 @@ class Experiment:
       # meets, so online statistics start from them, and BC and the first acting steps see the
       # same normalization (not BC on raw inputs, then acting on normalized ones).
       self.running_stats.update(self.demo_obs)
-    self.on_policy = direct_rl_algorithm == 'ppo'
+    self.on_policy = learner_cls.on_policy
     # C33 applies to the off-policy algorithms only.
     self.expert_rl = (expert_batch_size(batch_size, expert_replay)
                       if imitation and not self.on_policy else 0)

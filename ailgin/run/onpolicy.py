@@ -32,15 +32,9 @@ def make_update(exp):
     info = {}
     if disc is not None:
       logp_fn = lambda o, a: learner.log_prob(rl_state.policy_params, o, a)
-
-      def disc_step(state, x):
-        return disc.update(state, agent_lib.normalize_batch(stats, x['expert']),
-                           agent_lib.normalize_batch(stats, x['policy']), x['key'], logp_fn)
-
-      num_steps = jax.tree.leaves(disc_batches)[0].shape[0]
-      xs = {**disc_batches, 'key': jax.random.split(k_disc, num_steps)}
-      disc_state, disc_info = jax.lax.scan(disc_step, disc_state, xs)
-      info.update(jax.tree.map(jnp.mean, disc_info))
+      disc_state, disc_info = agent_lib.discriminator_steps(
+          disc, disc_state, disc_batches['expert'], disc_batches['policy'], stats, k_disc, logp_fn)
+      info.update(disc_info)
       rewards = agent.rewards(disc_state, batch, logp_fn)
       info.update(agent.reward_info(disc_state, {**batch, 'reward': rewards}, stats, logp_fn))
       r_abs = info['reward_absorbing']
