@@ -238,17 +238,15 @@ def validate(values):
   """Checks every choice value and the incompatible combinations."""
   for c in registry.CHOICES:
     values[c.name] = coerce(c, values[c.name])
-  # Deferred imports: the learners and regularizers bring in JAX, which listings do not need.
-  from ailgin import rl  # pylint: disable=import-outside-toplevel
-  from ailgin.discriminator import regularizers  # pylint: disable=import-outside-toplevel
+  from ailgin import rl  # pylint: disable=import-outside-toplevel  # JAX; listings need none.
   algo = values['direct_rl_algorithm']
   if values['subtract_logp'] and not rl.get(algo)[1].stochastic:
     stochastic = ' or '.join(n for n, (_, cls) in rl.LEARNERS.items() if cls.stochastic)
     raise ConfigError(f"C40 subtract_logp=True needs a stochastic policy ({stochastic}); "
                       f"direct_rl_algorithm={algo!r} has a deterministic one.")
-  if values['gail_discriminator_learning_rate'] is None:
-    values['gail_discriminator_learning_rate'] = regularizers.get(
-        values['regularizer']).default_learning_rate
+  for c in registry.CHOICES:
+    if values[c.name] is None and c.default_by is not None:
+      values[c.name] = c.conditional_default(values)
 
 
 def check_runnable(values):

@@ -26,8 +26,17 @@ class Choice:
   condition: Optional[tuple] = None  # (parent choice name, parent values where it applies).
   values: dict = dataclasses.field(default_factory=dict)  # experiment -> list | {parent: list}.
   default_note: str = ''  # How a default of None is resolved.
+  # A default that depends on another choice: (that choice, {its value: this default}).
+  default_by: Optional[tuple] = None
   allows_inf: bool = False
   values_parent: Optional[str] = None  # Keys of per-parent value sets (default: the condition's).
+
+  def conditional_default(self, values):
+    """This choice's default given the other choices' ``values`` (None without default_by)."""
+    if self.default_by is None:
+      return None
+    parent, table = self.default_by
+    return table[values[parent]]
 
   @property
   def parent(self):
@@ -214,7 +223,10 @@ CHOICES = (
     Choice(42, 'gail_discriminator_learning_rate', ('Discriminator.learning_rate',), float, None,
            'Discriminator Adam learning rate.',
            values=_same([1e-06, 3e-06, 1e-05, 3e-05, 0.0001, 0.0003]),
-           default_note='1e-6 with regularizer none, pugail or entropy; 3e-5 otherwise (App. D)'),
+           default_note='1e-6 with regularizer none, pugail or entropy; 3e-5 otherwise (App. D)',
+           default_by=(_REG, {'none': 1e-6, 'gp': 3e-5, 'spectral_norm': 3e-5, 'mixup': 3e-5,
+                              'pugail': 1e-6, 'dropout': 3e-5, 'weight_decay': 3e-5,
+                              'entropy': 1e-6})),
     Choice(43, 'gail_max_replay_size', ('Experiment.gail_max_replay_size',), int, 3000000,
            'FIFO replay of policy transitions for the discriminator.', values=_same(_REPLAY)),
     Choice(44, 'discriminator_to_rl_updates_ratio', ('Experiment.discriminator_to_rl_updates_ratio',),

@@ -44,6 +44,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from ailgin import config  # pylint: disable=wrong-import-position
 from ailgin.run import experiment, runio
+from ailgin.run.state import RunState
 from ailgin.tasks import demos, envs
 
 flags.DEFINE_string('task', 'HalfCheetah-v5', 'Task.')
@@ -79,38 +80,39 @@ def cost_flops(lowered):
   return float((cost[0] if isinstance(cost, (list, tuple)) else cost)['flops'])
 
 
-def update_cost(exp, state):
+def update_cost(exp, state, ppo_envs=None):
   """(seconds per update call, FLOPs per call, env steps per call) of ``exp``'s learner."""
   stats = exp.stats()
   if exp.on_policy:
     from ailgin.run import onpolicy  # pylint: disable=import-outside-toplevel
-    update, sample = onpolicy.make_update(exp)
-    roll = onpolicy.collect(exp, state, sample, stats)
-    rollout, transitions = onpolicy.to_transitions(exp, roll)
-    exp.replay.add(transitions)
-    disc = onpolicy.disc_batches(exp)
-    key = jax.random.PRNGKey(0)
-    seconds = timed(lambda: update(state['rl'], state['disc'], rollout, disc, stats, key)[2],
-                    FLAGS.repeats)
     cfg = exp.rl.config
+    update, sample = onpolicy.make_update(exp.agent, exp.discount)
+    roll = onpolicy.collect(ppo_envs, state, sample, stats, cfg.unroll_length, exp.seed,
+                            exp.normalizer)
+    rollout, transitions = onpolicy.to_transitions(roll, exp.explicit_absorbing_state)
+    exp.replay.add(transitions)
+    steps = onpolicy.disc_steps_per_iteration(exp.discriminator_to_rl_updates_ratio, cfg)
+    disc = exp.sampler.discriminator((steps,))
+    key = jax.random.PRNGKey(0)
+    seconds = timed(lambda: update(state.rl, state.disc, rollout, disc, stats, key)[2],
+                    FLAGS.repeats)
     n = exp.batch_size * cfg.unroll_length
     size = n // cfg.num_minibatches
     mb = {'obs': jnp.zeros((size, exp.obs_dim + 1)), 'pre_tanh': jnp.zeros((size, exp.action_dim)),
           'logp': jnp.zeros(size), 'advantage': jnp.ones(size), 'return': jnp.zeros(size)}
-    params = (state['rl'].policy_params, state['rl'].value_params)
+    params = (state.rl.policy_params, state.rl.value_params)
     flops = cost_flops(jax.jit(jax.grad(lambda p: exp.rl.loss(p, mb)[0])).lower(params))
     return seconds, flops * cfg.num_epochs * cfg.num_minibatches, n
-  batches = exp._sample_batches()  # pylint: disable=protected-access
   n = exp.grad_updates_per_batch
+  batches = exp.sampler.update_batches(n, exp.discriminator_to_rl_updates_ratio)
   keys = jax.random.split(jax.random.PRNGKey(0), n)
   update_fn = jax.jit(exp.agent._update)  # pylint: disable=protected-access
-  compiled = update_fn.lower(state['rl'], state['disc'], batches, stats, keys).compile()
-  seconds = timed(lambda: compiled(state['rl'], state['disc'], batches, stats, keys)[2],
+  compiled = update_fn.lower(state.rl, state.disc, batches, stats, keys).compile()
+  seconds = timed(lambda: compiled(state.rl, state.disc, batches, stats, keys)[2],
                   FLAGS.repeats)
   one = jax.tree.map(lambda x: x[:1], batches)
-  flops = n * cost_flops(update_fn.lower(state['rl'], state['disc'], one, stats, keys[:1]))
-  spe = experiment.updates_per_env_step(exp.samples_per_insert, exp.batch_size)
-  return seconds, flops, n / spe
+  flops = n * cost_flops(update_fn.lower(state.rl, state.disc, one, stats, keys[:1]))
+  return seconds, flops, n / exp.updates_per_step
 
 
 def measure(algorithm, demo_path, tmp):
@@ -126,11 +128,13 @@ def measure(algorithm, demo_path, tmp):
   # The last row's interval includes the final evaluation; the ones after the warm-up do not.
   timed_rows = [r for r in rows if warmup < r['step'] < warmup + FLAGS.env_steps]
   loop_sps = float(np.mean([r['steps_per_sec'] for r in timed_rows]))
-  state = exp.load_checkpoint()['state']
+  state = RunState.from_dict(exp.load_checkpoint()['state'])
+  ppo_envs = None
   if exp.on_policy:
     from ailgin.run import onpolicy  # pylint: disable=import-outside-toplevel
-    onpolicy.restore_envs(exp, state)
-  seconds, flops, steps_per_call = update_cost(exp, state)
+    ppo_envs = exp.loop_arguments(recorder=None)['envs']
+    onpolicy.restore_envs(ppo_envs, state)
+  seconds, flops, steps_per_call = update_cost(exp, state, ppo_envs)
 
   b, w = choices['batch_size'], choices['policy_layer_size']
   x = jax.random.normal(jax.random.PRNGKey(1), (b, w), jnp.float32)

@@ -7,7 +7,8 @@ import pytest
 from ailgin import agent as agent_lib, config, registry
 from ailgin.discriminator import learner as discriminator, rewards
 from ailgin.rl import networks, sac
-from ailgin.run import experiment
+from ailgin.run import offpolicy
+from ailgin.run.state import RunState
 
 OBS, ACT = 4, 2
 
@@ -64,7 +65,7 @@ def test_fused_update_equals_sequential_updates():
 
 @pytest.mark.parametrize('spi,b,expected', [(256, 256, 1.0), (512, 256, 2.0), (64, 256, 0.25)])
 def test_samples_per_insert_rule(spi, b, expected):
-  assert experiment.updates_per_env_step(spi, b) == expected
+  assert offpolicy.updates_per_env_step(spi, b) == expected
 
 
 def test_update_calls_replay_c27_over_c7_batches_per_step_in_groups_of_c56():
@@ -73,17 +74,17 @@ def test_update_calls_replay_c27_over_c7_batches_per_step_in_groups_of_c56():
   for spi in registry.BY_NAME['samples_per_insert'].values['tradeoffs']:
     for b in registry.BY_NAME['batch_size'].values['tradeoffs']:
       for n in registry.BY_NAME['grad_updates_per_batch'].values['tradeoffs']:
-        state, updates = {'credit': 0.0}, 0
+        state, updates = RunState(rl=None, disc=None, key=None), 0
         for t in range(1, 301):
-          state['credit'] += experiment.updates_per_env_step(spi, b)
-          updates += n * experiment.update_calls_due(state, n)
+          state.credit += offpolicy.updates_per_env_step(spi, b)
+          updates += n * offpolicy.update_calls_due(state, n)
           assert updates == (t * spi // b) // n * n, (spi, b, n, t)
 
 
 @pytest.mark.parametrize('ratio,expected', [(float('inf'), 0), ('inf', 0), (1.0, 128), (255.0, 1),
                                             (3.0, 64)])
 def test_expert_replay_ratio(ratio, expected):
-  assert experiment.expert_batch_size(256, ratio) == expected
+  assert offpolicy.expert_batch_size(256, ratio) == expected
 
 
 def test_bc_pretraining_fits_the_demonstrations():

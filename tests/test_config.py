@@ -52,6 +52,7 @@ def test_the_registry_options_are_the_registered_parts():
   assert by['direct_rl_algorithm'].options == tuple(rl.LEARNERS)
   assert by['gail_reward'].options == tuple(rewards.REWARDS)
   assert by['regularizer'].options == tuple(regularizers.REGULARIZERS)
+  assert tuple(by['gail_discriminator_learning_rate'].default_by[1]) == tuple(regularizers.REGULARIZERS)
   stochastic = tuple(n for n, (_, cls) in rl.LEARNERS.items() if cls.stochastic)
   assert by['subtract_logp'].condition == ('direct_rl_algorithm', stochastic)
 

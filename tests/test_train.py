@@ -10,7 +10,7 @@ import pytest
 
 from ailgin import config
 from ailgin.commands import train
-from ailgin.run import experiment, runio
+from ailgin.run import experiment, offpolicy, runio
 
 TINY = ['num_env_steps = 600', 'min_replay_size = 200', 'bc_steps = 10', 'eval_episodes = 2',
         'num_evaluations = 2', 'policy_layer_size = 16', 'critic_layer_size = 16',
@@ -81,21 +81,21 @@ def test_resumed_run_ends_with_the_same_metrics(tmp_path, monkeypatch):
   gin.clear_config()
 
   resumed = tmp_path / 'resumed'
-  original = experiment.Experiment._update
+  original = offpolicy.update
   calls = []
 
-  def dying_update(self, state):
+  def dying_update(*args):
     calls.append(1)
     if len(calls) == 60:  # Well after several checkpoints, before the end.
       raise _Killed()
-    return original(self, state)
+    return original(*args)
 
-  monkeypatch.setattr(experiment.Experiment, '_update', dying_update)
+  monkeypatch.setattr(offpolicy, 'update', dying_update)
   with pytest.raises(_Killed):
     train.run(str(resumed), 0, FILES, TINY, progress=False)
   killed_at = runio.load_checkpoint(str(resumed))['state']['step']
   assert 0 < killed_at < 600
-  monkeypatch.setattr(experiment.Experiment, '_update', original)
+  monkeypatch.setattr(offpolicy, 'update', original)
   gin.clear_config()
   train.run(str(resumed), 0, FILES, TINY, progress=False)
 
@@ -113,18 +113,18 @@ def test_same_seed_same_result(tmp_path):
 
 
 def test_non_finite_loss_stops_the_run_and_keeps_the_checkpoint(tmp_path, monkeypatch):
-  original = experiment.Experiment._sample_batches
+  original = offpolicy.BatchSampler.update_batches
   calls = []
 
-  def poisoned(self):
+  def poisoned(self, n, discriminator_steps):
     calls.append(1)
-    batches = original(self)
+    batches = original(self, n, discriminator_steps)
     if len(calls) > 20:  # A NaN observation makes every loss non-finite.
       batches['rl']['obs'][:] = np.nan
     return batches
 
-  monkeypatch.setattr(experiment.Experiment, '_sample_batches', poisoned)
-  with pytest.raises(experiment.NonFiniteLossError, match='Non-finite .*critic_loss.* at env step'):
+  monkeypatch.setattr(offpolicy.BatchSampler, 'update_batches', poisoned)
+  with pytest.raises(runio.NonFiniteLossError, match='Non-finite .*critic_loss.* at env step'):
     train.run(str(tmp_path), 0, FILES, TINY, progress=False)
   ckpt = runio.load_checkpoint(str(tmp_path))
   assert ckpt is not None and 200 < ckpt['state']['step'] < 600
@@ -239,7 +239,7 @@ def _experiment(tmp_path, bindings):
 def test_after_bc_every_copy_of_the_policy_is_the_pretrained_policy(tmp_path, algo):
   extra = PPO_BINDINGS if algo == 'ppo' else [f"direct_rl_algorithm = '{algo}'"]
   exp = _experiment(tmp_path, extra + ['bc_steps = 50'])
-  state = exp._fresh_state()['rl']
+  state = exp.fresh_state().rl
   initial = exp.rl.init(jax.random.split(jax.random.PRNGKey(0), 3)[1])
   copies = [f for f in vars(state) if f.endswith('policy_params')]
   assert len(copies) == (2 if algo in ('td3', 'd4pg') else 1)  # SAC, PPO: no target policy.
@@ -253,12 +253,12 @@ def test_after_bc_every_copy_of_the_policy_is_the_pretrained_policy(tmp_path, al
 def test_bc_and_the_first_acting_steps_see_the_same_online_normalization(tmp_path):
   from ailgin.discriminator import absorbing  # pylint: disable=import-outside-toplevel
   exp = _experiment(tmp_path, ["obs_normalization = 'online'", 'bc_steps = 200'])
-  state = exp._fresh_state()
+  state = exp.fresh_state()
   obs = jax.numpy.asarray(absorbing.add_flag(exp.demo_obs[:20]))
-  act = lambda: np.asarray(exp.agent.act(state['rl'].policy_params, exp.stats(), obs,
+  act = lambda: np.asarray(exp.agent.act(state.rl.policy_params, exp.stats(), obs,
                                          jax.random.PRNGKey(0), 'mode'))
   after_bc = act()
-  exp._reset(state)  # Training starts: the first observation joins the online statistics.
+  offpolicy.reset(exp.env, exp.seed, state, exp.normalizer)  # Training starts: the first observation joins the online statistics.
   np.testing.assert_allclose(act(), after_bc, atol=0.02)
 
 
@@ -294,3 +294,24 @@ def test_a_checkpoint_runs_no_code_and_a_bad_one_fails_clearly(tmp_path):
   np.savez(tmp_path / 'copy' / runio.CHECKPOINT, **arrays)
   with pytest.raises(runio.CheckpointError, match='version'):
     runio.load_checkpoint(str(tmp_path / 'copy'))
+
+
+@pytest.mark.parametrize('algo', ['ppo', 'sac'])
+def test_the_loops_read_only_their_arguments(tmp_path, algo):
+  """The builder hands a loop everything it uses: with the Experiment gone (nothing passed to
+  the loop refers back to it), the loop trains from its arguments alone."""
+  import gc  # pylint: disable=import-outside-toplevel
+  import weakref  # pylint: disable=import-outside-toplevel
+  from ailgin.run import onpolicy  # pylint: disable=import-outside-toplevel
+  exp = _experiment(tmp_path, PPO_BINDINGS if algo == 'ppo' else [])
+  state = exp.fresh_state()
+  args = exp.loop_arguments(exp.recorder(runio.MetricsWriter(str(tmp_path))))
+  loop = onpolicy.train if exp.on_policy else offpolicy.train
+  builder = weakref.ref(exp)
+  del exp
+  gc.collect()
+  assert builder() is None
+  loop(state, **args)
+  schedule = args['schedule']
+  assert state.step >= schedule.num_env_steps and len(state.evals) == len(schedule.eval_steps)
+  assert state.rl_updates > 0 and runio.load_checkpoint(str(tmp_path)) is not None

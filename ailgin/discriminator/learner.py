@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from ailgin import registry
 from ailgin.discriminator import net as discriminator_net, regularizers
 from ailgin.rl import networks
 
@@ -47,8 +48,9 @@ class Discriminator:
   entropy_coef: float  # C54
 
   def resolved_learning_rate(self):
-    if self.learning_rate is None:
-      return regularizers.get(self.regularizer).default_learning_rate
+    if self.learning_rate is None:  # App. D's per-regularizer value.
+      c42 = registry.BY_NAME['gail_discriminator_learning_rate']
+      return c42.conditional_default({'regularizer': self.regularizer})
     return float(self.learning_rate)
 
 

@@ -3,11 +3,11 @@
 A regularizer is its training loss, a function ``loss(learner, params, spectral, expert, policy,
 key, logp_fn) -> (loss, (spectral, info))`` of one batch of expert and one of policy
 transitions, plus what it changes outside the loss: the network (spectral normalization,
-dropout), the optimizer (weight decay) and C42's default learning rate (App. D's best value
-under it). Most losses are a classification risk on one pass over both batches, with or
+dropout) and the optimizer (weight decay); C42's default learning rate under it (App. D) is the
+registry's C42 row. Most losses are a classification risk on one pass over both batches, with or
 without a penalty term (Acme's ``add_gradient_penalty`` wraps a base loss the same way).
-A new regularizer is its loss function, its row in ``REGULARIZERS`` and its row in the
-registry's C45 options (a test checks that both name the same regularizers).
+A new regularizer is its loss function, its row in ``REGULARIZERS`` and, in the registry, its
+C45 option and C42 default (a test checks that all three name the same regularizers).
 """
 import dataclasses
 import functools
@@ -88,23 +88,22 @@ def adamw(learning_rate, cfg):
 
 @dataclasses.dataclass(frozen=True)
 class Regularizer:
-  default_learning_rate: float  # C42 under this regularizer (App. D).
   loss: Callable = cross_entropy_loss
   optimizer: Callable = adam  # (learning rate, Discriminator config) -> optax transform.
   spectral_norm: bool = False
   dropout: bool = False  # C51, C52 rates apply.
 
 
-# C45 value -> regularizer. App. D: 1e-6 with PUGAIL, entropy or none, 3e-5 otherwise.
+# C45 value -> regularizer.
 REGULARIZERS = {
-    'none': Regularizer(1e-6),
-    'gp': Regularizer(3e-5, loss=gradient_penalty_loss),
-    'spectral_norm': Regularizer(3e-5, spectral_norm=True),
-    'mixup': Regularizer(3e-5, loss=_mixup),
-    'pugail': Regularizer(1e-6, loss=pugail_loss),
-    'dropout': Regularizer(3e-5, dropout=True),
-    'weight_decay': Regularizer(3e-5, optimizer=adamw),
-    'entropy': Regularizer(1e-6, loss=entropy_loss),
+    'none': Regularizer(),
+    'gp': Regularizer(loss=gradient_penalty_loss),
+    'spectral_norm': Regularizer(spectral_norm=True),
+    'mixup': Regularizer(loss=_mixup),
+    'pugail': Regularizer(loss=pugail_loss),
+    'dropout': Regularizer(dropout=True),
+    'weight_decay': Regularizer(optimizer=adamw),
+    'entropy': Regularizer(loss=entropy_loss),
 }
 
 

@@ -57,3 +57,41 @@ def run_episodes(envs, policy_fn, seeds):
       returns[i] += r
       alive[i] = not (terminated or truncated)
   return returns
+
+
+class Evaluator:
+  """Evaluations of a run's policy (C29 ``behavior``) over one episode per env of ``envs``,
+  normalized with the score table's row ``score_key``; ``snapshot(state, stats, result)``, where
+  given, keeps each evaluated policy (expert runs, ailgin.run.expert_policy)."""
+
+  def __init__(self, envs, seed, behavior, score_key, act, snapshot=None):
+    self.envs, self.seed, self.behavior, self.score_key = envs, seed, behavior, score_key
+    self.act = act  # act(policy_params, stats, obs with flag, key, behavior) -> actions.
+    self.snapshot = snapshot
+
+  def evaluate(self, state, stats):
+    """Evaluates ``state``'s policy, appends the result to ``state.evals`` and returns it."""
+    import jax  # pylint: disable=import-outside-toplevel
+    from ailgin.discriminator import absorbing  # pylint: disable=import-outside-toplevel
+    index = len(state.evals)
+    key = jax.random.fold_in(jax.random.PRNGKey(self.seed), 1_000_000 + index)
+    counter = [0]
+
+    def policy_fn(obs):
+      counter[0] += 1
+      return self.act(state.rl.policy_params, stats, jax.numpy.asarray(absorbing.add_flag(obs)),
+                      jax.random.fold_in(key, counter[0]), self.behavior)
+
+    seeds = [episode_seed(self.seed, 1, index, e) for e in range(len(self.envs))]
+    returns = run_episodes(self.envs, policy_fn, seeds)
+    raw = float(np.mean(returns))
+    lengths, state.since_eval = state.since_eval, []
+    result = {'step': state.step, 'eval_index': index, 'return': raw,
+              'return_std': float(np.std(returns)),
+              'normalized_return': normalize(self.score_key, raw),
+              # Mean length of the training episodes ended since the previous evaluation.
+              'train_episode_length': float(np.mean(lengths)) if lengths else None}
+    if self.snapshot is not None:
+      self.snapshot(state, stats, result)
+    state.evals.append(result)
+    return result

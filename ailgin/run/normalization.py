@@ -72,3 +72,29 @@ class RunningStats:
     self.count = int(state['count'])
     self.mean = np.asarray(state['mean'], np.float64)
     self.m2 = np.asarray(state['m2'], np.float64)
+
+
+class Normalizer:
+  """The statistics a run normalizes with under C55 ``mode``: the identity (``none``), the
+  demonstrations' (``fixed``, or the identity without demonstrations), or the running ones of
+  every observation the agent has seen (``online``; the identity until there is one)."""
+
+  def __init__(self, mode, obs_dim, demo_obs=None):
+    if mode not in MODES:
+      raise ValueError(f'Unknown obs_normalization {mode!r}; allowed: {MODES}')
+    self.mode = mode
+    self.running = RunningStats(obs_dim)
+    self._identity = identity_stats(obs_dim)
+    self._fixed = stats_of(demo_obs) if demo_obs is not None else None
+
+  def stats(self):
+    if self.mode == 'fixed' and self._fixed is not None:
+      return self._fixed
+    if self.mode == 'online' and self.running.count > 0:
+      return self.running.stats()
+    return self._identity
+
+  def observe(self, observations):
+    """Raw observations [N, dim] the agent meets; they join the statistics under ``online``."""
+    if self.mode == 'online':
+      self.running.update(observations)

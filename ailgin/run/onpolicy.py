@@ -10,6 +10,8 @@ Absorbing state (C32) under PPO: a terminal step leads into the absorbing state,
 that of staying there forever, r_abs / (1 - discount), with r_abs the reward of the
 absorbing -> absorbing transition under the current discriminator.
 """
+import time
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -18,13 +20,13 @@ from ailgin import agent as agent_lib
 from ailgin.discriminator import absorbing
 from ailgin.rl import ppo
 from ailgin.run import evaluation, normalization, runio
-from ailgin.tasks import envs
+from ailgin.tasks import envs as envs_lib
 
 
-def make_update(exp):
-  """The jitted iteration update of ``exp`` (an Experiment whose learner is PPO)."""
-  learner, disc, agent = exp.rl, exp.disc, exp.agent
-  gamma, lam = exp.discount, learner.config.gae_lambda
+def make_update(agent, discount):
+  """The jitted iteration update of ``agent`` (whose learner is PPO) and its jitted sampler."""
+  learner, disc = agent.rl, agent.discriminator
+  gamma, lam = discount, learner.config.gae_lambda
 
   def update(rl_state, disc_state, rollout, disc_batches, stats, key):
     k_disc, k_rl = jax.random.split(key)
@@ -58,105 +60,136 @@ def make_update(exp):
   return jax.jit(update), sample
 
 
-def disc_steps_per_iteration(exp):
+def disc_steps_per_iteration(discriminator_steps, ppo_config):
   """C44 discriminator steps per RL gradient step; PPO takes C10 x C11 of those."""
-  cfg = exp.rl.config
-  return exp.discriminator_to_rl_updates_ratio * cfg.num_epochs * cfg.num_minibatches
+  return discriminator_steps * ppo_config.num_epochs * ppo_config.num_minibatches
 
 
-def fresh_env_state(exp):
-  n = exp.batch_size
-  obs = np.stack([env.reset(seed=evaluation.episode_seed(exp.seed, 0, i))[0]
-                  for i, env in enumerate(exp.ppo_envs)])
-  if exp.obs_normalization == 'online':
-    exp.running_stats.update(obs)
+def fresh_env_state(envs, seed, normalizer):
+  """The parallel environments' first observations and episode counters."""
+  n = len(envs)
+  obs = np.stack([env.reset(seed=evaluation.episode_seed(seed, 0, i))[0]
+                  for i, env in enumerate(envs)])
+  normalizer.observe(obs)
   return {'obs': obs, 'next_episode': n, 'returns': np.zeros(n), 'lengths': np.zeros(n, int),
           'sims': None}
 
 
-def collect(exp, state, sample, stats):
+def collect(envs, state, sample, stats, unroll_length, seed, normalizer):
   """C9 steps of every environment with the current policy; returns [T, B] arrays.
 
   Actions are sampled with the normalization ``stats`` the update will use too (online
   statistics keep accumulating meanwhile, for the next iteration).
   """
-  envs_, es = exp.ppo_envs, state['envs']
-  T = exp.rl.config.unroll_length
+  es = state.envs
   keys = ['obs', 'action', 'pre_tanh', 'logp', 'next_obs', 'terminated', 'truncated', 'reward']
   out = {k: [] for k in keys}
-  for _ in range(T):
-    state['key'], k = jax.random.split(state['key'])
-    a, u, logp = (np.asarray(x) for x in sample(state['rl'].policy_params, stats,
+  for _ in range(unroll_length):
+    state.key, k = jax.random.split(state.key)
+    a, u, logp = (np.asarray(x) for x in sample(state.rl.policy_params, stats,
                                                   jnp.asarray(absorbing.add_flag(es['obs'])), k))
-    step = [env.step(a[i]) for i, env in enumerate(envs_)]
+    step = [env.step(a[i]) for i, env in enumerate(envs)]
     nxt = np.stack([s[0] for s in step])
     term = np.array([s[2] for s in step])
     trunc = np.array([s[3] for s in step])
     rew = np.array([s[1] for s in step], np.float32)
     for key_, v in zip(keys, (es['obs'], a, u, logp, nxt, term, trunc, rew)):
       out[key_].append(v)
-    if exp.obs_normalization == 'online':
-      exp.running_stats.update(nxt)
+    normalizer.observe(nxt)
     es['returns'] += rew
     es['lengths'] += 1
     obs = nxt.copy()
     for i in np.flatnonzero(term | trunc):
-      runio.end_episode(state, es['returns'][i], es['lengths'][i])
+      state.end_episode(es['returns'][i], es['lengths'][i])
       es['returns'][i], es['lengths'][i] = 0.0, 0
-      obs[i] = envs_[i].reset(seed=evaluation.episode_seed(exp.seed, 0, es['next_episode']))[0]
+      obs[i] = envs[i].reset(seed=evaluation.episode_seed(seed, 0, es['next_episode']))[0]
       es['next_episode'] += 1
-      if exp.obs_normalization == 'online':
-        exp.running_stats.update(obs[i][None])
+      normalizer.observe(obs[i][None])
     es['obs'] = obs
-  state['step'] += T * len(envs_)
+  state.step += unroll_length * len(envs)
   return {k: np.stack(v) for k, v in out.items()}
 
 
-def to_transitions(exp, roll):
+def to_transitions(roll, explicit_absorbing_state):
   """[T, B] rollout -> the update's inputs and the discriminator replay's transitions."""
-  absorbing_on = exp.explicit_absorbing_state
   obs, nxt = absorbing.add_flag(roll['obs']), absorbing.add_flag(roll['next_obs'])
   term = roll['terminated']
-  if absorbing_on:
-    nxt = np.where(term[..., None], absorbing.absorbing_obs(exp.obs_dim), nxt)
+  if explicit_absorbing_state:
+    nxt = np.where(term[..., None], absorbing.absorbing_obs(roll['obs'].shape[-1]), nxt)
   rollout = {'obs': obs, 'action': roll['action'], 'next_obs': nxt,
              'pre_tanh': roll['pre_tanh'], 'logp': roll['logp'], 'reward': roll['reward'],
-             'terminal': (term & (not absorbing_on)).astype(np.float32),
+             'terminal': (term & (not explicit_absorbing_state)).astype(np.float32),
              'end': (term | roll['truncated']).astype(np.float32)}
   flat = lambda x: x.reshape((-1,) + x.shape[2:])
   replay = absorbing.process(flat(roll['obs']), flat(roll['action']), flat(roll['next_obs']),
-                             flat(term), absorbing_on)
+                             flat(term), explicit_absorbing_state)
   n = len(replay['obs'])
   replay.update(reward=np.zeros(n, np.float32), end=np.zeros(n, np.float32))
   return rollout, replay
 
 
-def disc_batches(exp):
-  """The iteration's discriminator batches: [steps, C7] expert and replayed policy transitions."""
-  if not exp.imitation:
-    return {}
-  k, b = disc_steps_per_iteration(exp), exp.batch_size
-  idx = exp.rng.integers(0, len(exp.expert['obs']), size=(k, b))
-  return {'expert': {key: v[idx] for key, v in exp.expert.items()},
-          'policy': exp.replay.sample(exp.rng, (k, b), exp.gail_max_replay_size)}
+def iteration(state, envs, seed, update, sample, unroll_length, replay, sampler, disc_steps,
+              normalizer, explicit_absorbing_state):
+  """One iteration: collect C7 x C9 steps, add them to the discriminator's replay, then the
+  fused update (``disc_steps`` discriminator steps, then PPO); returns the logged values."""
+  stats = normalizer.stats()
+  roll = collect(envs, state, sample, stats, unroll_length, seed, normalizer)
+  rollout, transitions = to_transitions(roll, explicit_absorbing_state)
+  replay.add(transitions)
+  state.key, key = jax.random.split(state.key)
+  state.rl, state.disc, info = update(state.rl, state.disc, rollout,
+                                      sampler.discriminator((disc_steps,)), stats, key)
+  return {k: float(v) for k, v in info.items()}
 
 
-def iteration(exp, state, update, sample):
-  stats = exp.stats()
-  roll = collect(exp, state, sample, stats)
-  rollout, transitions = to_transitions(exp, roll)
-  exp.replay.add(transitions)
-  state['key'], key = jax.random.split(state['key'])
-  rl_state, disc_state, info = update(state['rl'], state['disc'], rollout, disc_batches(exp),
-                                      stats, key)
-  return rl_state, disc_state, {k: float(v) for k, v in info.items()}
+def save_envs(envs, state):
+  state.envs['sims'] = [envs_lib.get_state(env) for env in envs]
 
 
-def save_envs(exp, state):
-  state['envs']['sims'] = [envs.get_state(env) for env in exp.ppo_envs]
-
-
-def restore_envs(exp, state):
-  for env, sim in zip(exp.ppo_envs, state['envs']['sims']):
+def restore_envs(envs, state):
+  for env, sim in zip(envs, state.envs['sims']):
     env.reset(seed=0)
-    envs.set_state(env, sim)
+    envs_lib.set_state(env, sim)
+
+
+def train(state, *, envs, seed, agent, discount, replay, sampler, normalizer, evaluator,
+          recorder, checkpoint, schedule, explicit_absorbing_state, discriminator_steps):
+  """Trains from ``state`` to ``schedule.num_env_steps``, then checkpoints.
+
+  Args:
+    state: a RunState (fresh or restored, its ``envs`` set where it was saved); advanced in place.
+    envs: C7 training environments; their episodes reset with seeds of (``seed``, 0, i).
+    agent: the ailgin.agent.Agent of a PPO learner; discount: C6.
+    replay: the discriminator's replay of policy transitions (C43); sampler: a BatchSampler.
+    normalizer, evaluator, recorder, checkpoint, schedule: as ailgin.run.offpolicy.train's.
+    discriminator_steps: C44.
+  """
+  update, sample = make_update(agent, discount)
+  cfg = agent.rl.config
+  if state.envs is not None:
+    restore_envs(envs, state)
+  else:
+    state.envs = fresh_env_state(envs, seed, normalizer)
+  last_ckpt = state.step
+  t_log, steps_log = time.time(), state.step
+  disc_steps = disc_steps_per_iteration(discriminator_steps, cfg)
+
+  def save(state):
+    save_envs(envs, state)
+    checkpoint(state)
+
+  while state.step < schedule.num_env_steps:
+    info = iteration(state, envs, seed, update, sample, cfg.unroll_length, replay, sampler,
+                     disc_steps, normalizer, explicit_absorbing_state)
+    runio.check_finite(info, state.step, recorder.writer.workdir)
+    recorder.update(state, info, cfg.num_epochs * cfg.num_minibatches)
+    while (len(state.evals) < len(schedule.eval_steps)
+           and state.step >= schedule.eval_steps[len(state.evals)]):
+      recorder.evaluation(evaluator.evaluate(state, normalizer.stats()))
+    sps = (state.step - steps_log) / (time.time() - t_log)
+    t_log, steps_log = time.time(), state.step
+    recorder.train_row(state, sps, state.evals)
+    if state.step - last_ckpt >= schedule.checkpoint_interval:
+      save(state)
+      last_ckpt = state.step
+  save(state)

@@ -5,8 +5,11 @@ import json
 import math
 import os
 import shlex
+import sys
 import tempfile
+import time
 
+import gin
 import jax
 import numpy as np
 
@@ -145,15 +148,6 @@ def load_checkpoint(workdir, structures=None):
   return _decode(meta['tree'], arrays, structures or {}, '')
 
 
-def end_episode(state, episode_return, length):
-  """Records an ended training episode in a run's ``state`` (its return and length are logged
-  with the next train row)."""
-  state['last_return'] = float(episode_return)
-  state['episodes'].append((float(episode_return), int(length)))
-  state['since_eval'].append(int(length))
-  state['episode'] += 1
-
-
 class MetricsWriter:
   """Appends rows to ``<name>.jsonl`` and ``<name>.csv`` and scalars to TensorBoard.
 
@@ -221,3 +215,88 @@ def _csv_text(rows):
   writer.writeheader()
   writer.writerows(rows)
   return out.getvalue()
+
+
+class Checkpointer:
+  """``checkpoint(state)`` saves a run: its RunState, the replay, the online normalization
+  statistics, the numpy generator and the hash of the gin config it belongs to."""
+
+  def __init__(self, workdir, replay, running_stats, rng, config_hash):
+    self.workdir, self.replay, self.running_stats = workdir, replay, running_stats
+    self.rng, self.config_hash = rng, config_hash
+
+  def __call__(self, state):
+    save_checkpoint(self.workdir, {
+        'state': state.to_dict(), 'replay': self.replay.state_dict(),
+        'running_stats': self.running_stats.state_dict(),
+        'rng': self.rng.bit_generator.state, 'config_hash': self.config_hash})
+
+
+class Recorder:
+  """What a run writes as it trains: train and eval rows (``MetricsWriter``), the progress line,
+  the update counts, and the operative gin config once every configurable has been called.
+
+  Args: ``discriminator_ratio`` is C44 (discriminator steps per RL step), 0 without imitation.
+  """
+
+  def __init__(self, writer, task, num_env_steps, discriminator_ratio, progress):
+    self.writer, self.task, self.num_env_steps = writer, task, num_env_steps
+    self.discriminator_ratio, self.progress = discriminator_ratio, progress
+    self._last_print = 0.0
+
+  def update(self, state, info, rl_updates):
+    """Keeps an update's logged values and counts its RL and discriminator gradient steps."""
+    first_update = not state.last_info
+    state.last_info = info
+    state.rl_updates += rl_updates
+    state.discriminator_updates += rl_updates * self.discriminator_ratio
+    if first_update:  # Every configurable has been called by now (the per-run record).
+      atomic_write(os.path.join(self.writer.workdir, 'operative_config.gin'),
+                   gin.operative_config_str())
+
+  def evaluation(self, result):
+    self.writer.write('eval', result)
+
+  def train_row(self, state, steps_per_sec, evals):
+    """Writes a train row (the episodes ended since the last one) and, every few seconds, the
+    progress line."""
+    ended, state.episodes = state.episodes, []
+    row = {'step': state.step, 'episode': state.episode, 'episode_return': state.last_return,
+           'mean_episode_return': float(np.mean([r for r, _ in ended])) if ended else None,
+           'mean_episode_length': float(np.mean([n for _, n in ended])) if ended else None,
+           'steps_per_sec': steps_per_sec, 'rl_updates': state.rl_updates,
+           'discriminator_updates': state.discriminator_updates, **state.last_info}
+    self.writer.write('train', row)
+    if self.progress and time.time() - self._last_print > 5:
+      self._print_progress(state.step, row, evals[-1] if evals else None)
+      self._last_print = time.time()
+
+  def _print_progress(self, step, row, last):
+    """One line: progress, speed, the last evaluation, and the signs of an AIL failure (episode
+    length, the absorbing self-loop's reward against the ordinary ones', the logits)."""
+    parts = [f'[{self.task}] step {step}/{self.num_env_steps}',
+             f'{row["steps_per_sec"]:.0f} steps/s']
+    if last:
+      norm = last['normalized_return']
+      parts.append(f'last eval {last["return"]:.1f}'
+                   + (f' ({norm:.2f} normalized)' if norm is not None else ''))
+    else:
+      parts.append('no evaluation yet')
+    if row['mean_episode_length'] is not None:
+      parts.append(f'episode length {row["mean_episode_length"]:.0f}')
+    fmt = {'reward_ordinary': 'reward {:.2f}', 'reward_absorbing': 'absorbing {:.2f}',
+           'disc_expert_logit': 'logit expert {:.2f}', 'disc_policy_logit': 'policy {:.2f}'}
+    parts += [f.format(row[k]) for k, f in fmt.items() if k in row]
+    print(' | '.join(parts), file=sys.stderr, flush=True)
+
+
+class NonFiniteLossError(RuntimeError):
+  """A loss became NaN or infinite; the last good checkpoint is kept."""
+
+
+def check_finite(info, step, workdir):
+  """Raises NonFiniteLossError naming the non-finite logged values of an update."""
+  bad = [k for k, v in info.items() if not math.isfinite(v)]
+  if bad:
+    raise NonFiniteLossError(f'Non-finite {", ".join(bad)} at env step {step}; the last good '
+                             f'checkpoint in {workdir} is kept.')

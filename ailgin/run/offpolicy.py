@@ -1,0 +1,178 @@
+"""The off-policy loop (SAC, TD3, D4PG): one env step at a time, fused updates (App. C).
+
+After every env step past the warm-up (``min_replay_size``), the replay ratio (C27 / C7) adds
+to a credit of minibatches; each update call spends C56 of it on N fused updates, each of C44
+discriminator steps then one RL step (ailgin.agent). ``train`` takes everything it uses as
+arguments; ailgin.run.experiment builds them.
+"""
+import math
+import time
+
+import jax
+import numpy as np
+
+from ailgin.discriminator import absorbing
+from ailgin.run import evaluation, runio
+
+
+def updates_per_env_step(samples_per_insert, batch_size):
+  """RL batches per env step by the paper's rule (C27 vs C7): spi / B, fractional when B > spi."""
+  return samples_per_insert / batch_size
+
+
+def update_calls_due(state, grad_updates_per_batch):
+  """Update calls (each of C56 = N updates) that the accumulated credit pays for now.
+
+  After every env step past the warm-up the credit grows by C27 / C7 (``updates_per_env_step``);
+  each call spends N of it. With C27 / C7 > N that is several calls in one env step (C27 = 1024,
+  C7 = 64, N = 1: 16 calls), so after T env steps the agent has made T * C27 / C7 updates rounded
+  down to whole groups of N, and C56 leaves the replay ratio as it is (App. C).
+  """
+  calls = int(state.credit // grad_updates_per_batch)
+  state.credit -= calls * grad_updates_per_batch
+  return calls
+
+
+def expert_batch_size(batch_size, expert_replay):
+  """Expert transitions in each RL minibatch of ``batch_size`` for policy:expert ratio C33.
+
+  round(C7 / (C33 + 1)), floored at one so that a finite C33 always replays the demonstrations:
+  with C7 < C33 + 1 the ratio is coarser than C33 (C7 = 64, C33 = 256 gives 63:1). The count is
+  fixed, so every batch has the same shape and the update compiles once.
+  """
+  ratio = float(expert_replay)
+  if math.isinf(ratio):
+    return 0
+  return max(1, int(round(batch_size / (ratio + 1.0))))
+
+
+def one_step_windows(batch, window):
+  """Demonstrations are subsampled, not sequences: as n-step windows they have one valid step."""
+  def pad(x):
+    return np.concatenate([x[:, :, None], np.zeros(x.shape[:2] + (window - 1,) + x.shape[2:],
+                                                   x.dtype)], axis=2)
+  out = {key: pad(v) for key, v in batch.items()}
+  out['mask'] = pad(np.ones(next(iter(batch.values())).shape[:2], np.float32))
+  return out
+
+
+class BatchSampler:
+  """The minibatches of the updates, drawn with the numpy generator ``rng``.
+
+  ``rl(n)``: n RL minibatches of C7 transitions, C7 - ``expert_rl`` from the newest C28 of the
+  replay (n-step windows for a learner with a ``window``) and ``expert_rl`` demonstrated ones
+  (C33). ``discriminator(shape)``: C7 expert and C7 policy transitions (the newest C43) per
+  discriminator step, ``shape`` (steps...) in front. Without demonstrations, no discriminator
+  batches.
+  """
+
+  def __init__(self, replay, expert, rng, batch_size, max_replay_size, gail_max_replay_size,
+               expert_rl=0, window=None):
+    self.replay, self.expert, self.rng = replay, expert, rng
+    self.batch_size, self.expert_rl, self.window = batch_size, expert_rl, window
+    self.max_replay_size, self.gail_max_replay_size = max_replay_size, gail_max_replay_size
+
+  def _expert(self, shape):
+    idx = self.rng.integers(0, len(self.expert['obs']), size=shape)
+    return {key: v[idx] for key, v in self.expert.items()}
+
+  def rl(self, n):
+    b = self.batch_size - self.expert_rl
+    if self.window:
+      rl = self.replay.sample_sequences(self.rng, (n, b), self.max_replay_size, self.window)
+    else:
+      rl = self.replay.sample(self.rng, (n, b), self.max_replay_size)
+    if self.expert_rl:
+      expert = self._expert((n, self.expert_rl))
+      if self.window:
+        expert = one_step_windows(expert, self.window)
+      rl = {key: np.concatenate([rl[key], expert[key]], axis=1) for key in rl}
+    return rl
+
+  def discriminator(self, shape):
+    if self.expert is None:
+      return {}
+    shape = tuple(shape) + (self.batch_size,)
+    return {'expert': self._expert(shape),
+            'policy': self.replay.sample(self.rng, shape, self.gail_max_replay_size)}
+
+  def update_batches(self, n, discriminator_steps):
+    """The batches of one update call: N RL minibatches, N x C44 discriminator ones."""
+    return {'rl': self.rl(n), **self.discriminator((n, discriminator_steps))}
+
+
+def update(state, agent, batches, stats, num_updates, workdir):
+  """One update call (``num_updates`` fused updates); returns its logged values as floats."""
+  state.key, key = jax.random.split(state.key)
+  state.rl, state.disc, info = agent.update(state.rl, state.disc, batches, stats,
+                                            jax.random.split(key, num_updates))
+  info = {k: float(v) for k, v in info.items()}
+  runio.check_finite(info, state.step, workdir)
+  return info
+
+
+def reset(env, seed, state, normalizer):
+  """Starts the next training episode; its first observation joins online statistics."""
+  obs, _ = env.reset(seed=evaluation.episode_seed(seed, 0, state.episode))
+  normalizer.observe(obs[None])
+  return obs
+
+
+def train(state, *, env, seed, agent, replay, sampler, normalizer, evaluator, recorder,
+          checkpoint, schedule, explicit_absorbing_state, min_replay_size, updates_per_step,
+          grad_updates_per_batch, discriminator_steps):
+  """Trains from ``state`` to ``schedule.num_env_steps``, then checkpoints.
+
+  Args:
+    state: a RunState (fresh or restored); advanced in place.
+    env: the training environment; episode i resets with a seed of (``seed``, 0, i).
+    agent: the ailgin.agent.Agent; replay: its FifoReplay; sampler: a BatchSampler.
+    normalizer: C55's ailgin.run.normalization.Normalizer; evaluator: an Evaluator;
+    recorder: a runio.Recorder; checkpoint: checkpoint(state) saves the run.
+    schedule: a Schedule; min_replay_size: transitions before the first update;
+    updates_per_step: C27 / C7; grad_updates_per_batch: C56; discriminator_steps: C44.
+  """
+  workdir = recorder.writer.workdir
+  last_ckpt = state.step
+  obs = reset(env, seed, state, normalizer)
+  ep_return, ep_length = 0.0, 0
+  t_log, steps_log = time.time(), state.step
+  eval_steps = set(schedule.eval_steps)
+  while state.step < schedule.num_env_steps:
+    stats = normalizer.stats()
+    action, state.key = agent.explore(state.rl.policy_params, stats, obs.astype(np.float32),
+                                      state.key)
+    action = np.asarray(action)
+    next_obs, reward, terminated, truncated, _ = env.step(action)
+    t = absorbing.process(obs[None], action[None], next_obs[None], [terminated],
+                          explicit_absorbing_state)
+    t['reward'] = np.full(len(t['obs']), reward, np.float32)
+    t['reward'][1:] = 0.0  # The absorbing->absorbing transition has no environment reward.
+    t['end'] = np.zeros(len(t['obs']), np.float32)
+    t['end'][-1] = float(terminated or truncated)  # Where n-step windows stop.
+    replay.add(t)
+    normalizer.observe(next_obs[None])
+    obs = next_obs
+    ep_return += reward
+    ep_length += 1
+    state.step += 1
+    if len(replay) >= min_replay_size:
+      state.credit += updates_per_step
+      for _ in range(update_calls_due(state, grad_updates_per_batch)):
+        batches = sampler.update_batches(grad_updates_per_batch, discriminator_steps)
+        info = update(state, agent, batches, normalizer.stats(), grad_updates_per_batch, workdir)
+        recorder.update(state, info, grad_updates_per_batch)
+    if state.step in eval_steps:
+      recorder.evaluation(evaluator.evaluate(state, normalizer.stats()))
+    if state.step % schedule.log_interval == 0:
+      sps = (state.step - steps_log) / (time.time() - t_log)  # Over the last interval.
+      t_log, steps_log = time.time(), state.step
+      recorder.train_row(state, sps, state.evals)
+    if terminated or truncated:
+      state.end_episode(ep_return, ep_length)
+      ep_return, ep_length = 0.0, 0
+      if state.step - last_ckpt >= schedule.checkpoint_interval:
+        checkpoint(state)
+        last_ckpt = state.step
+      obs = reset(env, seed, state, normalizer)
+  checkpoint(state)

@@ -1,0 +1,64 @@
+"""What a run carries from one step to the next (``RunState``) and when it does what
+(``Schedule``). The loops (ailgin.run.offpolicy, ailgin.run.onpolicy) read and advance a
+``RunState``; checkpoints hold it as the dict of ``to_dict`` (ailgin.run.runio)."""
+import dataclasses
+from typing import Any, Optional
+
+
+@dataclasses.dataclass
+class RunState:
+  """The learner states and the run's counters and records; everything a resume needs besides
+  the replay, the normalization statistics and the numpy generator."""
+  rl: Any  # The RL learner's state.
+  disc: Any  # The discriminator's state (None without imitation).
+  key: Any  # The JAX PRNG key of acting and updating.
+  bc_loss: Optional[float] = None  # Final BC loss (C34), None without BC.
+  step: int = 0  # Env steps so far.
+  episode: int = 0  # Training episodes ended so far.
+  credit: float = 0.0  # Minibatches owed by the replay ratio (ailgin.run.offpolicy).
+  evals: list = dataclasses.field(default_factory=list)  # One result per evaluation.
+  last_return: Optional[float] = None  # Return of the last ended training episode.
+  episodes: list = dataclasses.field(default_factory=list)  # (return, length) since the last log.
+  since_eval: list = dataclasses.field(default_factory=list)  # Lengths since the last evaluation.
+  rl_updates: int = 0  # RL gradient steps so far.
+  discriminator_updates: int = 0  # Discriminator gradient steps so far.
+  last_info: dict = dataclasses.field(default_factory=dict)  # The last update's logged values.
+  envs: Optional[dict] = None  # PPO's parallel environments (ailgin.run.onpolicy).
+
+  def end_episode(self, episode_return, length):
+    """Records an ended training episode (logged with the next train row)."""
+    self.last_return = float(episode_return)
+    self.episodes.append((float(episode_return), int(length)))
+    self.since_eval.append(int(length))
+    self.episode += 1
+
+  def to_dict(self):
+    """The checkpoint form: a dict of the fields (``envs`` only where there are some)."""
+    out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+    if out['envs'] is None:
+      del out['envs']
+    return out
+
+  @classmethod
+  def from_dict(cls, data):
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = set(data) - names
+    if unknown:
+      raise ValueError(f'Checkpoint state has fields this version does not know: {sorted(unknown)}')
+    return cls(**data)
+
+
+@dataclasses.dataclass(frozen=True)
+class Schedule:
+  """When a run evaluates, logs and checkpoints, and when it stops."""
+  num_env_steps: int
+  eval_steps: tuple  # Env steps after which an evaluation runs.
+  checkpoint_interval: int
+  log_interval: int  # Env steps between train rows (off-policy; on-policy logs every iteration).
+
+  @classmethod
+  def spread(cls, num_env_steps, num_evaluations, checkpoint_interval, log_interval):
+    """``num_evaluations`` evaluations evenly spread over the run, the last at its end."""
+    steps = tuple(int(round(k * num_env_steps / num_evaluations))
+                  for k in range(1, num_evaluations + 1))
+    return cls(num_env_steps, steps, checkpoint_interval, log_interval)
