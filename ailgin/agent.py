@@ -9,8 +9,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from ailgin.discriminator import absorbing
-from ailgin.run import normalization
+from ailgin import absorbing, normalization
 
 BC_LEARNING_RATE = 1e-4
 BC_BATCH_SIZE = 256

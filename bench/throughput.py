@@ -106,7 +106,7 @@ def update_cost(exp, state, ppo_envs=None):
   n = exp.grad_updates_per_batch
   batches = exp.sampler.update_batches(n, exp.discriminator_to_rl_updates_ratio)
   keys = jax.random.split(jax.random.PRNGKey(0), n)
-  update_fn = jax.jit(exp.agent._update)  # pylint: disable=protected-access
+  update_fn = exp.agent.update  # Jitted.
   compiled = update_fn.lower(state.rl, state.disc, batches, stats, keys).compile()
   seconds = timed(lambda: compiled(state.rl, state.disc, batches, stats, keys)[2],
                   FLAGS.repeats)

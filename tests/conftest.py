@@ -1,7 +1,15 @@
+import os
+import tempfile
+
 import gin
 import pytest
 
 from ailgin import config
+from ailgin.study import runner
+
+# Sweeps run by the tests claim cores among themselves only, not from the sweeps that may be
+# running on the machine (which would keep them waiting for a free core); their subprocesses too.
+runner.CORE_LOCK_DIR = os.environ['AILGIN_CORE_LOCK_DIR'] = tempfile.mkdtemp(prefix='ailgin-cores-')
 
 
 @pytest.fixture(autouse=True)

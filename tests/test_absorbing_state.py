@@ -4,10 +4,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ailgin import agent as agent_lib, registry
-from ailgin.discriminator import absorbing, learner as discriminator
+from ailgin import absorbing, agent as agent_lib, normalization, registry
+from ailgin.discriminator import learner as discriminator
 from ailgin.rl import d4pg, sac, td3
-from ailgin.run import normalization
 from helpers import disc_config, network_spec, registry_kwargs, sac_config
 
 OBS, ACT = 4, 2

@@ -2,8 +2,8 @@ import numpy as np
 import jax.numpy as jnp
 import pytest
 
-from ailgin.discriminator import absorbing
-from ailgin.run import normalization, replay
+from ailgin import absorbing, normalization
+from ailgin.run import replay
 from ailgin.tasks import demos
 
 

@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from ailgin import config
-from ailgin.commands import analyze, cli
+from ailgin.commands import analyze
 from ailgin.study import analysis, runner as sweep_runner, sweeps
 
 SMOKE = os.path.join(config.REPO_ROOT, 'launch', 'sweeps', 'smoke.toml')
@@ -66,7 +66,7 @@ def _runs_started_by(pid):
   for entry in os.listdir('/proc'):
     try:
       with open(f'/proc/{entry}/environ', 'rb') as f:
-        if f'{cli.PARENT_PID_ENV}={pid}'.encode() in f.read().split(b'\0'):
+        if f'{sweep_runner.PARENT_PID_ENV}={pid}'.encode() in f.read().split(b'\0'):
           with open(f'/proc/{entry}/stat') as st:
             if st.read().split()[2] != 'Z':
               found.append(int(entry))

@@ -251,7 +251,7 @@ def test_after_bc_every_copy_of_the_policy_is_the_pretrained_policy(tmp_path, al
 
 
 def test_bc_and_the_first_acting_steps_see_the_same_online_normalization(tmp_path):
-  from ailgin.discriminator import absorbing  # pylint: disable=import-outside-toplevel
+  from ailgin import absorbing  # pylint: disable=import-outside-toplevel
   exp = _experiment(tmp_path, ["obs_normalization = 'online'", 'bc_steps = 200'])
   state = exp.fresh_state()
   obs = jax.numpy.asarray(absorbing.add_flag(exp.demo_obs[:20]))

@@ -1,7 +1,4 @@
-"""What the command-line entry points share: flags, --help, and dying with a sweep parent."""
-import ctypes
-import os
-import signal
+"""What the command-line entry points share: flags and --help."""
 import sys
 
 from absl import app
@@ -19,21 +16,6 @@ OUT = flags.DEFINE_string(
     'out', None, 'ailgin-demos: the demonstration file to write; ailgin-analyze: the directory '
     'of the tables, figures and report.')
 GIN_FLAGS = ('gin_files', 'gin_bindings', 'workdir')
-PARENT_PID_ENV = 'AILGIN_PARENT_PID'
-
-
-def die_with_parent():
-  """Where the environment names a parent process (sweep runs): on Linux, ask for SIGTERM when
-  it dies, so a killed sweep driver or worker leaves no orphan run behind to collide with its
-  re-run; exit at once if it is already gone."""
-  parent = os.environ.get(PARENT_PID_ENV)
-  if parent is None or not sys.platform.startswith('linux'):
-    return
-  ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-  if os.getppid() != int(parent):
-    sys.exit('ailgin-train: the sweep process that started this run is gone.')
-
-
 def require_workdir():
   if not WORKDIR.value:
     raise app.UsageError('--workdir is required.')

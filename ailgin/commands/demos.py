@@ -25,9 +25,9 @@ import gin
 import jax
 import numpy as np
 
-from ailgin import config
+from ailgin import config, normalization
 from ailgin.commands import cli
-from ailgin.run import evaluation, expert_policy, normalization, runio
+from ailgin.run import evaluation, expert_policy, runio
 from ailgin.tasks import demos, envs
 
 flags.DEFINE_string('expert_workdir', None, 'Workdir of an ailgin-train run (imitation=False).')

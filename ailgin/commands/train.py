@@ -19,6 +19,7 @@ import gin
 from ailgin import config
 from ailgin.commands import cli
 from ailgin.run import runio
+from ailgin.study import runner
 from ailgin.tasks import demos
 
 flags.DEFINE_integer('seed', 0, 'Seed of the run.')
@@ -51,7 +52,7 @@ EXPERT_FRAGMENT = 'expert/sac.gin'
 def main(argv, extra_files=()):
   if len(argv) > 1:
     raise app.UsageError(f'Unexpected arguments: {argv[1:]}')
-  cli.die_with_parent()
+  runner.die_with_parent()
   try:
     scores = run(cli.require_workdir(), FLAGS.seed, cli.GIN_FILES.value + list(extra_files),
                  cli.GIN_BINDINGS.value, FLAGS.progress)

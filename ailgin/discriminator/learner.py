@@ -93,7 +93,7 @@ class DiscriminatorLearner:
 
   def _shift(self, f, batch, logp_fn):
     """C40's shift -log pi(a|s), at ordinary states only: the policy does not act at the
-    absorbing state, whose one action is zero (ailgin.discriminator.absorbing)."""
+    absorbing state, whose one action is zero (ailgin.absorbing)."""
     if self.config.subtract_logp:
       ordinary = 1.0 - jax.lax.stop_gradient(batch['obs'][..., -1])  # A mask, not an input.
       return f - logp_fn(batch['obs'], batch['action']) * ordinary

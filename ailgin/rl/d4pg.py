@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from ailgin.discriminator import absorbing
+from ailgin import absorbing
 from ailgin.rl import networks, td3
 from ailgin.rl.td3 import DeterministicPolicy, noisy_act
 

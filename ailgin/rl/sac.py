@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from ailgin.discriminator import absorbing
+from ailgin import absorbing
 from ailgin.rl import networks
 
 

@@ -1,2 +1,2 @@
-"""One run: building it from the gin configuration, the training loops, replay, observation
-normalization (C55), evaluation (C29), checkpoints and run records."""
+"""One run: building it from the gin configuration, the training loops, replay, evaluation
+(C29), checkpoints and run records."""

@@ -2,7 +2,10 @@
 import json
 import os
 
+import jax
 import numpy as np
+
+from ailgin import absorbing
 
 SCORES_PATH = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'data',
                            'scores.json')
@@ -71,8 +74,6 @@ class Evaluator:
 
   def evaluate(self, state, stats):
     """Evaluates ``state``'s policy, appends the result to ``state.evals`` and returns it."""
-    import jax  # pylint: disable=import-outside-toplevel
-    from ailgin.discriminator import absorbing  # pylint: disable=import-outside-toplevel
     index = len(state.evals)
     key = jax.random.fold_in(jax.random.PRNGKey(self.seed), 1_000_000 + index)
     counter = [0]

@@ -14,11 +14,10 @@ import gin
 import jax
 import numpy as np
 
-from ailgin import agent as agent_lib, config, rl as rl_lib
-from ailgin.discriminator import absorbing, learner as discriminator, rewards
+from ailgin import absorbing, agent as agent_lib, config, normalization, rl as rl_lib
+from ailgin.discriminator import learner as discriminator, rewards
 from ailgin.rl import networks
-from ailgin.run import evaluation, expert_policy, normalization, offpolicy, onpolicy
-from ailgin.run import replay as replay_lib, runio
+from ailgin.run import evaluation, expert_policy, offpolicy, onpolicy, replay as replay_lib, runio
 from ailgin.run.state import RunState, Schedule
 from ailgin.tasks import demos, envs
 

@@ -17,10 +17,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ailgin import config
-from ailgin.discriminator import absorbing
+from ailgin import absorbing, config, normalization
 from ailgin.rl import networks, sac
-from ailgin.run import normalization, runio
+from ailgin.run import runio
 from ailgin.tasks import demos, envs
 
 # What builds an expert's policy network.

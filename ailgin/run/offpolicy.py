@@ -11,7 +11,7 @@ import time
 import jax
 import numpy as np
 
-from ailgin.discriminator import absorbing
+from ailgin import absorbing
 from ailgin.run import evaluation, runio
 
 
@@ -127,7 +127,7 @@ def train(state, *, env, seed, agent, replay, sampler, normalizer, evaluator, re
     state: a RunState (fresh or restored); advanced in place.
     env: the training environment; episode i resets with a seed of (``seed``, 0, i).
     agent: the ailgin.agent.Agent; replay: its FifoReplay; sampler: a BatchSampler.
-    normalizer: C55's ailgin.run.normalization.Normalizer; evaluator: an Evaluator;
+    normalizer: C55's ailgin.normalization.Normalizer; evaluator: an Evaluator;
     recorder: a runio.Recorder; checkpoint: checkpoint(state) saves the run.
     schedule: a Schedule; min_replay_size: transitions before the first update;
     updates_per_step: C27 / C7; grad_updates_per_batch: C56; discriminator_steps: C44.

@@ -16,10 +16,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ailgin import agent as agent_lib
-from ailgin.discriminator import absorbing
+from ailgin import absorbing, agent as agent_lib, normalization
 from ailgin.rl import ppo
-from ailgin.run import evaluation, normalization, runio
+from ailgin.run import evaluation, runio
 from ailgin.tasks import envs as envs_lib
 
 

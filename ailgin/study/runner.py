@@ -1,26 +1,19 @@
-"""The sweep runner behind ailgin-sweep (ailgin.commands.sweep): run a sweep's (configuration, task, seed) runs, each as its own process.
+"""The sweep runner behind ailgin-sweep (ailgin.commands.sweep, whose help shows its use).
 
-  ailgin-sweep --sweep=launch/sweeps/smoke.toml --workdir=DIR [--workers=2]
-  ailgin-sweep --sweep=... --workdir=DIR --dry_run      # print the commands only
-  ailgin-sweep --workdir=DIR --status                   # summary of the index
-  ailgin-sweep --workdir=DIR --export=results.csv       # the analysis input (or .parquet)
-
-  ailgin-sweep --sweep=... --workdir=DIR --backend=ray [--ray_address=auto]
-
-Runs are separate processes (gin state is global) launched by an executor: the local one, a
-pool of ``--workers`` concurrent subprocesses, or the Ray one, a Ray task per run (on this
-machine, or on a cluster with --ray_address; DIR must then be on storage every node sees).
-A run's process is killed with the driver (or Ray worker) that started it. The driver is the
-only writer of the sweep index,
-DIR/index.sqlite (run id, configuration, task, seed, status, error, times, scores). Re-running
-the same command skips finished runs and re-queues failed and unfinished ones, which resume from
-their own checkpoints (DIR/runs/<run id>/).
+Each (configuration, task, seed) run is its own process (gin state is global), launched by an
+executor: ``LocalExecutor`` (a pool of concurrent subprocesses) or ``RayExecutor`` (a Ray task
+per run). Each run claims cores of its own (``claim_cores``) and dies with the process that
+started it (``die_with_parent``). The driver alone writes the ``Index`` (DIR/index.sqlite);
+``run_sweep`` skips finished runs and re-queues the others, which resume from their
+checkpoints; ``export`` writes the results table the analysis reads.
 """
 import concurrent.futures
+import ctypes
 import fcntl
 import json
 import os
 import shlex
+import signal
 import sqlite3
 import subprocess
 import sys
@@ -28,14 +21,28 @@ import tempfile
 import threading
 import time
 
-import pandas as pd
-
 from ailgin import config
-from ailgin.commands import cli
 from ailgin.study import sweeps
 
 
-CORE_LOCK_DIR = os.path.join(tempfile.gettempdir(), 'ailgin-cores')
+PARENT_PID_ENV = 'AILGIN_PARENT_PID'
+
+
+def die_with_parent():
+  """Where the environment names a parent process (sweep runs): on Linux, ask for SIGTERM when
+  it dies, so a killed sweep driver or worker leaves no orphan run behind to collide with its
+  re-run; exit at once if it is already gone."""
+  parent = os.environ.get(PARENT_PID_ENV)
+  if parent is None or not sys.platform.startswith('linux'):
+    return
+  ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+  if os.getppid() != int(parent):
+    sys.exit('ailgin-train: the sweep process that started this run is gone.')
+
+
+# Shared by every sweep on the machine; AILGIN_CORE_LOCK_DIR gives a group of sweeps its own.
+CORE_LOCK_DIR = os.environ.get('AILGIN_CORE_LOCK_DIR',
+                               os.path.join(tempfile.gettempdir(), 'ailgin-cores'))
 
 SCHEMA = """CREATE TABLE IF NOT EXISTS runs (
   run_id TEXT PRIMARY KEY, config_id INTEGER, task TEXT, seed INTEGER, config TEXT,
@@ -89,13 +96,15 @@ def claim_cores(count, poll_seconds=1.0):
 
   A core is claimed by an exclusive flock on ``CORE_LOCK_DIR/cpu<N>.lock``, held until the
   files are closed or the process dies, so the runs of every sweep on this machine, local
-  workers and Ray tasks alike, never share a core. Waits until ``count`` cores are free.
+  workers and Ray tasks alike, never share a core. Waits until ``count`` cores are free,
+  saying so once on stderr.
   """
   allowed = sorted(os.sched_getaffinity(0))
   if count > len(allowed):
     raise RuntimeError(f'--cores_per_run={count}, but this machine lets runs use '
                        f'{len(allowed)} cores.')
   os.makedirs(CORE_LOCK_DIR, exist_ok=True)
+  waiting = False
   while True:
     held = []
     for cpu in allowed:
@@ -110,6 +119,10 @@ def claim_cores(count, poll_seconds=1.0):
         return [c for c, _ in held], [f for _, f in held]
     for _, f in held:
       f.close()
+    if not waiting:
+      print(f'[sweep] waiting for {count} free core(s) of {allowed}: the others are claimed by '
+            f'runs holding locks in {CORE_LOCK_DIR}', file=sys.stderr, flush=True)
+      waiting = True
     time.sleep(poll_seconds)
 
 
@@ -131,7 +144,7 @@ def execute_run(args, log_path, cores_per_run=0):
   run's own error line when it fails. Every executor calls this (the Ray one on a cluster node,
   with that node's Python and checkout)."""
   python = [sys.executable]
-  env = {**os.environ, cli.PARENT_PID_ENV: str(os.getpid())}  # The run dies with this process.
+  env = {**os.environ, PARENT_PID_ENV: str(os.getpid())}  # The run dies with this process.
   cores, locks = None, []
   if cores_per_run:
     cores, locks = claim_cores(cores_per_run)
@@ -295,6 +308,7 @@ def export(rows, path):
                     **{f'ep_len_{i}': v for i, v in enumerate(lengths)},
                     'avg': res.get('normalized_avg'), 'final': res.get('normalized_final'),
                     'status': r['status']})
+  import pandas as pd  # pylint: disable=import-outside-toplevel
   df = pd.DataFrame.from_records(records, columns=(
       ['run_id', 'config_id', 'task', 'seed'] + choice_names
       + [f'eval_{i}' for i in range(num_evals)] + [f'norm_eval_{i}' for i in range(num_evals)]

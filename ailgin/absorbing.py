@@ -14,7 +14,7 @@ as DAC's own TD3 does. A policy that picked the bootstrap action at the absorbin
 query the critic at actions it has never been trained on there, and a deterministic actor
 trained to maximize Q(absorbing, .) finds an overestimated one: falling then pays (issue 11).
 The network inputs of the absorbing state are normalized like any observation's
-(``ailgin.run.normalization``).
+(``ailgin.normalization``).
 """
 import jax.numpy as jnp
 import numpy as np
