@@ -25,11 +25,24 @@ class Choice:
   options: Optional[tuple] = None  # The allowed values of a categorical choice.
   condition: Optional[tuple] = None  # (parent choice name, parent values where it applies).
   values: dict = dataclasses.field(default_factory=dict)  # experiment -> list | {parent: list}.
-  default_note: str = ''  # How a default of None is resolved.
+  note: str = ''  # How a default of None is resolved, where default_by does not say.
   # A default that depends on another choice: (that choice, {its value: this default}).
   default_by: Optional[tuple] = None
   allows_inf: bool = False
   values_parent: Optional[str] = None  # Keys of per-parent value sets (default: the condition's).
+
+  @property
+  def default_note(self):
+    """How a default of None is resolved (the listing's default column)."""
+    if self.default_by is None:
+      return self.note
+    parent, table = self.default_by
+    by_value = {}
+    for value, default in table.items():
+      by_value.setdefault(default, []).append(value)
+    either = lambda vals: ', '.join(vals[:-1]) + ' or ' * (len(vals) > 1) + vals[-1]
+    rule = '; '.join(f'{d!r} with {parent} {either(vals)}' for d, vals in by_value.items())
+    return f'{self.note}: {rule}' if self.note else rule
 
   def conditional_default(self, values):
     """This choice's default given the other choices' ``values`` (None without default_by)."""
@@ -223,8 +236,7 @@ CHOICES = (
     Choice(42, 'gail_discriminator_learning_rate', ('Discriminator.learning_rate',), float, None,
            'Discriminator Adam learning rate.',
            values=_same([1e-06, 3e-06, 1e-05, 3e-05, 0.0001, 0.0003]),
-           default_note='1e-6 with regularizer none, pugail or entropy; 3e-5 otherwise (App. D)',
-           default_by=(_REG, {'none': 1e-6, 'gp': 3e-5, 'spectral_norm': 3e-5, 'mixup': 3e-5,
+           note='App. D', default_by=(_REG, {'none': 1e-6, 'gp': 3e-5, 'spectral_norm': 3e-5, 'mixup': 3e-5,
                               'pugail': 1e-6, 'dropout': 3e-5, 'weight_decay': 3e-5,
                               'entropy': 1e-6})),
     Choice(43, 'gail_max_replay_size', ('Experiment.gail_max_replay_size',), int, 3000000,
@@ -267,7 +279,7 @@ CHOICES = (
            options=('none', 'fixed', 'online'),
            values=dict(wide=['fixed', 'none'], main=['fixed', 'none', 'online'],
                        tradeoffs=['fixed', 'none']),
-           default_note='per task: the value its gin/env fragment binds (App. D: task dependent)'),
+           note='per task: the value its gin/env fragment binds (App. D: task dependent)'),
     Choice(56, 'grad_updates_per_batch', ('Experiment.grad_updates_per_batch',), int, 8,
            'N batches sampled at once and applied as N updates every N env steps.',
            condition=_cond(_ALGO, *OFF_POLICY),
