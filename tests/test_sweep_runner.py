@@ -1,4 +1,5 @@
 import csv
+import dataclasses
 import json
 import os
 import subprocess
@@ -155,3 +156,19 @@ def test_a_pinned_run_sees_only_its_cores():
                 'os.environ["OMP_NUM_THREADS"])'],
       env={**os.environ, **env}, capture_output=True, text=True, check=True)
   assert out.stdout.split() == [f'[{core}]', '1']
+
+
+def test_started_runs_go_first_then_every_configuration_s_first_seed(tmp_path, capsys):
+  """A sweep stopped early has seed 0 of every cell, and half-done runs resume before new ones."""
+  from ailgin.run import runio  # pylint: disable=import-outside-toplevel
+  sweep = sweeps.load(SMOKE)
+  sweep = dataclasses.replace(sweep, num_configs=2, seeds=(0, 1))
+  workdir = str(tmp_path)
+  started = sweep_runner.run_id(1, 'quickstart', 1)
+  os.makedirs(os.path.join(workdir, 'runs', started))
+  open(os.path.join(workdir, 'runs', started, runio.CHECKPOINT), 'w').close()
+  sweep_runner.run_sweep(sweep, workdir, dry_run=True)
+  order = [line.split('--workdir=')[1].split()[0].rsplit('/', 1)[1]
+           for line in capsys.readouterr().out.splitlines()]
+  assert order == [started, sweep_runner.run_id(0, 'quickstart', 0),
+                   sweep_runner.run_id(1, 'quickstart', 0), sweep_runner.run_id(0, 'quickstart', 1)]

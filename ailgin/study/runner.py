@@ -22,6 +22,7 @@ import threading
 import time
 
 from ailgin import config
+from ailgin.run import runio
 from ailgin.study import sweeps
 
 
@@ -245,6 +246,11 @@ def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.s
   index.commit()
   status = {r['run_id']: r['status'] for r in index.rows()}
   todo = [t for t in todo if status[t[0]] != 'done']
+  # Started runs first (they resume from their checkpoints), then every configuration's first
+  # seed before any configuration's second, so that a sweep stopped early covers all its cells.
+  started = lambda rid: os.path.exists(os.path.join(workdir, 'runs', rid, runio.CHECKPOINT))
+  seed_rank = {seed: i for i, seed in enumerate(sweep.seeds)}
+  todo.sort(key=lambda t: (not started(t[0]), seed_rank[t[1]]))  # Stable: sweep order within.
   if dry_run:
     for rid, seed, files, bindings in todo:
       print(shlex.join([sys.executable, '-m', 'ailgin.commands.train',
