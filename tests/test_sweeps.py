@@ -74,6 +74,20 @@ def test_regularizer_grid_enumerates_every_combination_once():
   assert {d['regularizer'] for d in draws} == set(registry.BY_NAME['regularizer'].options)
 
 
+def test_the_index_records_the_defaults_that_depend_on_a_swept_choice():
+  """Sweeping C45 alone, each configuration records the C42 learning rate App. D gives it, so
+  ailgin-analyze --best_variant=regularizer:gail_discriminator_learning_rate has its column."""
+  sweep = sweeps.load(os.path.join(config.REPO_ROOT, 'launch', 'sweeps', 'regularizers_hopper.toml'))
+  records = {sweeps.recorded(sweep, k)['regularizer']: sweeps.recorded(sweep, k)
+             for k in range(sweep.num_configs)}
+  assert len(records) == 8
+  assert records['gp']['gail_discriminator_learning_rate'] == 3e-5
+  assert records['pugail']['gail_discriminator_learning_rate'] == 1e-6
+  # Where the learning rate is swept or bound, the record is what the sweep says.
+  sweep, draws = _draws('regularizers', 2)
+  assert sweeps.recorded(sweep, 0) == draws[0]
+
+
 def test_grid_errors(tmp_path):
   bad = tmp_path / 'grid.toml'
   bad.write_text('experiment = "main"\ngrid = ["discount"]\nnum_configs = 3\n')

@@ -239,7 +239,7 @@ def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.s
   todo = []
   for k, task, seed, files, bindings in sweeps.runs(sweep):
     rid = run_id(k, task, seed)
-    index.add(rid, k, task, seed, sweeps.sample(sweep, k))
+    index.add(rid, k, task, seed, sweeps.recorded(sweep, k))
     todo.append((rid, seed, files, bindings))
     if max_runs is not None and len(todo) >= max_runs:
       break

@@ -137,6 +137,17 @@ def sample(sweep, k):
   return out
 
 
+def recorded(sweep, k):
+  """What the index records of configuration ``k``: its sampled choices, and the defaults that
+  depend on one of them (C42's per-regularizer learning rate where only C45 is swept), so the
+  analysis sees every value that differs between configurations."""
+  sampled = sample(sweep, k)
+  context = {**{c.name: c.default for c in registry.CHOICES}, **sweep.bindings, **sampled}
+  extra = {c.name: c.conditional_default(context) for c in registry.CHOICES
+           if c.default_by and c.default_by[0] in sampled and context[c.name] is None}
+  return {**sampled, **extra}
+
+
 def gin_bindings(sweep, sampled):
   """The gin bindings of one configuration: fixed overrides, then the sampled choices."""
   return [f'{n} = {config.gin_literal(v)}' for n, v in {**sweep.bindings, **sampled}.items()]
