@@ -245,7 +245,7 @@ def test_cell_curves_average_return_and_episode_length_per_cell(tmp_path):
                 'gail_reward': reward, 'explicit_absorbing_state': absorbing,
                 'norm_eval_0': 0.1 * seed, 'norm_eval_1': 0.5 + 0.1 * seed,
                 'ep_len_0': 10.0 + seed, 'ep_len_1': (20.0 if short else 900.0) + seed,
-                'avg': 0.3, 'final': 0.5, 'status': 'done'})
+                'step_0': 5000, 'step_1': 10000, 'avg': 0.3, 'final': 0.5, 'status': 'done'})
   runs = analysis.select_runs(analysis.clean(pd.DataFrame(out)))[0]
   cells = analysis.cell_curves(runs, ['gail_reward', 'explicit_absorbing_state'])
   assert len(cells) == 4 * 2 and set(cells['n_runs']) == {2}
@@ -253,6 +253,7 @@ def test_cell_curves_average_return_and_episode_length_per_cell(tmp_path):
   assert cell.loc[('log_d', 'False', 1), 'episode_length'] == 20.5
   assert cell.loc[('airl', 'True', 1), 'episode_length'] == 900.5
   assert cell.loc[('airl', 'True', 1), 'normalized_return'] == pytest.approx(0.55)
+  assert cell.loc[('airl', 'True', 1), 'env_steps'] == 10000
   with pytest.raises(analysis.ResultsError, match='No column'):
     analysis.cell_curves(runs, ['regularizer'])
   tables, _ = analyze.analyze(pd.DataFrame(out), str(tmp_path), num_halves=2, bootstrap_reps=10,

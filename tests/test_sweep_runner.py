@@ -43,7 +43,7 @@ def test_interrupted_sweep_finishes_every_run_exactly_once_and_exports(tmp_path)
   sweep_runner.export(rows, str(out))
   table = list(csv.DictReader(open(out)))
   assert len(table) == 3 and {'run_id', 'config_id', 'task', 'seed', 'eval_0', 'norm_eval_0',
-                              'ep_len_0', 'avg', 'final', 'status'} <= set(table[0])
+                              'ep_len_0', 'step_0', 'avg', 'final', 'status'} <= set(table[0])
   assert all(float(row['ep_len_0']) > 0 for row in table)
   for row, k in zip(table, range(3)):
     sampled = sweeps.sample(sweep, k)

@@ -41,6 +41,7 @@ def scores(task, score_key, evals):
   norm = [e['normalized_return'] for e in evals]
   has_norm = bool(norm) and all(v is not None for v in norm)
   return {'task': task, 'score_key': score_key, 'evals': raw,
+          'eval_steps': [e['step'] for e in evals],
           'normalized_evals': norm if has_norm else None,
           'avg': float(np.mean(raw)) if raw else None, 'final': raw[-1] if raw else None,
           'normalized_avg': float(np.mean(norm)) if has_norm else None,

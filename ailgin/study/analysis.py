@@ -46,7 +46,7 @@ class ResultsError(ValueError):
 
 
 def _is_eval_column(name):
-  return name.startswith(('eval_', 'norm_eval_', 'ep_len_'))
+  return name.startswith(('eval_', 'norm_eval_', 'ep_len_', 'step_'))
 
 
 def read_results(path):
@@ -533,7 +533,8 @@ def cell_curves(runs, choices):
   the normalized return and of the training-episode length at each evaluation (the paper's
   reward-function x absorbing-state figure reads both).
 
-  Columns: task, the choices, eval_index, normalized_return, episode_length, n_runs.
+  Columns: task, the choices, eval_index, env_steps (mean env steps of the evaluation; nan
+  where the results do not have them), normalized_return, episode_length, n_runs.
   """
   missing = [c for c in choices if c not in runs.columns]
   if missing:
@@ -541,11 +542,10 @@ def cell_curves(runs, choices):
   rows = []
   for key, sub in runs.groupby(['task', *choices], sort=True):
     for i, col in enumerate(_curve_columns(runs)):
-      lengths = sub[f'ep_len_{i}'] if f'ep_len_{i}' in sub else pd.Series(dtype=float)
-      rows.append((*key, i, sub[col].mean(), lengths.mean() if len(lengths) else np.nan,
-                   len(sub)))
-  return pd.DataFrame(rows, columns=['task', *choices, 'eval_index', 'normalized_return',
-                                     'episode_length', 'n_runs'])
+      mean = lambda name: sub[name].mean() if name in sub else np.nan
+      rows.append((*key, i, mean(f'step_{i}'), sub[col].mean(), mean(f'ep_len_{i}'), len(sub)))
+  return pd.DataFrame(rows, columns=['task', *choices, 'eval_index', 'env_steps',
+                                     'normalized_return', 'episode_length', 'n_runs'])
 
 
 def best_variants(runs, choice, variants, score='avg'):

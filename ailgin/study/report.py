@@ -148,19 +148,28 @@ def best_variant_figure(path, best, choice):
 
 def cells_figure(path, cells, choices):
   """Per task: the mean normalized return (top) and training-episode length (bottom) of every
-  cell against the evaluation index, one line per cell."""
+  cell against env steps (the evaluation index where the results lack them), one line per cell:
+  a colour per value of the first choices, a line style per value of the last."""
   tasks = sorted(cells['task'].unique())
   fig, axes = plt.subplots(2, len(tasks), figsize=(4.5 * len(tasks), 6), squeeze=False)
+  by_steps = cells['env_steps'].notna().all()
+  x_name = 'env_steps' if by_steps else 'eval_index'
+  head, last = list(choices[:-1]), choices[-1]
+  colours = {k: _color(i) for i, k in enumerate(sorted(
+      {tuple(r) for r in cells[head].itertuples(index=False)}))} if head else {(): _color(0)}
+  styles = {v: s for v, s in zip(sorted(cells[last].unique()), ('-', '--', ':', '-.') * 4)}
   for j, task in enumerate(tasks):
     sub = cells[cells['task'] == task]
-    for i, (key, cell) in enumerate(sub.groupby(list(choices), sort=True)):
-      label = ', '.join(str(k) for k in (key if isinstance(key, tuple) else (key,)))
+    for key, cell in sub.groupby(list(choices), sort=True):
+      key = key if isinstance(key, tuple) else (key,)
+      x = cell[x_name] / 1000 if by_steps else cell[x_name] + 1
       for row, column in enumerate(('normalized_return', 'episode_length')):
-        axes[row][j].plot(cell['eval_index'] + 1, cell[column], color=_color(i), marker='.',
-                          label=label)
+        axes[row][j].plot(x, cell[column], color=colours[tuple(key[:-1])],
+                          linestyle=styles[key[-1]], marker='.',
+                          label=', '.join(str(k) for k in key))
     axes[0][j].axhline(1.0, color='k', linestyle='--', linewidth=0.8)
     axes[0][j].set_title(task, fontsize=8)
-    axes[1][j].set_xlabel('evaluation', fontsize=7)
+    axes[1][j].set_xlabel('env steps (thousands)' if by_steps else 'evaluation', fontsize=7)
   axes[0][0].set_ylabel('normalized return', fontsize=8)
   axes[1][0].set_ylabel('training-episode length', fontsize=8)
   axes[0][-1].legend(fontsize=6, title=', '.join(choices), title_fontsize=6)

@@ -305,20 +305,22 @@ def export(rows, path):
     res = json.loads(r['result']) if r['result'] else {}
     pad = lambda xs: list(xs or []) + [None] * (num_evals - len(xs or []))
     evals, norm = pad(res.get('evals')), pad(res.get('normalized_evals'))
-    lengths = pad(res.get('train_episode_lengths'))
+    lengths, steps = pad(res.get('train_episode_lengths')), pad(res.get('eval_steps'))
     records.append({'run_id': r['run_id'], 'config_id': r['config_id'], 'task': r['task'],
                     'seed': r['seed'],
                     **{n: str(sampled[n]) if n in sampled else '' for n in choice_names},
                     **{f'eval_{i}': v for i, v in enumerate(evals)},
                     **{f'norm_eval_{i}': v for i, v in enumerate(norm)},
                     **{f'ep_len_{i}': v for i, v in enumerate(lengths)},
+                    **{f'step_{i}': v for i, v in enumerate(steps)},
                     'avg': res.get('normalized_avg'), 'final': res.get('normalized_final'),
                     'status': r['status']})
   import pandas as pd  # pylint: disable=import-outside-toplevel
   df = pd.DataFrame.from_records(records, columns=(
       ['run_id', 'config_id', 'task', 'seed'] + choice_names
       + [f'eval_{i}' for i in range(num_evals)] + [f'norm_eval_{i}' for i in range(num_evals)]
-      + [f'ep_len_{i}' for i in range(num_evals)] + ['avg', 'final', 'status']))
+      + [f'ep_len_{i}' for i in range(num_evals)] + [f'step_{i}' for i in range(num_evals)]
+      + ['avg', 'final', 'status']))
   for c in df.columns[4 + len(choice_names):-1]:
     df[c] = pd.to_numeric(df[c])
   tmp = path + '.tmp'
