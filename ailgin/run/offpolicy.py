@@ -167,7 +167,7 @@ def train(state, *, env, seed, agent, replay, sampler, normalizer, evaluator, re
     if state.step % schedule.log_interval == 0:
       sps = (state.step - steps_log) / (time.time() - t_log)  # Over the last interval.
       t_log, steps_log = time.time(), state.step
-      recorder.train_row(state, sps, state.evals)
+      recorder.train_row(state, sps)
     if terminated or truncated:
       state.end_episode(ep_return, ep_length)
       ep_return, ep_length = 0.0, 0

@@ -187,7 +187,7 @@ def train(state, *, envs, seed, agent, discount, replay, sampler, normalizer, ev
       recorder.evaluation(evaluator.evaluate(state, normalizer.stats()))
     sps = (state.step - steps_log) / (time.time() - t_log)
     t_log, steps_log = time.time(), state.step
-    recorder.train_row(state, sps, state.evals)
+    recorder.train_row(state, sps)
     if state.step - last_ckpt >= schedule.checkpoint_interval:
       save(state)
       last_ckpt = state.step

@@ -257,7 +257,7 @@ class Recorder:
   def evaluation(self, result):
     self.writer.write('eval', result)
 
-  def train_row(self, state, steps_per_sec, evals):
+  def train_row(self, state, steps_per_sec):
     """Writes a train row (the episodes ended since the last one) and, every few seconds, the
     progress line."""
     ended, state.episodes = state.episodes, []
@@ -268,7 +268,7 @@ class Recorder:
            'discriminator_updates': state.discriminator_updates, **state.last_info}
     self.writer.write('train', row)
     if self.progress and time.time() - self._last_print > 5:
-      self._print_progress(state.step, row, evals[-1] if evals else None)
+      self._print_progress(state.step, row, state.evals[-1] if state.evals else None)
       self._last_print = time.time()
 
   def _print_progress(self, step, row, last):
