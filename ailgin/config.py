@@ -238,7 +238,8 @@ def validate(values):
   """Checks every choice value and the incompatible combinations."""
   for c in registry.CHOICES:
     values[c.name] = coerce(c, values[c.name])
-  from ailgin import rl  # pylint: disable=import-outside-toplevel  # JAX; listings need none.
+  # Deferred: the learners bring in JAX, which listings do not need.
+  from ailgin import rl  # pylint: disable=import-outside-toplevel
   algo = values['direct_rl_algorithm']
   if values['subtract_logp'] and not rl.get(algo)[1].stochastic:
     stochastic = ' or '.join(n for n, (_, cls) in rl.LEARNERS.items() if cls.stochastic)

@@ -70,14 +70,11 @@ def load_expert(workdir):
                                    'one yet.')
   params = jax.device_get(ckpt['state']['rl'].policy_params)
   norm = gin.query_parameter('%obs_normalization')
-  if norm == 'online':
-    running = normalization.RunningStats(obs_dim)
-    running.load_state_dict(ckpt['running_stats'])
-    stats = running.stats()
-  elif norm == 'none':
-    stats = normalization.identity_stats(obs_dim)
-  else:
-    raise ValueError(f'Expert runs use obs_normalization none or online, not {norm!r}.')
+  if norm == 'fixed':  # Demonstration statistics: an expert run has no demonstrations.
+    raise ValueError("Expert runs use obs_normalization 'none' or 'online', not 'fixed'.")
+  normalizer = normalization.Normalizer(norm, obs_dim)
+  normalizer.running.load_state_dict(ckpt['running_stats'])
+  stats = normalizer.stats()
   return (task, expert_policy.policy_fn(learner, params, stats), int(ckpt['state']['step']),
           params, stats)
 
@@ -94,6 +91,15 @@ def rollout(env, policy_fn, seed):
     obs, done = next_obs, terminated or truncated
   return {k: np.asarray(v, np.float32 if k not in ('terminations', 'truncations') else bool)
           for k, v in traj.items()}
+
+
+def score_episodes(task, policy_fn, stream):
+  """Returns of ``policy_fn`` over --score_episodes episodes of ``task``, their reset seeds from
+  seed stream ``stream`` of --rollout_seed (2: demonstrations, 3: scores, 4: snapshot picking)."""
+  score_envs = [envs.make_env(task) for _ in range(FLAGS.score_episodes)]
+  seeds = [evaluation.episode_seed(FLAGS.rollout_seed, stream, i)
+           for i in range(FLAGS.score_episodes)]
+  return evaluation.run_episodes(score_envs, policy_fn, seeds)
 
 
 def random_score(task, episodes, seed):
@@ -156,10 +162,7 @@ def pick_snapshot(workdir):
   rows = []
   for prefix in candidates[:FLAGS.snapshot_candidates]:
     task, policy_fn, _, _ = expert_policy.load(prefix)
-    score_envs = [envs.make_env(task) for _ in range(FLAGS.score_episodes)]
-    # Seed stream 4: not the episodes the training evaluation or the scores (stream 3) saw.
-    seeds = [evaluation.episode_seed(FLAGS.rollout_seed, 4, i) for i in range(FLAGS.score_episodes)]
-    returns = evaluation.run_episodes(score_envs, policy_fn, seeds)
+    returns = score_episodes(task, policy_fn, 4)  # Not the episodes the scores (3) see.
     rows.append({'snapshot': prefix, 'env_steps': expert_policy.metadata(prefix, 'expert_env_steps'),
                  'train_eval_return': expert_policy.metadata(prefix, 'eval_return'),
                  'mean': float(returns.mean()), 'std': float(returns.std()),
@@ -221,9 +224,7 @@ def make():
       'task': task, 'source': 'rl_expert', 'command': runio.command_line(sys.argv),
       **provenance, 'seed': FLAGS.rollout_seed, 'returns': returns})
   print(f'wrote {len(trajs)} trajectories to {out}: returns {returns}')
-  score_envs = [envs.make_env(task) for _ in range(FLAGS.score_episodes)]
-  seeds = [evaluation.episode_seed(FLAGS.rollout_seed, 3, i) for i in range(FLAGS.score_episodes)]
-  expert = evaluation.run_episodes(score_envs, policy_fn, seeds)
+  expert = score_episodes(task, policy_fn, 3)
   rand = random_score(task, FLAGS.score_episodes, FLAGS.rollout_seed)
   record_scores(task, {
       'random': float(rand.mean()), 'expert': float(expert.mean()),

@@ -7,7 +7,6 @@ pretraining, C34), and hands them to the loop of its learner's kind: ailgin.run.
 (SAC, TD3, D4PG) or ailgin.run.onpolicy (PPO). The loops take what they use as arguments.
 """
 import hashlib
-import os
 import sys
 
 import gin
@@ -20,19 +19,6 @@ from ailgin.rl import networks
 from ailgin.run import evaluation, expert_policy, offpolicy, onpolicy, replay as replay_lib, runio
 from ailgin.run.state import RunState, Schedule
 from ailgin.tasks import demos, envs
-
-
-def snapshot_saver(workdir, eval_episodes):
-  """snapshot(state, stats, result): writes the evaluated policy under <workdir>/policies/."""
-  def snapshot(state, stats, result):
-    with open(os.path.join(workdir, 'command.txt')) as f:
-      command = f.read().strip()
-    expert_policy.save(expert_policy.snapshot_prefix(workdir, state.step),
-                       jax.device_get(state.rl.policy_params), stats,
-                       {'expert_command': command, 'expert_env_steps': state.step,
-                        'eval_return': result['return'], 'eval_return_std': result['return_std'],
-                        'eval_episodes': eval_episodes})
-  return snapshot
 
 
 def scores(task, score_key, evals):
@@ -122,7 +108,7 @@ class Experiment:
     self.evaluator = evaluation.Evaluator(
         [envs.make_env(task) for _ in range(eval_episodes)], seed, eval_behavior_policy_type,
         self.score_key, self.agent.act,
-        snapshot_saver(workdir, eval_episodes) if policy_snapshots else None)
+        expert_policy.snapshot_writer(workdir, eval_episodes) if policy_snapshots else None)
     self.checkpoint = runio.Checkpointer(workdir, self.replay, self.normalizer.running, self.rng,
                                          self.config_hash())
 

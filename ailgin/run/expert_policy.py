@@ -95,3 +95,15 @@ def snapshots(workdir):
 
 def snapshot_prefix(workdir, step):
   return os.path.join(workdir, SNAPSHOT_DIR, f'{step:09d}')
+
+
+def snapshot_writer(workdir, eval_episodes):
+  """snapshot(state, stats, result): writes the evaluated policy under <workdir>/policies/."""
+  def snapshot(state, stats, result):
+    with open(os.path.join(workdir, 'command.txt')) as f:
+      command = f.read().strip()
+    save(snapshot_prefix(workdir, state.step), jax.device_get(state.rl.policy_params), stats,
+         {'expert_command': command, 'expert_env_steps': state.step,
+          'eval_return': result['return'], 'eval_return_std': result['return_std'],
+          'eval_episodes': eval_episodes})
+  return snapshot
