@@ -260,5 +260,7 @@ def test_cell_curves_average_return_and_episode_length_per_cell(tmp_path):
                               min_runs=1, cells=['gail_reward', 'explicit_absorbing_state'])
   assert len(tables['cells']) == 8 and (tmp_path / 'cells.csv').exists()
   assert (tmp_path / 'figures' / 'cells.png').exists()
-  assert '## Curves per cell of gail_reward × explicit_absorbing_state' in (
+  # The cells are the choices alone (env_steps, a column beside them, once made every point a
+  # cell of its own and the figure empty).
+  assert '## Curves per cell of gail_reward × explicit_absorbing_state\n' in (
       tmp_path / 'report.md').read_text()

@@ -151,7 +151,7 @@ def cells_figure(path, cells, choices):
   cell against env steps (the evaluation index where the results lack them), one line per cell:
   a colour per value of the first choices, a line style per value of the last."""
   tasks = sorted(cells['task'].unique())
-  fig, axes = plt.subplots(2, len(tasks), figsize=(4.5 * len(tasks), 6), squeeze=False)
+  fig, axes = plt.subplots(2, len(tasks), figsize=(4.5 * len(tasks) + 2, 6), squeeze=False)
   by_steps = cells['env_steps'].notna().all()
   x_name = 'env_steps' if by_steps else 'eval_index'
   head, last = list(choices[:-1]), choices[-1]
@@ -172,7 +172,9 @@ def cells_figure(path, cells, choices):
     axes[1][j].set_xlabel('env steps (thousands)' if by_steps else 'evaluation', fontsize=7)
   axes[0][0].set_ylabel('normalized return', fontsize=8)
   axes[1][0].set_ylabel('training-episode length', fontsize=8)
-  axes[0][-1].legend(fontsize=6, title=', '.join(choices), title_fontsize=6)
+  axes[0][-1].legend(fontsize=6, title=', '.join(choices), title_fontsize=6,
+                     loc='upper left', bbox_to_anchor=(1.02, 1.0))  # Beside the curves.
+  fig.tight_layout()
   _save(fig, path)
 
 
@@ -281,8 +283,8 @@ def write(out, prep, tables, pairs, curves, summary, progress):
            '', _md_table(tables['best_variants'], ['task', choice, *variants, 'mean', 'std',
                                                    'n_runs']), '']
   if 'cells' in tables:
-    choices = [c for c in tables['cells'].columns
-               if c not in ('task', 'eval_index', 'normalized_return', 'episode_length', 'n_runs')]
+    columns = list(tables['cells'].columns)
+    choices = columns[columns.index('task') + 1:columns.index('eval_index')]
     cells_figure(os.path.join(fig_dir, 'cells.png'), tables['cells'], choices)
     last = tables['cells'][tables['cells']['eval_index'] == tables['cells']['eval_index'].max()]
     md += [f'## Curves per cell of {" × ".join(choices)}', '',
