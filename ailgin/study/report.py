@@ -289,7 +289,8 @@ def write(out, prep, tables, pairs, curves, summary, progress):
     last = tables['cells'][tables['cells']['eval_index'] == tables['cells']['eval_index'].max()]
     md += [f'## Curves per cell of {" × ".join(choices)}', '',
            'Mean over each cell\'s runs of the normalized return and of the length of the '
-           'training episodes before each evaluation.', '', '![cells](figures/cells.png)', '',
+           'training episodes before each evaluation; the table gives them at the last '
+           'evaluation.', '', '![cells](figures/cells.png)', '',
            _md_table(last, ['task', *choices, 'normalized_return', 'episode_length', 'n_runs']),
            '']
   md += ['## Interquartile mean (stratified bootstrap 95% CI), all tasks', '']
