@@ -109,6 +109,28 @@ def test_shipped_demonstrations_load_for_their_task_and_are_scored(name):
   assert scores['episodes'] >= 50 and scores['expert'] > scores['random']
 
 
+SHIPPED_EXPERTS = os.path.join(os.path.dirname(__file__), '..', 'ailgin', 'data', 'experts')
+
+
+@pytest.mark.parametrize('name', sorted(n[:-len('.gin')] for n in os.listdir(SHIPPED_EXPERTS)
+                                        if n.endswith('.gin')))
+def test_shipped_expert_policies_load_and_act_on_their_task(name):
+  """Each ailgin/data/experts/<task> pair loads (network from its gin, arrays without pickle),
+  says how it was trained, and its mode policy acts in bounds on its task."""
+  from ailgin.run import expert_policy  # pylint: disable=import-outside-toplevel
+  from ailgin.tasks import envs
+  prefix = os.path.join(SHIPPED_EXPERTS, name)
+  task, policy_fn, _, _ = expert_policy.load(prefix)
+  assert task == name
+  assert expert_policy.metadata(prefix, 'expert_command').startswith('ailgin-expert ')
+  assert expert_policy.metadata(prefix, 'expert_env_steps') > 0
+  env = envs.make_env(task)
+  obs, _ = env.reset(seed=0)
+  action = policy_fn(obs[None].astype(np.float32))
+  assert action.shape == (1, env.action_space.shape[0])
+  assert np.all(np.isfinite(action)) and np.all(np.abs(action) <= 1.0)
+
+
 def test_a_dataset_is_scored_with_its_own_mean_return(tmp_path):
   """ailgin-demos --dataset: the expert score of a D4RL file is its trajectories' mean return."""
   import json  # pylint: disable=import-outside-toplevel
