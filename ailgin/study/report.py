@@ -253,7 +253,8 @@ def write(out, prep, tables, pairs, curves, summary, progress):
         f'({"excluded" if c["failed_treatment"] == "exclude" else "scored 0"}), '
         f'{c["unscored"]} without a normalized score. Tasks: {", ".join(prep.tasks)}. '
         f'Error bars: mean ± std over {summary["num_halves"]} random halves of each task\'s runs; '
-        f'hatched bars: a task with fewer than {summary["min_runs"]} runs.', '',
+        f'hatched bars: a value with fewer than {summary["min_runs"]} runs (`--min_runs`) '
+        'on some task.', '',
         '## Choices by importance', '',
         'Spread of the conditional 95th percentile across a choice\'s values (all tasks).', '',
         '![importance](figures/importance.png)', '',
