@@ -528,6 +528,15 @@ def _curve_columns(runs):
                 key=lambda c: int(c.rsplit('_', 1)[1]))
 
 
+# cell_curves' columns after the task and the choices.
+CELL_COLUMNS = ('eval_index', 'env_steps', 'normalized_return', 'episode_length', 'n_runs')
+
+
+def cell_choices(cells):
+  """The choices a cell_curves table is keyed by, in order."""
+  return [c for c in cells.columns if c not in ('task', *CELL_COLUMNS)]
+
+
 def cell_curves(runs, choices):
   """Per task and combination of the ``choices``' values (a cell): the mean over its runs of
   the normalized return and of the training-episode length at each evaluation (the paper's
@@ -544,8 +553,7 @@ def cell_curves(runs, choices):
     for i, col in enumerate(_curve_columns(runs)):
       mean = lambda name: sub[name].mean() if name in sub else np.nan
       rows.append((*key, i, mean(f'step_{i}'), sub[col].mean(), mean(f'ep_len_{i}'), len(sub)))
-  return pd.DataFrame(rows, columns=['task', *choices, 'eval_index', 'env_steps',
-                                     'normalized_return', 'episode_length', 'n_runs'])
+  return pd.DataFrame(rows, columns=['task', *choices, *CELL_COLUMNS])
 
 
 def best_variants(runs, choice, variants, score='avg'):

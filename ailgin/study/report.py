@@ -10,6 +10,7 @@ import matplotlib.pyplot as plt  # pylint: disable=wrong-import-position
 import numpy as np  # pylint: disable=wrong-import-position
 
 from ailgin.run import runio  # pylint: disable=wrong-import-position
+from ailgin.study import analysis  # pylint: disable=wrong-import-position
 
 PANEL_W, PANEL_H = 2.4, 2.2
 COLORS = plt.get_cmap('tab10').colors
@@ -284,8 +285,7 @@ def write(out, prep, tables, pairs, curves, summary, progress):
            '', _md_table(tables['best_variants'], ['task', choice, *variants, 'mean', 'std',
                                                    'n_runs']), '']
   if 'cells' in tables:
-    columns = list(tables['cells'].columns)
-    choices = columns[columns.index('task') + 1:columns.index('eval_index')]
+    choices = analysis.cell_choices(tables['cells'])
     cells_figure(os.path.join(fig_dir, 'cells.png'), tables['cells'], choices)
     last = tables['cells'][tables['cells']['eval_index'] == tables['cells']['eval_index'].max()]
     md += [f'## Curves per cell of {" × ".join(choices)}', '',

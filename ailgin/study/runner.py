@@ -285,6 +285,11 @@ def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.s
   return index.rows()
 
 
+# The export's per-evaluation columns (<name>_<i>) and the result.json lists they come from.
+EVAL_COLUMNS = (('eval', 'evals'), ('norm_eval', 'normalized_evals'),
+                ('ep_len', 'train_episode_lengths'), ('step', 'eval_steps'))
+
+
 def export(rows, path):
   """The analysis table (CSV or Parquet by extension): one row per run, one column per sampled
   choice (its value as text, empty where inactive), evaluations, normalized scores, the mean
@@ -304,22 +309,17 @@ def export(rows, path):
     sampled = json.loads(r['config'])
     res = json.loads(r['result']) if r['result'] else {}
     pad = lambda xs: list(xs or []) + [None] * (num_evals - len(xs or []))
-    evals, norm = pad(res.get('evals')), pad(res.get('normalized_evals'))
-    lengths, steps = pad(res.get('train_episode_lengths')), pad(res.get('eval_steps'))
     records.append({'run_id': r['run_id'], 'config_id': r['config_id'], 'task': r['task'],
                     'seed': r['seed'],
                     **{n: str(sampled[n]) if n in sampled else '' for n in choice_names},
-                    **{f'eval_{i}': v for i, v in enumerate(evals)},
-                    **{f'norm_eval_{i}': v for i, v in enumerate(norm)},
-                    **{f'ep_len_{i}': v for i, v in enumerate(lengths)},
-                    **{f'step_{i}': v for i, v in enumerate(steps)},
+                    **{f'{column}_{i}': v for column, key in EVAL_COLUMNS
+                       for i, v in enumerate(pad(res.get(key)))},
                     'avg': res.get('normalized_avg'), 'final': res.get('normalized_final'),
                     'status': r['status']})
   import pandas as pd  # pylint: disable=import-outside-toplevel
   df = pd.DataFrame.from_records(records, columns=(
       ['run_id', 'config_id', 'task', 'seed'] + choice_names
-      + [f'eval_{i}' for i in range(num_evals)] + [f'norm_eval_{i}' for i in range(num_evals)]
-      + [f'ep_len_{i}' for i in range(num_evals)] + [f'step_{i}' for i in range(num_evals)]
+      + [f'{column}_{i}' for column, _ in EVAL_COLUMNS for i in range(num_evals)]
       + ['avg', 'final', 'status']))
   for c in df.columns[4 + len(choice_names):-1]:
     df[c] = pd.to_numeric(df[c])
