@@ -118,6 +118,8 @@ def draw_figure():
       norm = [v if v is not None else float('nan') for v in run['normalized_evals']]
       ax.plot(run['env_steps'], norm, marker='o', ms=3, label=f'seed {run["seed"]}')
     ax.axhline(1.0, color='gray', lw=0.8, ls='--')
+    bottom, top = ax.get_ylim()  # the same scale from 0 (random) to 1 (expert) on every panel
+    ax.set_ylim(min(bottom, -0.05), max(top, 1.1))
     ax.set_title(f'{record["check"]} ({record["algorithm"].upper()})')
     ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda x, _: f'{x / 1e3:.0f}k'))
     ax.set_xlabel('env steps')
