@@ -91,7 +91,8 @@ def test_unknown_hdf5_layout_names_what_is_missing(tmp_path):
     demos.load(str(tmp_path / 'x.h5'))
 
 
-SHIPPED = os.path.join(os.path.dirname(__file__), '..', 'ailgin', 'data', 'demos')
+DATA = os.path.join(os.path.dirname(__file__), '..', 'ailgin', 'data')
+SHIPPED = os.path.join(DATA, 'demos')
 
 
 @pytest.mark.parametrize('name', sorted(os.listdir(SHIPPED)))
@@ -109,7 +110,7 @@ def test_shipped_demonstrations_load_for_their_task_and_are_scored(name):
   assert scores['episodes'] >= 50 and scores['expert'] > scores['random']
 
 
-SHIPPED_EXPERTS = os.path.join(os.path.dirname(__file__), '..', 'ailgin', 'data', 'experts')
+SHIPPED_EXPERTS = os.path.join(DATA, 'experts')
 
 
 @pytest.mark.parametrize('name', sorted(n[:-len('.gin')] for n in os.listdir(SHIPPED_EXPERTS)
