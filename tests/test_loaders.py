@@ -206,9 +206,11 @@ def test_a_shipped_expert_rolls_out_the_demonstrations_of_its_run(tmp_path):
   assert meta_b['expert_command'] == meta_a['expert_command']
 
 
-def test_expert_runs_snapshot_each_evaluation_and_the_steadiest_is_rolled_out(tmp_path):
-  """An expert run keeps one policy per evaluation; --pick_snapshot rolls out the candidate
-  with the best mean - std over fresh episodes and records the table it chose from."""
+@pytest.mark.parametrize('algorithm', ['sac', 'td3'])
+def test_expert_runs_snapshot_each_evaluation_and_the_steadiest_is_rolled_out(tmp_path, algorithm):
+  """An expert run (of either kind of policy, stochastic or deterministic) keeps one policy per
+  evaluation; --pick_snapshot rolls out the candidate with the best mean - std over fresh
+  episodes and records the table it chose from."""
   import json  # pylint: disable=import-outside-toplevel
   import subprocess  # pylint: disable=import-outside-toplevel
   import sys  # pylint: disable=import-outside-toplevel
@@ -218,9 +220,10 @@ def test_expert_runs_snapshot_each_evaluation_and_the_steadiest_is_rolled_out(tm
   run = tmp_path / 'expert'
   train.run(str(run), 0, ['launch/expert_inverted_pendulum.gin', 'expert/sac.gin'],
             ['num_env_steps = 400', 'min_replay_size = 200', 'eval_episodes = 1',
-             'num_evaluations = 2', 'policy_layer_size = 16', 'critic_layer_size = 16'],
-            progress=False)
+             'num_evaluations = 2', 'policy_layer_size = 16', 'critic_layer_size = 16',
+             f"direct_rl_algorithm = '{algorithm}'"], progress=False)
   prefixes = expert_policy.snapshots(str(run))
+  assert f"direct_rl_algorithm = '{algorithm}'" in open(prefixes[0] + '.gin').read()
   assert [expert_policy.metadata(p, 'expert_env_steps') for p in prefixes] == [200, 400]
   evals = [json.loads(line)['return'] for line in (run / 'eval.jsonl').read_text().splitlines()]
   assert [expert_policy.metadata(p, 'eval_return') for p in prefixes] == evals

@@ -4,8 +4,8 @@
   ailgin-train --gin_files=launch/quickstart.gin --gin_bindings="regularizer='gp'" ...
   ailgin-expert --gin_files=launch/expert_hopper.gin --workdir=/tmp/expert
 
-ailgin-expert trains SAC on the environment reward: it binds gin/expert/sac.gin after the
-gin files (before the bindings).
+ailgin-expert trains RL on the environment reward (SAC unless the gin files bind another C8): it
+binds gin/expert/sac.gin after the gin files (before the bindings).
 
 Re-running the same command on the same workdir resumes from its last checkpoint.
 """

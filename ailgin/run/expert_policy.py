@@ -1,4 +1,4 @@
-"""Expert policies as files: a SAC expert's policy parameters and normalization statistics as
+"""Expert policies as files: an expert's policy parameters and normalization statistics as
 plain arrays (``<prefix>.npz``, no pickle) beside the gin bindings that build its network
 (``<prefix>.gin``, with the provenance as ``# key: json`` comments).
 
@@ -18,26 +18,30 @@ import jax.numpy as jnp
 import numpy as np
 
 from ailgin import absorbing, config, normalization
-from ailgin.rl import networks, sac
+from ailgin import rl
+from ailgin.rl import networks
 from ailgin.run import runio
 from ailgin.tasks import demos, envs
 
-# What builds an expert's policy network.
-POLICY_MACROS = ('task', 'discount', 'num_policy_layers', 'policy_layer_size', 'activation')
+# What builds an expert's policy network (C8 picks its learner: SAC, TD3, D4PG or PPO).
+POLICY_MACROS = ('task', 'direct_rl_algorithm', 'discount', 'num_policy_layers',
+                 'policy_layer_size', 'activation')
 SNAPSHOT_DIR = 'policies'
 
 
 def learner(task):
-  """The expert's SAC learner for ``task``, its networks from gin's bindings."""
+  """The expert's learner (C8 as bound) for ``task``, its networks from gin's bindings."""
   env = envs.make_env(task)
   obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
-  return sac.SACLearner(sac.SAC(), networks.NetworkSpec(), obs_dim + 1, action_dim,
-                        gin.query_parameter('%discount'))
+  config_cls, learner_cls = rl.get(gin.query_parameter('%direct_rl_algorithm'))
+  return learner_cls(config_cls(), networks.NetworkSpec(), obs_dim + 1, action_dim,
+                     gin.query_parameter('%discount'))
 
 
-def policy_fn(sac_learner, params, stats):
-  """policy_fn(raw obs [E, d]) -> the SAC policy's mode actions."""
-  act = jax.jit(lambda o: sac_learner.act(params, normalization.normalize(stats, o), None, 'mode'))
+def policy_fn(expert_learner, params, stats):
+  """policy_fn(raw obs [E, d]) -> the policy's mode actions (C29 'mode')."""
+  act = jax.jit(lambda o: expert_learner.act(params, normalization.normalize(stats, o), None,
+                                             'mode'))
   return lambda obs: np.asarray(act(jnp.asarray(absorbing.add_flag(obs))))
 
 
