@@ -2,12 +2,14 @@
 
   python bench/experts.py --runs=/work/runs/experts/walker2d              # still training
   python bench/experts.py --runs=/work/runs/experts/walker2d --shipped    # its demos shipped
+  python bench/experts.py --runs=/work/runs/experts/ant --superseded      # stopped for new settings
   python bench/experts.py --figure_only
 
 For each expert run directory (an ``ailgin-expert`` workdir) it records, under the run's task
 (as the task's entry with ``--shipped``, the expert of the shipped demonstrations; otherwise as
-the entry's ``in_training``, beside the shipped expert's),
-the command (``command.txt``), every evaluation of its ``eval.csv`` as [env steps, mean, std]
+the entry's ``in_training``, beside the shipped expert's; with ``--superseded``, in the entry's
+``superseded`` list: a run stopped for other settings, kept as the reason for them), its C8
+algorithm and command (``command.txt``), every evaluation of its ``eval.csv`` as [env steps, mean, std]
 (the mode policy over the run's ``eval_episodes``), the issue-13 target and, where
 ``ailgin-demos --pick_snapshot`` has chosen one, the shipped snapshot and its 50-episode score
 (``policies/selection.json``). Tasks not named keep their entries. Then it draws every curve in
@@ -28,6 +30,7 @@ from ailgin.run import runio  # pylint: disable=wrong-import-position
 flags.DEFINE_list('runs', [], 'Expert run directories to record.')
 flags.DEFINE_string('results', os.path.join(ROOT, 'bench', 'results'), 'Where results go.')
 flags.DEFINE_boolean('shipped', False, 'The runs are the experts of the shipped demonstrations.')
+flags.DEFINE_boolean('superseded', False, 'The runs were stopped in favour of other settings.')
 flags.DEFINE_boolean('figure_only', False, 'Only redraw the figure.')
 FLAGS = flags.FLAGS
 
@@ -36,12 +39,15 @@ TARGETS = {'Hopper-v5': 2798.0, 'HalfCheetah-v5': 7900.0, 'Walker2d-v5': 3700.0,
            'Ant-v5': 5000.0, 'Humanoid-v5': 5500.0}
 
 
-def task_of(run):
+def macro(run, name, default=None):
+  """The value of gin macro ``name`` in the run's config.gin (``default`` where unbound)."""
   with open(os.path.join(run, 'config.gin')) as f:
     for line in f:
-      if line.startswith('task = '):
+      if line.startswith(f'{name} = '):
         return line.split('=', 1)[1].strip().strip("'\"")
-  raise ValueError(f'{run}/config.gin binds no task: not an expert run directory.')
+  if default is None:
+    raise ValueError(f'{run}/config.gin binds no {name}: not an expert run directory.')
+  return default
 
 
 def entry(run):
@@ -50,7 +56,8 @@ def entry(run):
   with open(os.path.join(run, 'eval.csv')) as f:
     curve = [[int(r['step']), round(float(r['return']), 1), round(float(r['return_std']), 1)]
              for r in csv.DictReader(f)]
-  out = {'command': command, 'evaluations': 'mode policy, the run\'s eval_episodes each',
+  out = {'algorithm': macro(run, 'direct_rl_algorithm', 'sac'), 'command': command,
+         'evaluations': 'mode policy, the run\'s eval_episodes each',
          'curve': curve, 'source': f'{run}/eval.csv'}
   selection = os.path.join(run, 'policies', 'selection.json')
   if os.path.exists(selection):
@@ -62,6 +69,14 @@ def entry(run):
   return out
 
 
+def labelled_runs(task_entry):
+  """(label, run) of the task's shipped expert, its run in training and its superseded runs."""
+  runs = [('shipped', task_entry)] if 'curve' in task_entry else []
+  if 'in_training' in task_entry:
+    runs.append(('in training', task_entry['in_training']))
+  return runs + [('superseded', run) for run in task_entry.get('superseded', [])]
+
+
 def figure(results, path):
   import matplotlib  # pylint: disable=import-outside-toplevel
   matplotlib.use('Agg')
@@ -69,17 +84,14 @@ def figure(results, path):
   tasks = sorted(results)
   fig, axes = plt.subplots(1, len(tasks), figsize=(3.2 * len(tasks), 2.8), squeeze=False)
   for ax, task in zip(axes[0], tasks):
-    runs = [('shipped', results[task])] if 'curve' in results[task] else []
-    if 'in_training' in results[task]:
-      runs.append(('in training', results[task]['in_training']))
-    for label, run in runs:
+    for label, run in labelled_runs(results[task]):
       steps, mean, std = zip(*run['curve'])
       x = [s / 1000 for s in steps]
-      ax.plot(x, mean, marker='.', label=label)
+      ax.plot(x, mean, marker='.', linestyle=':' if label == 'superseded' else '-',
+              label=f'{label} ({run.get("algorithm", "sac").upper()})')
       ax.fill_between(x, [m - s for m, s in zip(mean, std)], [m + s for m, s in zip(mean, std)],
                       alpha=0.2)
-    if len(runs) > 1:
-      ax.legend(fontsize=6)
+    ax.legend(fontsize=6)
     if task in TARGETS:
       ax.axhline(TARGETS[task], color='k', linestyle='--', linewidth=0.8)
     ax.set_title(task, fontsize=8)
@@ -98,19 +110,25 @@ def main(argv):
   results = json.load(open(path)) if os.path.exists(path) else {}
   if not FLAGS.figure_only:
     for run in FLAGS.runs:
-      task = task_of(run)
-      if FLAGS.shipped:
-        results[task] = {**entry(run), 'target': TARGETS.get(task)}
+      record, task = entry(run), macro(run, 'task')
+      task_entry = results.setdefault(task, {})
+      if FLAGS.shipped:  # Replaces the task's entry, its superseded runs kept.
+        results[task] = {**record, 'target': TARGETS.get(task),
+                         'superseded': task_entry.get('superseded', [])}
+      elif FLAGS.superseded:
+        if task_entry.get('in_training', {}).get('source') == record['source']:
+          del task_entry['in_training']
+        task_entry['superseded'] = [r for r in task_entry.get('superseded', [])
+                                    if r['source'] != record['source']] + [record]
       else:
-        results.setdefault(task, {})['in_training'] = entry(run)
+        task_entry['in_training'] = record
     runio.write_json(path, results)
   figure(results, os.path.join(FLAGS.results, 'experts.png'))
   for task, r in sorted(results.items()):
-    for label, run in (('shipped', r), ('in training', r.get('in_training'))):
-      if run and 'curve' in run:
-        last = run['curve'][-1]
-        print(f'{task} ({label}): last evaluation {last[1]:.0f} +- {last[2]:.0f} at {last[0]} '
-              'env steps')
+    for label, run in labelled_runs(r):
+      last = run['curve'][-1]
+      print(f'{task} ({label}, {run.get("algorithm", "sac")}): last evaluation {last[1]:.0f} '
+            f'+- {last[2]:.0f} at {last[0]} env steps')
 
 
 if __name__ == '__main__':
