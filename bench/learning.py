@@ -110,8 +110,12 @@ def draw_figure():
   paths = [p for p in paths if not p.endswith('learning-checks.json')]
   if not paths:
     return
-  fig, axes = plt.subplots(1, len(paths), figsize=(4 * len(paths), 3.2), squeeze=False)
-  for ax, path in zip(axes[0], paths):
+  cols = min(3, len(paths))
+  rows = -(-len(paths) // cols)
+  fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3.2 * rows), squeeze=False)
+  for ax in axes.flat[len(paths):]:
+    ax.set_visible(False)
+  for ax, path in zip(axes.flat, paths):
     with open(path) as f:
       record = json.load(f)
     for run in record['runs']:
