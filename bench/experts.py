@@ -9,8 +9,8 @@ For each expert run directory (an ``ailgin-expert`` workdir) it records, under t
 (as the task's entry with ``--shipped``, the expert of the shipped demonstrations; otherwise as
 the entry's ``in_training``, beside the shipped expert's; with ``--superseded``, in the entry's
 ``superseded`` list: a run stopped for other settings, kept as the reason for them), its C8
-algorithm and command (``command.txt``), every evaluation of its ``eval.csv`` as [env steps, mean, std]
-(the mode policy over the run's ``eval_episodes``), the issue-13 target and, where
+algorithm and command (``command.txt``), every evaluation of its ``eval.csv`` as [env steps,
+mean, std] (the mode policy over the run's ``eval_episodes``), the issue-13 target and, where
 ``ailgin-demos --pick_snapshot`` has chosen one, the shipped snapshot and its 50-episode score
 (``policies/selection.json``). Tasks not named keep their entries. Then it draws every curve in
 the file, one panel per task, its target dashed.

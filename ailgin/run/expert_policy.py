@@ -17,8 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ailgin import absorbing, config, normalization
-from ailgin import rl
+from ailgin import absorbing, config, normalization, rl
 from ailgin.rl import networks
 from ailgin.run import runio
 from ailgin.tasks import demos, envs
