@@ -39,15 +39,18 @@ TARGETS = {'Hopper-v5': 2798.0, 'HalfCheetah-v5': 7900.0, 'Walker2d-v5': 3700.0,
            'Ant-v5': 5000.0, 'Humanoid-v5': 5500.0}
 
 
-def macro(run, name, default=None):
-  """The value of gin macro ``name`` in the run's config.gin (``default`` where unbound)."""
+def task_of(run):
   with open(os.path.join(run, 'config.gin')) as f:
     for line in f:
-      if line.startswith(f'{name} = '):
+      if line.startswith('task = '):
         return line.split('=', 1)[1].strip().strip("'\"")
-  if default is None:
-    raise ValueError(f'{run}/config.gin binds no {name}: not an expert run directory.')
-  return default
+  raise ValueError(f'{run}/config.gin binds no task: not an expert run directory.')
+
+
+def algorithm_of(run):
+  """The run's C8, from the choice record every run writes."""
+  with open(os.path.join(run, 'choices.json')) as f:
+    return json.load(f)['C8']['value']
 
 
 def entry(run):
@@ -56,7 +59,7 @@ def entry(run):
   with open(os.path.join(run, 'eval.csv')) as f:
     curve = [[int(r['step']), round(float(r['return']), 1), round(float(r['return_std']), 1)]
              for r in csv.DictReader(f)]
-  out = {'algorithm': macro(run, 'direct_rl_algorithm', 'sac'), 'command': command,
+  out = {'algorithm': algorithm_of(run), 'command': command,
          'evaluations': 'mode policy, the run\'s eval_episodes each',
          'curve': curve, 'source': f'{run}/eval.csv'}
   selection = os.path.join(run, 'policies', 'selection.json')
@@ -110,7 +113,7 @@ def main(argv):
   results = json.load(open(path)) if os.path.exists(path) else {}
   if not FLAGS.figure_only:
     for run in FLAGS.runs:
-      record, task = entry(run), macro(run, 'task')
+      record, task = entry(run), task_of(run)
       task_entry = results.setdefault(task, {})
       if FLAGS.shipped:  # Replaces the task's entry, its superseded runs kept.
         results[task] = {**record, 'target': TARGETS.get(task),

@@ -39,8 +39,7 @@ def learner(task):
 
 def policy_fn(expert_learner, params, stats):
   """policy_fn(raw obs [E, d]) -> the policy's mode actions (C29 'mode')."""
-  act = jax.jit(lambda o: expert_learner.act(params, normalization.normalize(stats, o), None,
-                                             'mode'))
+  act = jax.jit(lambda o: expert_learner.mode(params, normalization.normalize(stats, o)))
   return lambda obs: np.asarray(act(jnp.asarray(absorbing.add_flag(obs))))
 
 
