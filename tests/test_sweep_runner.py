@@ -172,3 +172,25 @@ def test_started_runs_go_first_then_every_configuration_s_first_seed(tmp_path, c
            for line in capsys.readouterr().out.splitlines()]
   assert order == [started, sweep_runner.run_id(0, 'quickstart', 0),
                    sweep_runner.run_id(1, 'quickstart', 0), sweep_runner.run_id(0, 'quickstart', 1)]
+
+
+def test_a_run_whose_result_is_in_its_directory_is_done(tmp_path, capsys):
+  """Finished runs copied into a new sweep directory (their result.json) are not run again; their
+  results are exported."""
+  sweep = sweeps.load(SMOKE)
+  workdir = str(tmp_path)
+  copied = sweep_runner.run_id(1, 'quickstart', 0)
+  os.makedirs(os.path.join(workdir, 'runs', copied))
+  result = {'seed': 0, 'evals': [1.0, 2.0], 'normalized_evals': [0.1, 0.2],
+            'train_episode_lengths': [5.0, 6.0], 'eval_steps': [300, 600],
+            'normalized_avg': 0.15, 'normalized_final': 0.2}
+  with open(os.path.join(workdir, 'runs', copied, 'result.json'), 'w') as f:
+    json.dump(result, f)
+  rows = sweep_runner.run_sweep(sweep, workdir, dry_run=True)
+  queued = [line.split('--workdir=')[1].split()[0].rsplit('/', 1)[1]
+            for line in capsys.readouterr().out.splitlines()]
+  assert queued == [sweep_runner.run_id(k, 'quickstart', 0) for k in (0, 2)]
+  assert {r['run_id']: r['status'] for r in rows}[copied] == 'done'
+  sweep_runner.export(rows, str(tmp_path / 'results.csv'))
+  table = {r['run_id']: r for r in csv.DictReader(open(tmp_path / 'results.csv'))}
+  assert table[copied]['norm_eval_1'] == '0.2' and table[copied]['status'] == 'done'

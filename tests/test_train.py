@@ -296,6 +296,47 @@ def test_a_checkpoint_runs_no_code_and_a_bad_one_fails_clearly(tmp_path):
     runio.load_checkpoint(str(tmp_path / 'copy'))
 
 
+def test_a_portable_copy_resumes_the_run_with_an_empty_replay_refilled_before_updates(
+    tmp_path, monkeypatch):
+  """--portable_copy keeps everything but the replay: the copy resumes from the same learner
+  states and step, makes no update for min_replay_size (200) env steps, then trains to the end."""
+  run, copy = tmp_path / 'run', tmp_path / 'copy'
+  original = offpolicy.update
+  calls = []
+
+  def dying_update(*args):
+    calls.append(1)
+    if len(calls) == 60:
+      raise _Killed()
+    return original(*args)
+
+  monkeypatch.setattr(offpolicy, 'update', dying_update)
+  with pytest.raises(_Killed):
+    train.run(str(run), 0, FILES, TINY, progress=False)
+  monkeypatch.setattr(offpolicy, 'update', original)
+  size = runio.portable_copy(str(run), str(copy))
+  assert size < (run / runio.CHECKPOINT).stat().st_size
+  before, after = runio.load_checkpoint(str(run)), runio.load_checkpoint(str(copy))
+  assert before['replay']['next_index'] > 200 and after['replay']['next_index'] == 0
+  assert all(len(v) == 0 for v in after['replay']['data'].values())
+  for a, b in zip(before['state']['rl'], after['state']['rl']):
+    np.testing.assert_array_equal(a, b)
+  assert after['state']['step'] == before['state']['step'] and after['rng'] == before['rng']
+  assert (copy / 'config.gin').read_text() == (run / 'config.gin').read_text()
+  with pytest.raises(FileExistsError, match='not empty'):
+    runio.portable_copy(str(run), str(copy))
+
+  gin.clear_config()
+  train.run(str(copy), 0, FILES, TINY, progress=False)
+  steps_left = 600 - before['state']['step']
+  last = runio.MetricsWriter(str(copy)).read('train')[-1]
+  updates = last['rl_updates'] - before['state']['rl_updates']
+  # One update per env step (C27 / C7 = 1) once 200 transitions are back; an episode of ~6 steps
+  # adds 7 (with its absorbing one), so the refill takes more than 150 env steps.
+  assert 0 < updates < steps_left - 150
+  assert json.loads((copy / 'result.json').read_text())['evals']
+
+
 @pytest.mark.parametrize('algo', ['ppo', 'sac'])
 def test_the_loops_read_only_their_arguments(tmp_path, algo):
   """The builder hands a loop everything it uses: with the Experiment gone (nothing passed to

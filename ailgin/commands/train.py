@@ -7,7 +7,10 @@
 ailgin-expert trains RL on the environment reward (SAC unless the gin files bind another C8): it
 binds gin/expert/sac.gin after the gin files (before the bindings).
 
-Re-running the same command on the same workdir resumes from its last checkpoint.
+Re-running the same command on the same workdir resumes from its last checkpoint. To carry a
+long run to another machine (or into a commit), --portable_copy=DIR copies it without its replay
+(a few MB); the same command with --workdir=DIR resumes it there, refilling the replay to
+min_replay_size transitions before the updates go on.
 """
 import os
 import sys
@@ -24,6 +27,9 @@ from ailgin.tasks import demos
 
 flags.DEFINE_integer('seed', 0, 'Seed of the run.')
 flags.DEFINE_boolean('progress', True, 'Print a progress line every few seconds.')
+flags.DEFINE_string('portable_copy', None, 'Instead of training: copy the run in --workdir to this '
+                    'new directory without its replay (every other file and checkpoint array as '
+                    'they are) and exit; resuming from the copy refills the replay first.')
 FLAGS = flags.FLAGS
 
 
@@ -53,6 +59,13 @@ def main(argv, extra_files=()):
   if len(argv) > 1:
     raise app.UsageError(f'Unexpected arguments: {argv[1:]}')
   runner.die_with_parent()
+  if FLAGS.portable_copy:
+    try:
+      size = runio.portable_copy(cli.require_workdir(), FLAGS.portable_copy)
+    except (runio.CheckpointError, FileExistsError) as e:
+      sys.exit(f'ailgin-train: {e}')
+    print(f'{FLAGS.portable_copy}: the run without its replay (checkpoint {size / 1e6:.1f} MB)')
+    return
   try:
     scores = run(cli.require_workdir(), FLAGS.seed, cli.GIN_FILES.value + list(extra_files),
                  cli.GIN_BINDINGS.value, FLAGS.progress)

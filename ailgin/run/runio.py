@@ -5,6 +5,7 @@ import json
 import math
 import os
 import shlex
+import shutil
 import sys
 import tempfile
 import time
@@ -146,6 +147,44 @@ def load_checkpoint(workdir, structures=None):
                           f'{meta.get("version")!r}; this version of ailgin reads '
                           f'{CHECKPOINT_FORMAT!r} version {CHECKPOINT_VERSION}.')
   return _decode(meta['tree'], arrays, structures or {}, '')
+
+
+def _replay_node(tree):
+  """The replay's node in a checkpoint's JSON description (see ``Checkpointer``)."""
+  try:
+    return tree['__dict__']['replay']['__dict__']
+  except (KeyError, TypeError) as e:
+    raise CheckpointError('the checkpoint has no replay to leave out') from e
+
+
+def portable_copy(workdir, dst):
+  """Copies the run in ``workdir`` to ``dst`` with an empty replay; returns the checkpoint's size.
+
+  Every file of the run (its config, logs, TensorBoard events, policy snapshots) is copied as it
+  is; the checkpoint keeps every array but the replay's (a few MB instead of up to GBs), so the
+  copy can be committed or moved to another machine. Resumed there, the run is the same but for
+  its replay: the loop adds transitions again and makes no update until the replay holds
+  ``min_replay_size`` of them (ailgin.run.offpolicy).
+  """
+  src = os.path.join(workdir, CHECKPOINT)
+  if not os.path.exists(src):
+    raise CheckpointError(f'{workdir} holds no checkpoint ({CHECKPOINT}) to copy.')
+  if os.path.exists(dst) and os.listdir(dst):
+    raise FileExistsError(f'{dst} exists and is not empty; name a new directory.')
+  with np.load(src, allow_pickle=False) as f:
+    arrays = {k: f[k] for k in f.files}
+  meta = json.loads(arrays.pop('__meta__').tobytes().decode())
+  replay = _replay_node(meta['tree'])
+  replay['next_index'] = 0
+  for field in replay['data']['__dict__'].values():
+    name = field['__array__']
+    arrays[name] = arrays[name][:0]
+  shutil.copytree(workdir, dst, ignore=lambda d, names: [CHECKPOINT] if d == workdir else [],
+                  dirs_exist_ok=True)
+  buffer = io.BytesIO()
+  np.savez(buffer, __meta__=np.frombuffer(json.dumps(meta).encode(), np.uint8), **arrays)
+  atomic_write(os.path.join(dst, CHECKPOINT), buffer.getvalue())
+  return len(buffer.getvalue())
 
 
 class MetricsWriter:

@@ -4,8 +4,9 @@ Each (configuration, task, seed) run is its own process (gin state is global), l
 executor: ``LocalExecutor`` (a pool of concurrent subprocesses) or ``RayExecutor`` (a Ray task
 per run). Each run claims cores of its own (``claim_cores``) and dies with the process that
 started it (``die_with_parent``). The driver alone writes the ``Index`` (DIR/index.sqlite);
-``run_sweep`` skips finished runs and re-queues the others, which resume from their
-checkpoints; ``export`` writes the results table the analysis reads.
+``run_sweep`` skips finished runs (those whose directory holds the run's result.json, so
+finished runs copied into a new sweep directory count) and re-queues the others, which resume
+from their checkpoints; ``export`` writes the results table the analysis reads.
 """
 import concurrent.futures
 import ctypes
@@ -244,6 +245,11 @@ def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.s
     if max_runs is not None and len(todo) >= max_runs:
       break
   index.commit()
+  for r in index.rows():  # Finished where the index did not see it: copied in, or the driver died.
+    result = os.path.join(workdir, 'runs', r['run_id'], 'result.json')
+    if r['status'] != 'done' and os.path.exists(result):
+      with open(result) as f:
+        index.set(r['run_id'], status='done', ended=os.path.getmtime(result), result=f.read())
   status = {r['run_id']: r['status'] for r in index.rows()}
   todo = [t for t in todo if status[t[0]] != 'done']
   # Started runs first (they resume from their checkpoints), then every configuration's first
