@@ -120,9 +120,32 @@ def save_checkpoint(workdir, tree):
   arrays = {}
   meta = {'format': CHECKPOINT_FORMAT, 'version': CHECKPOINT_VERSION,
           'tree': _encode(jax.device_get(tree), arrays)}
+  _write(workdir, meta, arrays)
+
+
+def _write(workdir, meta, arrays):
+  """Writes a checkpoint's description and arrays; returns its size in bytes."""
   buffer = io.BytesIO()
   np.savez(buffer, __meta__=np.frombuffer(json.dumps(meta).encode(), np.uint8), **arrays)
   atomic_write(os.path.join(workdir, CHECKPOINT), buffer.getvalue())
+  return len(buffer.getvalue())
+
+
+def _read(path):
+  """(description, arrays) of the checkpoint file ``path``; CheckpointError where it is not one
+  of this format version."""
+  try:
+    with np.load(path, allow_pickle=False) as f:
+      arrays = {k: f[k] for k in f.files}
+    meta = json.loads(arrays.pop('__meta__').tobytes().decode())
+  except Exception as e:  # A truncated or foreign file: zip, key or JSON errors.
+    raise CheckpointError(f'{path} is not a readable ailgin checkpoint ({type(e).__name__}: '
+                          f'{e}); delete it to start the run afresh.') from e
+  if meta.get('format') != CHECKPOINT_FORMAT or meta.get('version') != CHECKPOINT_VERSION:
+    raise CheckpointError(f'{path} is a checkpoint of format {meta.get("format")!r} version '
+                          f'{meta.get("version")!r}; this version of ailgin reads '
+                          f'{CHECKPOINT_FORMAT!r} version {CHECKPOINT_VERSION}.')
+  return meta, arrays
 
 
 def load_checkpoint(workdir, structures=None):
@@ -135,17 +158,7 @@ def load_checkpoint(workdir, structures=None):
   path = os.path.join(workdir, CHECKPOINT)
   if not os.path.exists(path):
     return None
-  try:
-    with np.load(path, allow_pickle=False) as f:
-      arrays = {k: f[k] for k in f.files}
-    meta = json.loads(arrays.pop('__meta__').tobytes().decode())
-  except Exception as e:  # A truncated or foreign file: zip, key or JSON errors.
-    raise CheckpointError(f'{path} is not a readable ailgin checkpoint ({type(e).__name__}: '
-                          f'{e}); delete it to start the run afresh.') from e
-  if meta.get('format') != CHECKPOINT_FORMAT or meta.get('version') != CHECKPOINT_VERSION:
-    raise CheckpointError(f'{path} is a checkpoint of format {meta.get("format")!r} version '
-                          f'{meta.get("version")!r}; this version of ailgin reads '
-                          f'{CHECKPOINT_FORMAT!r} version {CHECKPOINT_VERSION}.')
+  meta, arrays = _read(path)
   return _decode(meta['tree'], arrays, structures or {}, '')
 
 
@@ -171,9 +184,7 @@ def portable_copy(workdir, dst):
     raise CheckpointError(f'{workdir} holds no checkpoint ({CHECKPOINT}) to copy.')
   if os.path.exists(dst) and os.listdir(dst):
     raise FileExistsError(f'{dst} exists and is not empty; name a new directory.')
-  with np.load(src, allow_pickle=False) as f:
-    arrays = {k: f[k] for k in f.files}
-  meta = json.loads(arrays.pop('__meta__').tobytes().decode())
+  meta, arrays = _read(src)
   replay = _replay_node(meta['tree'])
   replay['next_index'] = 0
   for field in replay['data']['__dict__'].values():
@@ -181,10 +192,7 @@ def portable_copy(workdir, dst):
     arrays[name] = arrays[name][:0]
   shutil.copytree(workdir, dst, ignore=lambda d, names: [CHECKPOINT] if d == workdir else [],
                   dirs_exist_ok=True)
-  buffer = io.BytesIO()
-  np.savez(buffer, __meta__=np.frombuffer(json.dumps(meta).encode(), np.uint8), **arrays)
-  atomic_write(os.path.join(dst, CHECKPOINT), buffer.getvalue())
-  return len(buffer.getvalue())
+  return _write(dst, meta, arrays)
 
 
 class MetricsWriter:
