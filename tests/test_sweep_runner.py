@@ -2,6 +2,7 @@ import csv
 import dataclasses
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -194,3 +195,26 @@ def test_a_run_whose_result_is_in_its_directory_is_done(tmp_path, capsys):
   sweep_runner.export(rows, str(tmp_path / 'results.csv'))
   table = {r['run_id']: r for r in csv.DictReader(open(tmp_path / 'results.csv'))}
   assert table[copied]['norm_eval_1'] == '0.2' and table[copied]['status'] == 'done'
+
+
+def test_a_portable_copy_of_a_sweep_goes_on_where_it_stopped(tmp_path, capsys):
+  """ailgin-sweep --portable_copy: finished runs without checkpoints, started ones without their
+  replays; the copy queues only the runs that are not finished."""
+  from ailgin.run import runio  # pylint: disable=import-outside-toplevel
+  sweep = sweeps.load(SMOKE)
+  workdir, copy = str(tmp_path / 'sweep'), str(tmp_path / 'copy')
+  sweep_runner.run_sweep(sweep, workdir, max_runs=1)
+  done, started = (sweep_runner.run_id(k, 'quickstart', 0) for k in (0, 1))
+  shutil.copytree(os.path.join(workdir, 'runs', done), os.path.join(workdir, 'runs', started),
+                  ignore=shutil.ignore_patterns('result.json'))  # As if stopped at its end.
+  assert sweep_runner.portable_copy(workdir, copy) == (1, 1)
+  assert not os.path.exists(os.path.join(copy, 'runs', done, runio.CHECKPOINT))
+  assert os.path.exists(os.path.join(copy, 'runs', done, 'result.json'))
+  assert runio.load_checkpoint(os.path.join(copy, 'runs', started))['replay']['next_index'] == 0
+  rows = sweep_runner.run_sweep(sweep, copy, dry_run=True)
+  queued = [line.split('--workdir=')[1].split()[0].rsplit('/', 1)[1]
+            for line in capsys.readouterr().out.splitlines()]
+  assert queued == [started, sweep_runner.run_id(2, 'quickstart', 0)]
+  assert {r['run_id']: r['status'] for r in rows}[done] == 'done'
+  with pytest.raises(FileExistsError, match='not empty'):
+    sweep_runner.portable_copy(workdir, copy)

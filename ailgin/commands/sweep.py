@@ -4,6 +4,7 @@
   ailgin-sweep --sweep=... --workdir=DIR --dry_run      # print the commands only
   ailgin-sweep --workdir=DIR --status                   # summary of the index
   ailgin-sweep --workdir=DIR --export=results.csv       # the analysis input (or .parquet)
+  ailgin-sweep --workdir=DIR --portable_copy=NEW        # the sweep in a few MB, to move
 
   ailgin-sweep --sweep=... --workdir=DIR --backend=ray [--ray_address=auto]
 
@@ -14,7 +15,10 @@ A run's process is killed with the driver (or Ray worker) that started it. The d
 only writer of the sweep index,
 DIR/index.sqlite (run id, configuration, task, seed, status, error, times, scores). Re-running
 the same command skips finished runs and re-queues failed and unfinished ones, which resume from
-their own checkpoints (DIR/runs/<run id>/).
+their own checkpoints (DIR/runs/<run id>/). A run whose directory holds its result.json is
+finished: --portable_copy writes those runs without their checkpoints and the started ones
+without their replays (which they refill when resumed), so the sweep's command with
+--workdir=NEW goes on where this one stopped, on any machine.
 """
 import sys
 
@@ -24,7 +28,8 @@ from absl import flags
 from ailgin import config
 from ailgin.commands import cli
 from ailgin.study import sweeps
-from ailgin.study.runner import Index, RayExecutor, export, run_sweep, summary
+from ailgin.run.runio import CheckpointError
+from ailgin.study.runner import Index, RayExecutor, export, portable_copy, run_sweep, summary
 
 flags.DEFINE_string('sweep', None, 'Sweep file (TOML, e.g. launch/sweeps/main.toml).')
 flags.DEFINE_integer('workers', 1, 'Runs at once (local backend).')
@@ -43,6 +48,9 @@ flags.DEFINE_integer('max_runs', None, 'Stop after queueing this many runs (for 
 flags.DEFINE_boolean('dry_run', False, 'Print the commands of the pending runs and exit.')
 flags.DEFINE_boolean('status', False, 'Print the index summary and exit.')
 flags.DEFINE_string('export', None, 'Write the results table to this file (.csv or .parquet) and exit.')
+flags.DEFINE_string('portable_copy', None, 'Copy the sweep in --workdir to this new directory in a '
+                    'few MB (finished runs without checkpoints, started ones without replays) '
+                    'and exit.')
 FLAGS = flags.FLAGS
 
 
@@ -50,6 +58,13 @@ def main(argv):
   if len(argv) > 1:
     raise app.UsageError(f'Unexpected arguments: {argv[1:]}')
   workdir = cli.require_workdir()
+  if FLAGS.portable_copy:
+    try:
+      finished, started = portable_copy(workdir, FLAGS.portable_copy)
+    except (OSError, CheckpointError) as e:
+      sys.exit(f'ailgin-sweep: {e}')
+    print(f'{FLAGS.portable_copy}: {finished} finished and {started} started runs')
+    return
   if FLAGS.status or FLAGS.export:
     rows = Index(workdir).rows()
     if FLAGS.export:

@@ -6,7 +6,8 @@ per run). Each run claims cores of its own (``claim_cores``) and dies with the p
 started it (``die_with_parent``). The driver alone writes the ``Index`` (DIR/index.sqlite);
 ``run_sweep`` skips finished runs (those whose directory holds the run's result.json, so
 finished runs copied into a new sweep directory count) and re-queues the others, which resume
-from their checkpoints; ``export`` writes the results table the analysis reads.
+from their checkpoints; ``export`` writes the results table the analysis reads;
+``portable_copy`` carries a sweep to another machine.
 """
 import concurrent.futures
 import ctypes
@@ -14,6 +15,7 @@ import fcntl
 import json
 import os
 import shlex
+import shutil
 import signal
 import sqlite3
 import subprocess
@@ -289,6 +291,29 @@ def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.s
   finally:
     runner.shutdown()
   return index.rows()
+
+
+def portable_copy(workdir, dst):
+  """Copies the sweep in ``workdir`` to ``dst`` in a few MB: each finished run's files without its
+  checkpoint (its result.json marks it finished), each started one without its replay
+  (``runio.portable_copy``); returns (finished, started) counts. The copy has no index: the
+  sweep's command with ``--workdir=dst`` writes one, skips the finished runs and resumes the
+  started ones."""
+  if os.path.exists(dst) and os.listdir(dst):
+    raise FileExistsError(f'{dst} exists and is not empty; name a new directory.')
+  runs = os.path.join(workdir, 'runs')
+  if not os.path.isdir(runs):
+    raise FileNotFoundError(f'{workdir} is not a sweep directory (it has no runs/).')
+  finished = started = 0
+  for rid in sorted(os.listdir(runs)):
+    src, out = os.path.join(runs, rid), os.path.join(dst, 'runs', rid)
+    if os.path.exists(os.path.join(src, 'result.json')):
+      shutil.copytree(src, out, ignore=shutil.ignore_patterns(runio.CHECKPOINT))
+      finished += 1
+    elif os.path.exists(os.path.join(src, runio.CHECKPOINT)):
+      runio.portable_copy(src, out)
+      started += 1
+  return finished, started
 
 
 # The export's per-evaluation columns (<name>_<i>) and the result.json lists they come from.
