@@ -75,28 +75,34 @@ class _Killed(Exception):
   pass
 
 
+def _killed_run(workdir, monkeypatch, module, name, calls, tiny=TINY):
+  """Runs the quickstart into ``workdir`` until the ``calls``-th call of ``module.name`` raises
+  _Killed, as a run killed mid-way (after checkpoints, before its end)."""
+  original = getattr(module, name)
+  count = []
+
+  def dying(*args):
+    count.append(1)
+    if len(count) == calls:
+      raise _Killed()
+    return original(*args)
+
+  monkeypatch.setattr(module, name, dying)
+  with pytest.raises(_Killed):
+    train.run(str(workdir), 0, FILES, tiny, progress=False)
+  monkeypatch.setattr(module, name, original)
+  gin.clear_config()
+
+
 def test_resumed_run_ends_with_the_same_metrics(tmp_path, monkeypatch):
   full = tmp_path / 'full'
   train.run(str(full), 0, FILES, TINY, progress=False)
   gin.clear_config()
 
   resumed = tmp_path / 'resumed'
-  original = offpolicy.update
-  calls = []
-
-  def dying_update(*args):
-    calls.append(1)
-    if len(calls) == 60:  # Well after several checkpoints, before the end.
-      raise _Killed()
-    return original(*args)
-
-  monkeypatch.setattr(offpolicy, 'update', dying_update)
-  with pytest.raises(_Killed):
-    train.run(str(resumed), 0, FILES, TINY, progress=False)
+  _killed_run(resumed, monkeypatch, offpolicy, 'update', 60)
   killed_at = runio.load_checkpoint(str(resumed))['state']['step']
   assert 0 < killed_at < 600
-  monkeypatch.setattr(offpolicy, 'update', original)
-  gin.clear_config()
   train.run(str(resumed), 0, FILES, TINY, progress=False)
 
   writer_full, writer_res = runio.MetricsWriter(str(full)), runio.MetricsWriter(str(resumed))
@@ -142,21 +148,8 @@ def test_ppo_run_resumes_with_the_same_metrics(tmp_path, monkeypatch):
   train.run(str(full), 0, FILES, PPO_TINY, progress=False)
   gin.clear_config()
   resumed = tmp_path / 'resumed'
-  original = onpolicy.iteration
-  calls = []
-
-  def dying(*args):
-    calls.append(1)
-    if len(calls) == 7:
-      raise _Killed()
-    return original(*args)
-
-  monkeypatch.setattr(onpolicy, 'iteration', dying)
-  with pytest.raises(_Killed):
-    train.run(str(resumed), 0, FILES, PPO_TINY, progress=False)
+  _killed_run(resumed, monkeypatch, onpolicy, 'iteration', 7, PPO_TINY)
   assert 0 < runio.load_checkpoint(str(resumed))['state']['step'] < 600
-  monkeypatch.setattr(onpolicy, 'iteration', original)
-  gin.clear_config()
   train.run(str(resumed), 0, FILES, PPO_TINY, progress=False)
   for name in ('train', 'eval'):
     assert (_drop_timing(runio.MetricsWriter(str(resumed)).read(name))
@@ -301,19 +294,7 @@ def test_a_portable_copy_resumes_the_run_with_an_empty_replay_refilled_before_up
   """--portable_copy keeps everything but the replay: the copy resumes from the same learner
   states and step, makes no update for min_replay_size (200) env steps, then trains to the end."""
   run, copy = tmp_path / 'run', tmp_path / 'copy'
-  original = offpolicy.update
-  calls = []
-
-  def dying_update(*args):
-    calls.append(1)
-    if len(calls) == 60:
-      raise _Killed()
-    return original(*args)
-
-  monkeypatch.setattr(offpolicy, 'update', dying_update)
-  with pytest.raises(_Killed):
-    train.run(str(run), 0, FILES, TINY, progress=False)
-  monkeypatch.setattr(offpolicy, 'update', original)
+  _killed_run(run, monkeypatch, offpolicy, 'update', 60)
   size = runio.portable_copy(str(run), str(copy))
   assert size < (run / runio.CHECKPOINT).stat().st_size
   before, after = runio.load_checkpoint(str(run)), runio.load_checkpoint(str(copy))
@@ -325,8 +306,6 @@ def test_a_portable_copy_resumes_the_run_with_an_empty_replay_refilled_before_up
   assert (copy / 'config.gin').read_text() == (run / 'config.gin').read_text()
   with pytest.raises(FileExistsError, match='not empty'):
     runio.portable_copy(str(run), str(copy))
-
-  gin.clear_config()
   train.run(str(copy), 0, FILES, TINY, progress=False)
   steps_left = 600 - before['state']['step']
   last = runio.MetricsWriter(str(copy)).read('train')[-1]
