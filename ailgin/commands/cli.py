@@ -15,6 +15,11 @@ GIN_BINDINGS = flags.DEFINE_multi_string(
 OUT = flags.DEFINE_string(
     'out', None, 'ailgin-demos: the demonstration file to write; ailgin-analyze: the directory '
     'of the tables, figures and report.')
+PORTABLE_COPY = flags.DEFINE_string(
+    'portable_copy', None, 'ailgin-train / ailgin-expert / ailgin-sweep: instead of training, copy '
+    'the run (sweep) in --workdir to this new directory in a few MB and exit: a run without its '
+    'replay (every other file and checkpoint array as they are), a sweep\'s finished runs without '
+    'their checkpoints. Resuming from the copy, on any machine, refills the replay first.')
 GIN_FLAGS = ('gin_files', 'gin_bindings', 'workdir')
 def require_workdir():
   if not WORKDIR.value:

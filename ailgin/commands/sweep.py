@@ -48,9 +48,6 @@ flags.DEFINE_integer('max_runs', None, 'Stop after queueing this many runs (for 
 flags.DEFINE_boolean('dry_run', False, 'Print the commands of the pending runs and exit.')
 flags.DEFINE_boolean('status', False, 'Print the index summary and exit.')
 flags.DEFINE_string('export', None, 'Write the results table to this file (.csv or .parquet) and exit.')
-flags.DEFINE_string('portable_copy', None, 'Copy the sweep in --workdir to this new directory in a '
-                    'few MB (finished runs without checkpoints, started ones without replays) '
-                    'and exit.')
 FLAGS = flags.FLAGS
 
 
@@ -58,12 +55,12 @@ def main(argv):
   if len(argv) > 1:
     raise app.UsageError(f'Unexpected arguments: {argv[1:]}')
   workdir = cli.require_workdir()
-  if FLAGS.portable_copy:
+  if cli.PORTABLE_COPY.value:
     try:
-      finished, started = portable_copy(workdir, FLAGS.portable_copy)
+      finished, started = portable_copy(workdir, cli.PORTABLE_COPY.value)
     except (OSError, CheckpointError) as e:
       sys.exit(f'ailgin-sweep: {e}')
-    print(f'{FLAGS.portable_copy}: {finished} finished and {started} started runs')
+    print(f'{cli.PORTABLE_COPY.value}: {finished} finished and {started} started runs')
     return
   if FLAGS.status or FLAGS.export:
     rows = Index(workdir).rows()
@@ -94,7 +91,7 @@ def main(argv):
 
 
 def console_main():
-  cli.run(main, __doc__, __name__, shared=('workdir',))
+  cli.run(main, __doc__, __name__, shared=('workdir', 'portable_copy'))
 
 
 if __name__ == '__main__':

@@ -27,9 +27,6 @@ from ailgin.tasks import demos
 
 flags.DEFINE_integer('seed', 0, 'Seed of the run.')
 flags.DEFINE_boolean('progress', True, 'Print a progress line every few seconds.')
-flags.DEFINE_string('portable_copy', None, 'Instead of training: copy the run in --workdir to this '
-                    'new directory without its replay (every other file and checkpoint array as '
-                    'they are) and exit; resuming from the copy refills the replay first.')
 FLAGS = flags.FLAGS
 
 
@@ -59,12 +56,12 @@ def main(argv, extra_files=()):
   if len(argv) > 1:
     raise app.UsageError(f'Unexpected arguments: {argv[1:]}')
   runner.die_with_parent()
-  if FLAGS.portable_copy:
+  if cli.PORTABLE_COPY.value:
     try:
-      size = runio.portable_copy(cli.require_workdir(), FLAGS.portable_copy)
+      size = runio.portable_copy(cli.require_workdir(), cli.PORTABLE_COPY.value)
     except (runio.CheckpointError, FileExistsError) as e:
       sys.exit(f'ailgin-train: {e}')
-    print(f'{FLAGS.portable_copy}: the run without its replay (checkpoint {size / 1e6:.1f} MB)')
+    print(f'{cli.PORTABLE_COPY.value}: the run without its replay (checkpoint {size / 1e6:.1f} MB)')
     return
   try:
     scores = run(cli.require_workdir(), FLAGS.seed, cli.GIN_FILES.value + list(extra_files),
@@ -78,12 +75,15 @@ def main(argv, extra_files=()):
   print(f'done: {scores}')
 
 
+SHARED_FLAGS = cli.GIN_FLAGS + ('portable_copy',)
+
+
 def console_main():
-  cli.run(main, __doc__, __name__)
+  cli.run(main, __doc__, __name__, SHARED_FLAGS)
 
 
 def expert_console_main():
-  cli.run(lambda argv: main(argv, (EXPERT_FRAGMENT,)), __doc__, __name__)
+  cli.run(lambda argv: main(argv, (EXPERT_FRAGMENT,)), __doc__, __name__, SHARED_FLAGS)
 
 
 if __name__ == '__main__':
