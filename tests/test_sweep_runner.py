@@ -159,6 +159,12 @@ def test_a_pinned_run_sees_only_its_cores():
   assert out.stdout.split() == [f'[{core}]', '1']
 
 
+def _queued(capsys):
+  """The run ids of the commands a dry run printed, in order."""
+  return [line.split('--workdir=')[1].split()[0].rsplit('/', 1)[1]
+          for line in capsys.readouterr().out.splitlines()]
+
+
 def test_started_runs_go_first_then_every_configuration_s_first_seed(tmp_path, capsys):
   """A sweep stopped early has seed 0 of every cell, and half-done runs resume before new ones."""
   from ailgin.run import runio  # pylint: disable=import-outside-toplevel
@@ -169,8 +175,7 @@ def test_started_runs_go_first_then_every_configuration_s_first_seed(tmp_path, c
   os.makedirs(os.path.join(workdir, 'runs', started))
   open(os.path.join(workdir, 'runs', started, runio.CHECKPOINT), 'w').close()
   sweep_runner.run_sweep(sweep, workdir, dry_run=True)
-  order = [line.split('--workdir=')[1].split()[0].rsplit('/', 1)[1]
-           for line in capsys.readouterr().out.splitlines()]
+  order = _queued(capsys)
   assert order == [started, sweep_runner.run_id(0, 'quickstart', 0),
                    sweep_runner.run_id(1, 'quickstart', 0), sweep_runner.run_id(0, 'quickstart', 1)]
 
@@ -188,8 +193,7 @@ def test_a_run_whose_result_is_in_its_directory_is_done(tmp_path, capsys):
   with open(os.path.join(workdir, 'runs', copied, 'result.json'), 'w') as f:
     json.dump(result, f)
   rows = sweep_runner.run_sweep(sweep, workdir, dry_run=True)
-  queued = [line.split('--workdir=')[1].split()[0].rsplit('/', 1)[1]
-            for line in capsys.readouterr().out.splitlines()]
+  queued = _queued(capsys)
   assert queued == [sweep_runner.run_id(k, 'quickstart', 0) for k in (0, 2)]
   assert {r['run_id']: r['status'] for r in rows}[copied] == 'done'
   sweep_runner.export(rows, str(tmp_path / 'results.csv'))
@@ -212,8 +216,7 @@ def test_a_portable_copy_of_a_sweep_goes_on_where_it_stopped(tmp_path, capsys):
   assert os.path.exists(os.path.join(copy, 'runs', done, 'result.json'))
   assert runio.load_checkpoint(os.path.join(copy, 'runs', started))['replay']['next_index'] == 0
   rows = sweep_runner.run_sweep(sweep, copy, dry_run=True)
-  queued = [line.split('--workdir=')[1].split()[0].rsplit('/', 1)[1]
-            for line in capsys.readouterr().out.splitlines()]
+  queued = _queued(capsys)
   assert queued == [started, sweep_runner.run_id(2, 'quickstart', 0)]
   assert {r['run_id']: r['status'] for r in rows}[done] == 'done'
   with pytest.raises(FileExistsError, match='not empty'):

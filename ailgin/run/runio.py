@@ -170,6 +170,12 @@ def _replay_node(tree):
     raise CheckpointError('the checkpoint has no replay to leave out') from e
 
 
+def require_new_directory(path):
+  """Raises FileExistsError where ``path`` is a directory with something in it."""
+  if os.path.exists(path) and os.listdir(path):
+    raise FileExistsError(f'{path} exists and is not empty; name a new directory.')
+
+
 def portable_copy(workdir, dst):
   """Copies the run in ``workdir`` to ``dst`` with an empty replay; returns the checkpoint's size.
 
@@ -182,16 +188,14 @@ def portable_copy(workdir, dst):
   src = os.path.join(workdir, CHECKPOINT)
   if not os.path.exists(src):
     raise CheckpointError(f'{workdir} holds no checkpoint ({CHECKPOINT}) to copy.')
-  if os.path.exists(dst) and os.listdir(dst):
-    raise FileExistsError(f'{dst} exists and is not empty; name a new directory.')
+  require_new_directory(dst)
   meta, arrays = _read(src)
   replay = _replay_node(meta['tree'])
   replay['next_index'] = 0
   for field in replay['data']['__dict__'].values():
     name = field['__array__']
     arrays[name] = arrays[name][:0]
-  shutil.copytree(workdir, dst, ignore=lambda d, names: [CHECKPOINT] if d == workdir else [],
-                  dirs_exist_ok=True)
+  shutil.copytree(workdir, dst, ignore=shutil.ignore_patterns(CHECKPOINT), dirs_exist_ok=True)
   return _write(dst, meta, arrays)
 
 

@@ -299,8 +299,7 @@ def portable_copy(workdir, dst):
   (``runio.portable_copy``); returns (finished, started) counts. The copy has no index: the
   sweep's command with ``--workdir=dst`` writes one, skips the finished runs and resumes the
   started ones."""
-  if os.path.exists(dst) and os.listdir(dst):
-    raise FileExistsError(f'{dst} exists and is not empty; name a new directory.')
+  runio.require_new_directory(dst)
   runs = os.path.join(workdir, 'runs')
   if not os.path.isdir(runs):
     raise FileNotFoundError(f'{workdir} is not a sweep directory (it has no runs/).')
