@@ -9,7 +9,7 @@ import pytest
 import scipy.stats
 
 from ailgin.commands import analyze
-from ailgin.study import analysis, sweeps
+from ailgin.study import analysis, report, sweeps
 
 
 def table(rows, choices):
@@ -264,3 +264,23 @@ def test_cell_curves_average_return_and_episode_length_per_cell(tmp_path):
   # cell of its own and the figure empty).
   assert '## Curves per cell of gail_reward × explicit_absorbing_state\n' in (
       tmp_path / 'report.md').read_text()
+
+
+def test_cell_figure_tells_the_values_of_a_single_choice_apart_by_colour(tmp_path, monkeypatch):
+  """With one --cells choice every value gets a colour of its own (they once shared one and were
+  told apart by line style alone); with two, the first choice's values get the colours."""
+  figures = []
+  monkeypatch.setattr(report, '_save', lambda fig, path: figures.append(fig))
+  rows = [{'task': 'hopper', 'obs_normalization': v, 'gail_reward': r, 'eval_index': i,
+           'env_steps': 1000 * (i + 1), 'normalized_return': 0.5, 'episode_length': 100.0}
+          for v in ('none', 'fixed', 'online') for r in ('airl', 'log_d') for i in range(2)]
+  cells = pd.DataFrame(rows)
+  colours = lambda fig: {line.get_label(): line.get_color() for line in fig.axes[0].get_lines()
+                         if not line.get_label().startswith('_')}
+  one = cells[cells['gail_reward'] == 'airl']
+  report.cells_figure(str(tmp_path / 'one.png'), one, ['obs_normalization'])
+  assert len(set(colours(figures[-1]).values())) == 3
+  report.cells_figure(str(tmp_path / 'two.png'), cells, ['obs_normalization', 'gail_reward'])
+  two = colours(figures[-1])
+  assert len(two) == 6 and len(set(two.values())) == 3
+  assert two['none, airl'] == two['none, log_d'] != two['fixed, airl']

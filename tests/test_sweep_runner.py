@@ -40,7 +40,7 @@ def test_interrupted_sweep_finishes_every_run_exactly_once_and_exports(tmp_path)
   rows = sweep_runner.run_sweep(sweep, workdir, workers=2)  # Nothing left to run.
   assert _done_lines(workdir) == {sweep_runner.run_id(k, 'quickstart', 0): 1 for k in range(3)}
 
-  out = tmp_path / 'results.csv'
+  out = tmp_path / 'study' / 'results.csv'  # A directory that does not exist yet.
   sweep_runner.export(rows, str(out))
   table = list(csv.DictReader(open(out)))
   assert len(table) == 3 and {'run_id', 'config_id', 'task', 'seed', 'eval_0', 'norm_eval_0',

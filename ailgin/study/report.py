@@ -150,14 +150,16 @@ def best_variant_figure(path, best, choice):
 def cells_figure(path, cells, choices):
   """Per task: the mean normalized return (top) and training-episode length (bottom) of every
   cell against env steps (the evaluation index where the results lack them), one line per cell:
-  a colour per value of the first choices, a line style per value of the last."""
+  a colour per value of the first choices, a line style per value of the last (of a single
+  choice, a colour and a line style per value)."""
   tasks = sorted(cells['task'].unique())
   fig, axes = plt.subplots(2, len(tasks), figsize=(4.5 * len(tasks) + 2, 6), squeeze=False)
   by_steps = cells['env_steps'].notna().all()
   x_name = 'env_steps' if by_steps else 'eval_index'
-  head, last = list(choices[:-1]), choices[-1]
+  head = list(choices[:-1]) or list(choices)
+  last = choices[-1]
   colours = {k: _color(i) for i, k in enumerate(sorted(
-      {tuple(r) for r in cells[head].itertuples(index=False)}))} if head else {(): _color(0)}
+      {tuple(r) for r in cells[head].itertuples(index=False)}))}
   styles = {v: s for v, s in zip(sorted(cells[last].unique()), ('-', '--', ':', '-.') * 4)}
   for j, task in enumerate(tasks):
     sub = cells[cells['task'] == task]
@@ -165,7 +167,7 @@ def cells_figure(path, cells, choices):
       key = key if isinstance(key, tuple) else (key,)
       x = cell[x_name] / 1000 if by_steps else cell[x_name] + 1
       for row, column in enumerate(('normalized_return', 'episode_length')):
-        axes[row][j].plot(x, cell[column], color=colours[tuple(key[:-1])],
+        axes[row][j].plot(x, cell[column], color=colours[tuple(key[:len(head)])],
                           linestyle=styles[key[-1]], marker='.',
                           label=', '.join(str(k) for k in key))
     axes[0][j].axhline(1.0, color='k', linestyle='--', linewidth=0.8)

@@ -353,12 +353,11 @@ def export(rows, path):
       + ['avg', 'final', 'status']))
   for c in df.columns[4 + len(choice_names):-1]:
     df[c] = pd.to_numeric(df[c])
-  tmp = path + '.tmp'
   if path.endswith('.csv'):
-    df.to_csv(tmp, index=False)
+    data = df.to_csv(index=False)
   else:
     try:
-      df.to_parquet(tmp, engine='pyarrow', index=False)
+      data = df.to_parquet(None, engine='pyarrow', index=False)
     except ImportError as e:
       raise ValueError('Parquet export needs pyarrow: pip install -e .[parquet]') from e
-  os.replace(tmp, path)
+  runio.atomic_write(path, data)
