@@ -29,6 +29,23 @@ def stats_of(observations):
           'std': observations.std(0).astype(np.float32)}
 
 
+def constant_coordinates_warning(stats):
+  """A warning naming the coordinates whose standard deviation is below MIN_STD in ``stats``
+  (the demonstrations' under ``fixed``), or None. Any deviation from the mean there is multiplied
+  by 1 / MIN_STD: Ant-v5's contact forces of the bodies the expert never puts on the ground are
+  zero in every demonstration, so a policy state with such a contact is some 2,000 normalized
+  units from the expert's states on them, against about 10 on all the other coordinates."""
+  flat = np.flatnonzero(np.asarray(stats['std']) < MIN_STD)
+  if not flat.size:
+    return None
+  shown = ', '.join(map(str, flat[:12])) + (', ...' if flat.size > 12 else '')
+  return (f'{flat.size} of {len(stats["std"])} observation coordinates ({shown}) have a standard '
+          f'deviation below {MIN_STD:g} in the demonstrations: under fixed normalization a '
+          f'deviation from their mean there is multiplied by {1 / MIN_STD:g} for every network. '
+          "Where the policy can leave those values, obs_normalization='online' or 'none' "
+          'scales them by the data it meets.')
+
+
 def normalize(stats, obs_with_flag):
   """Normalizes a batch of observations whose last coordinate is the absorbing flag."""
   obs, flag = obs_with_flag[..., :-1], obs_with_flag[..., -1:]

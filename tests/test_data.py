@@ -37,6 +37,18 @@ def test_normalization_uses_max_of_std_and_1e_3():
   np.testing.assert_allclose(normalization.normalize(stats, x), [[1.0, 1.0, 0.0]], rtol=1e-6)
 
 
+def test_coordinates_constant_in_the_demonstrations_are_named():
+  """Under fixed normalization a coordinate with no variance in the demonstrations (Ant-v5's
+  contact forces) is scaled by 1 / 1e-3; the run says so, naming it."""
+  demo = np.random.default_rng(0).normal(size=(50, 4))
+  demo[:, 1] = 0.0
+  demo[:, 3] = 2.0 + 1e-5 * demo[:, 0]
+  warning = normalization.constant_coordinates_warning(normalization.stats_of(demo))
+  assert warning.startswith('2 of 4 observation coordinates (1, 3) have a standard deviation '
+                            'below 0.001') and 'multiplied by 1000' in warning
+  assert normalization.constant_coordinates_warning(normalization.stats_of(demo[:, ::2])) is None
+
+
 def test_running_stats_equal_batch_statistics():
   data = np.random.default_rng(0).normal(3.0, 2.0, size=(1000, 3))
   running = normalization.RunningStats(3)

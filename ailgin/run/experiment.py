@@ -92,6 +92,10 @@ class Experiment:
         'next_obs': ((flag_dim,), np.float32), 'terminal': ((), np.float32),
         'reward': ((), np.float32), 'end': ((), np.float32)})
     self.normalizer = normalization.Normalizer(obs_normalization, self.obs_dim, self.demo_obs)
+    if obs_normalization == 'fixed' and self.demo_obs is not None:
+      warning = normalization.constant_coordinates_warning(self.normalizer.stats())
+      if warning:
+        print(f'ailgin-train: {warning}', file=sys.stderr)
     if imitation and pretrain_with_bc and obs_normalization == 'online':
       # BC trains the policy on the demonstrations' observations: they are the first the policy
       # meets, so online statistics start from them, and BC and the first acting steps see the
