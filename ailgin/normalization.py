@@ -42,8 +42,8 @@ def constant_coordinates_warning(stats):
   return (f'{flat.size} of {len(stats["std"])} observation coordinates ({shown}) have a standard '
           f'deviation below {MIN_STD:g} in the demonstrations: under fixed normalization a '
           f'deviation from their mean there is multiplied by {1 / MIN_STD:g} for every network. '
-          "Where the policy can leave those values, obs_normalization='online' or 'none' "
-          'scales them by the data it meets.')
+          "Where the policy can leave those values, obs_normalization='online' (the statistics "
+          "of the data the agent meets) or 'none' keeps them on the scale of the others.")
 
 
 def normalize(stats, obs_with_flag):
