@@ -8,9 +8,9 @@ Each seed is one ``ailgin-train`` run of ``launch/<task>.gin`` (with ``direct_rl
 bound when ``--algorithm`` is not SAC) in ``--workdir/<name>/seed<k>``; re-running the same
 command resumes every unfinished run from its checkpoint. After every run, and once more at the
 end, it writes ``bench/results/learning-<name>.json`` (``<name>`` is the task, plus the algorithm
-when not SAC): the command, and per seed every evaluation (env steps, raw and normalized return)
-and the training curve (mean episode length and the rewards of ordinary transitions and of the
-absorbing self-loop, every ``--curve_every`` env steps), and redraws ``bench/results/learning.png``
+when not SAC): the command, and per seed every evaluation (env steps, raw and normalized return),
+its C55 and the training curve (mean episode length and the rewards of ordinary transitions and
+of the absorbing self-loop, every ``--curve_every`` env steps), and redraws ``bench/results/learning.png``
 from every ``learning-*.json`` there. A check passes when some evaluation of every seed reaches
 ``--target`` (normalized with ``ailgin/data/scores.json``).
 """
@@ -78,8 +78,12 @@ def curve(train_rows):
 def run_record(seed, workdir):
   evals = read_rows(os.path.join(workdir, 'eval.jsonl'))
   norm = [e['normalized_return'] for e in evals]
+  with open(os.path.join(workdir, 'choices.json')) as f:
+    choices = json.load(f)
   return {'seed': seed, 'workdir': workdir,
           'command': ' '.join(['ailgin-train'] + train_command(seed, workdir)[3:]),
+          # The task's C55 comes from its gin/env fragment, which may change after the run.
+          'obs_normalization': choices['C55']['value'],
           'env_steps': [e['step'] for e in evals], 'evals': [e['return'] for e in evals],
           'normalized_evals': norm, 'finished': len(evals) == FLAGS.num_evaluations,
           'reached_target': any(v is not None and v >= FLAGS.target for v in norm),
