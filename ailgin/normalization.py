@@ -31,10 +31,8 @@ def stats_of(observations):
 
 def constant_coordinates_warning(stats):
   """A warning naming the coordinates whose standard deviation is below MIN_STD in ``stats``
-  (the demonstrations' under ``fixed``), or None. Any deviation from the mean there is multiplied
-  by 1 / MIN_STD: Ant-v5's contact forces of the bodies the expert never puts on the ground are
-  zero in every demonstration, so a policy state with such a contact is some 2,000 normalized
-  units from the expert's states on them, against about 10 on all the other coordinates."""
+  (the demonstrations' under ``fixed``), or None: any deviation from the mean there is multiplied
+  by 1 / MIN_STD (Ant-v5's contact forces, see gin/env/ant.gin)."""
   flat = np.flatnonzero(np.asarray(stats['std']) < MIN_STD)
   if not flat.size:
     return None
