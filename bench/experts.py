@@ -123,8 +123,10 @@ def main(argv):
           del task_entry['in_training']
         task_entry['superseded'] = [r for r in task_entry.get('superseded', [])
                                     if r['source'] != record['source']] + [record]
-      else:
+      else:  # A superseded run resumed leaves the superseded list.
         task_entry['in_training'] = record
+        task_entry['superseded'] = [r for r in task_entry.get('superseded', [])
+                                    if r['source'] != record['source']]
     runio.write_json(path, results)
   figure(results, os.path.join(FLAGS.results, 'experts.png'))
   for task, r in sorted(results.items()):
