@@ -234,6 +234,58 @@ def test_best_variant_per_task_and_value():
   assert best.loc[('ant', 'gp'), 'n_runs'] == 2 and len(best) == 4
 
 
+def test_a_choice_set_by_another_gets_no_interaction_and_is_named_in_the_importance(tmp_path):
+  """The regularizer comparison at App. D's C42 per regularizer: each regularizer runs at one
+  learning rate, so the rate's spread repeats the regularizer's and their two-choice table has
+  one bar per panel. The default pair regularizer:C42 is left out and the importance says why."""
+  lr = {'none': '1e-06', 'pugail': '1e-06', 'gp': '3e-05', 'mixup': '3e-05'}
+  out = []
+  for i, (reg, seed) in enumerate((r, s) for r in lr for s in (0, 1)):
+    out.append({'run_id': f'r{i}', 'config_id': i // 2, 'task': 'hopper', 'seed': seed,
+                'regularizer': reg, 'gail_discriminator_learning_rate': lr[reg],
+                'norm_eval_0': 0.1, 'norm_eval_1': 0.5 + 0.1 * seed + 0.2 * (reg == 'gp'),
+                'step_0': 20000 + seed, 'step_1': 40000 + seed, 'avg': 0.3 + 0.1 * i,
+                'final': 0.5, 'status': 'done'})
+  runs = analysis.select_runs(analysis.clean(pd.DataFrame(out)))[0]
+  assert analysis.sets(runs, 'regularizer', 'gail_discriminator_learning_rate')
+  assert not analysis.sets(runs, 'gail_discriminator_learning_rate', 'regularizer')
+  assert not analysis.sets(runs, 'regularizer', 'seed')  # Two seeds per regularizer.
+  tables, summary = analyze.analyze(
+      pd.DataFrame(out), str(tmp_path), num_halves=2, bootstrap_reps=10, min_runs=1,
+      pairs=[('regularizer', 'gail_discriminator_learning_rate')],
+      best_variant=('regularizer', ['gail_discriminator_learning_rate']))
+  assert summary['set_by'] == {'gail_discriminator_learning_rate': 'regularizer'}
+  assert summary['pairs'] == [] and len(tables['interactions']) == 0
+  imp = tables['importance'].set_index('choice')['set_by']
+  assert imp['gail_discriminator_learning_rate'] == 'regularizer' and imp['regularizer'] == ''
+  text = (tmp_path / 'report.md').read_text()
+  assert 'regularizer sets gail_discriminator_learning_rate' in text and '× ' not in text
+  assert 'Here regularizer sets gail_discriminator_learning_rate (one variant per value)' in text
+  gp = tables['best_variants'].set_index('regularizer').loc['gp']
+  assert gp['norm_eval_1'] == pytest.approx(0.75) and gp['step_1'] == 40000.5
+
+
+def test_best_variant_figure_plots_env_steps_with_readable_labels(tmp_path, monkeypatch):
+  saved = []
+  monkeypatch.setattr(report, '_save', lambda fig, path: saved.append(fig))
+  best = pd.DataFrame([{'task': 'hopper', 'regularizer': r, 'norm_eval_0': 0.1, 'norm_eval_1': y,
+                        'step_0': 20000.0, 'step_1': 40000.0} for r, y in (('gp', 0.9),
+                                                                            ('none', 0.3))])
+  report.best_variant_figure(str(tmp_path / 'b.png'), best, 'regularizer')
+  ax = saved[0].axes[0]
+  assert ax.get_xlabel() == 'env steps'
+  assert [list(line.get_xdata()) for line in ax.get_lines()[:2]] == [[20000.0, 40000.0]] * 2
+  report.best_variant_figure(str(tmp_path / 'b.png'), best.drop(columns=['step_0', 'step_1']),
+                             'regularizer')
+  assert saved[1].axes[0].get_xlabel() == 'evaluation'
+  # The x tick labels and the axis label lie inside the figure (a one-row grid's bottom margin
+  # once cut them off).
+  saved[0].canvas.draw()
+  renderer = saved[0].canvas.get_renderer()
+  assert ax.xaxis.label.get_window_extent(renderer).y0 >= 0
+  assert ax.xaxis.get_tightbbox(renderer).y0 >= 0
+
+
 def test_cell_curves_average_return_and_episode_length_per_cell(tmp_path):
   """--cells: per task and value combination, the mean curves of normalized return and of the
   training-episode length; the report draws them."""

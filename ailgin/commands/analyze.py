@@ -7,7 +7,9 @@ Writes to --out:
   percentiles.csv   choice, value, group, p95_all, p95_mean, p95_std, n_runs, few_runs
   top5.csv          choice, value, task, top5_ratio, n_top, n_runs
   quantiles.csv     task, score, q90, q95, q99, max, n_runs
-  importance.csv    choice, importance, best_value, best_p95, worst_value, worst_p95, num_values
+  importance.csv    choice, importance, best_value, best_p95, worst_value, worst_p95, num_values,
+                    set_by (the choice of a --pairs or --best_variant pair that fixes this one's
+                    value in these runs; that pair's two-choice analysis is left out)
   interactions.csv  choice_a, value_a, choice_b, value_b, group, p95_all, p95_mean, p95_std,
                     n_runs, few_runs (the pairs of --pairs and the strongest found)
   iqm.csv           choice, value, group, iqm, ci_low, ci_high, n_runs
@@ -94,6 +96,18 @@ def parse_best_variant(text):
   return choice, variants.split(',')
 
 
+def confounds(runs, pairs):
+  """{B: A} for the pairs (A, B) of which one choice sets the other in ``runs``
+  (analysis.sets; where each sets the other, the pair's second is set by its first)."""
+  out = {}
+  for a, b in pairs:
+    if analysis.sets(runs, a, b):
+      out.setdefault(b, a)
+    elif analysis.sets(runs, b, a):
+      out.setdefault(a, b)
+  return out
+
+
 def analyze(results, out, score='avg', failed='exclude', choices=None, pairs=(),
             num_interactions=3, num_halves=20, bootstrap_reps=1000, min_runs=20, num_curves=5,
             seed=0, figures=True, progress=None, best_variant=None, cells=()):
@@ -118,10 +132,15 @@ def analyze(results, out, score='avg', failed='exclude', choices=None, pairs=(),
                                  0.95, num_halves, seed, min_runs, say)}
   tables['top5'] = stage('top_ratio', analysis.top_ratio, prep)
   tables['quantiles'] = stage('quantile_table', analysis.quantile_table, runs)
+  present = lambda ps: [(a, b) for a, b in ps if a in prep.choices and b in prep.choices]
+  requested = present(pairs)
+  set_by = confounds(runs, requested + present((best_variant[0], v) for v in best_variant[1])
+                     if best_variant else requested)
   tables['importance'] = analysis.importance(tables['percentiles'])
+  tables['importance']['set_by'] = tables['importance']['choice'].map(set_by).fillna('')
   strongest = stage('strongest_interactions', analysis.strongest_interactions, prep,
                     num_interactions, 0.95, 'all', None, say)
-  chosen = [(a, b) for a, b in pairs if a in prep.choices and b in prep.choices]
+  chosen = [(a, b) for a, b in requested if set_by.get(a) != b and set_by.get(b) != a]
   chosen += [p for p in zip(strongest['choice_a'], strongest['choice_b']) if p not in chosen]
   inter = stage('interaction', lambda: [analysis.interaction(prep, a, b, 0.95, num_halves, seed,
                                                              min_runs) for a, b in chosen])
@@ -138,7 +157,7 @@ def analyze(results, out, score='avg', failed='exclude', choices=None, pairs=(),
   summary = {'results': results if isinstance(results, str) else None, 'score': score,
              'counts': counts, 'tasks': prep.tasks, 'groups': {g: list(t) for g, t in
                                                                prep.groups.items()},
-             'choices': prep.choices, 'pairs': [list(p) for p in chosen],
+             'choices': prep.choices, 'pairs': [list(p) for p in chosen], 'set_by': set_by,
              'strongest_interactions': strongest.to_dict('records'),
              'num_halves': num_halves, 'bootstrap_reps': bootstrap_reps, 'min_runs': min_runs,
              'seed': seed, 'best_variant': best_variant and [best_variant[0], list(best_variant[1])],

@@ -358,6 +358,16 @@ def importance(percentiles, group='all'):
   return out.sort_values('importance', ascending=False, kind='stable').reset_index(drop=True)
 
 
+def sets(runs, choice_a, choice_b):
+  """Whether ``choice_a`` sets ``choice_b`` in these runs: ``choice_b`` takes two values or more,
+  and all runs with one value of ``choice_a`` share one value of ``choice_b`` (App. D's C42 per
+  C45 regularizer in the regularizer comparison). Then B's statistics repeat A's, and an
+  interaction of the two has no cell to compare."""
+  if choice_a == choice_b or runs[choice_b].nunique() < 2:
+    return False
+  return bool((runs.groupby(choice_a)[choice_b].nunique() == 1).all())
+
+
 def interaction_strength(table):
   """Departure from additivity of a two-way table [A, B] of percentiles: the largest
   |P[a, b] - row mean - column mean + grand mean| over the cells (nan where < 2 x 2)."""
@@ -561,7 +571,7 @@ def best_variants(runs, choice, variants, score='avg'):
   of ``choice``, the combination of the ``variants`` choices with the best mean ``score`` over
   its runs (seeds), with that mean, the std, the number of runs and the mean normalized curve.
 
-  Columns: task, choice, the variants, mean, std, n_runs, norm_eval_* (means).
+  Columns: task, choice, the variants, mean, std, n_runs, norm_eval_* and step_* (means).
   """
   missing = [c for c in [choice, *variants] if c not in runs.columns]
   if missing:
@@ -569,7 +579,8 @@ def best_variants(runs, choice, variants, score='avg'):
   keys = ['task', choice, *variants]
   grouped = runs.groupby(keys, sort=True)
   table = grouped[score].agg(['mean', 'std', 'count']).rename(columns={'count': 'n_runs'})
-  table = table.join(grouped[_curve_columns(runs)].mean()).reset_index()
+  steps = [c for c in (f'step_{i}' for i in range(len(_curve_columns(runs)))) if c in runs]
+  table = table.join(grouped[_curve_columns(runs) + steps].mean()).reset_index()
   best = table.loc[table.groupby(['task', choice], sort=True)['mean'].idxmax()]
   return best.reset_index(drop=True)
 

@@ -40,14 +40,16 @@ def _legend(fig, labels, title):
   fig.legend(handles=handles, title=title, loc='upper right', fontsize=7, title_fontsize=8)
 
 
-def _grid(num_panels, cols=5):
-  """A figure of ``num_panels`` panels wrapped in rows of ``cols`` (flat list of axes)."""
+def _grid(num_panels, cols=5, xlabels=False):
+  """A figure of ``num_panels`` panels wrapped in rows of ``cols`` (flat list of axes), with
+  room below for x tick labels and an axis label where ``xlabels``."""
   cols = max(1, min(cols, num_panels))
   rows = max(1, math.ceil(num_panels / cols))
-  width = PANEL_W * cols + 1.5
-  fig, axes = plt.subplots(rows, cols, figsize=(width, PANEL_H * rows + 0.6), squeeze=False)
-  fig.subplots_adjust(left=0.5 / width, right=1 - 1.5 / width, top=1 - 0.5 / (PANEL_H * rows + 0.6),
-                      bottom=0.04, wspace=0.25, hspace=0.35)
+  width, below = PANEL_W * cols + 1.5, 0.5 if xlabels else 0.1
+  height = PANEL_H * rows + 0.5 + below
+  fig, axes = plt.subplots(rows, cols, figsize=(width, height), squeeze=False)
+  fig.subplots_adjust(left=0.5 / width, right=1 - 1.5 / width, top=1 - 0.5 / height,
+                      bottom=below / height, wspace=0.25, hspace=0.5 if xlabels else 0.35)
   flat = list(axes.ravel())
   for ax in flat[num_panels:]:
     ax.axis('off')
@@ -119,7 +121,7 @@ def interaction_figure(path, table, choice_a, choice_b, values_a, values_b, grou
 
 def curves_figure(path, curves):
   tasks = sorted(curves)
-  fig, axes = _grid(len(tasks))
+  fig, axes = _grid(len(tasks), xlabels=True)
   for ax, task in zip(axes, tasks):
     for cid, score, curve in curves[task]:
       ax.plot(np.arange(1, len(curve) + 1), curve, marker='.', label=f'config {cid} ({score:.2f})')
@@ -132,17 +134,22 @@ def curves_figure(path, curves):
 
 
 def best_variant_figure(path, best, choice):
-  """Per task: the mean normalized curve of each value's best variant."""
+  """Per task: the mean normalized curve of each value's best variant, against env steps where
+  the results have them (else the evaluation index)."""
   curve_cols = [c for c in best.columns if c.startswith('norm_eval_')]
+  step_cols = [f'step_{i}' for i in range(len(curve_cols))]
+  by_steps = all(c in best.columns for c in step_cols) and best[step_cols].notna().all().all()
   tasks = sorted(best['task'].unique())
-  fig, axes = _grid(len(tasks))
+  fig, axes = _grid(len(tasks), xlabels=True)
   for ax, task in zip(axes, tasks):
     for i, (_, row) in enumerate(best[best['task'] == task].iterrows()):
       curve = row[curve_cols].to_numpy(float)
-      ax.plot(np.arange(1, len(curve) + 1), curve, color=_color(i), marker='.')
+      x = row[step_cols].to_numpy(float) if by_steps else np.arange(1, len(curve) + 1)
+      ax.plot(x, curve, color=_color(i), marker='.')
     ax.axhline(1.0, color='k', linestyle='--', linewidth=0.8)
     ax.set_title(task, fontsize=8)
-    ax.set_xlabel('evaluation', fontsize=7)
+    ax.set_xlabel('env steps' if by_steps else 'evaluation', fontsize=7)
+    ax.tick_params(labelsize=7)
   _legend(fig, list(best[best['task'] == tasks[0]][choice]), f'{choice} (best variant)')
   _save(fig, path)
 
@@ -194,7 +201,7 @@ def importance_figure(path, importance):
 
 
 def budget_figure(path, budget, choices, group='all'):
-  fig, axes = _grid(len(choices))
+  fig, axes = _grid(len(choices), xlabels=True)
   for ax, choice in zip(axes, choices):
     sub = budget[(budget['choice'] == choice) & (budget['group'] == group)]
     for value, g in sub.groupby('value', sort=False):
@@ -259,12 +266,17 @@ def write(out, prep, tables, pairs, curves, summary, progress):
         f'hatched bars: a value with fewer than {summary["min_runs"]} runs (`--min_runs`) '
         'on some task.', '',
         '## Choices by importance', '',
-        'Spread of the conditional 95th percentile across a choice\'s values (all tasks).', '',
-        '![importance](figures/importance.png)', '',
-        _md_table(imp, ['choice', 'importance', 'best_value', 'best_p95', 'worst_value',
-                        'worst_p95']), '',
-        '## Score quantiles per task', '',
-        _md_table(tables['quantiles'], ['task', 'score', 'q90', 'q95', 'q99', 'max', 'n_runs']), '']
+        'Spread of the conditional 95th percentile across a choice\'s values (all tasks).', '']
+  if summary['set_by']:
+    md += ['`set_by`: in these runs each value of that choice comes with one value of this one, '
+           'so this choice\'s spread repeats that one\'s and the two have no two-choice '
+           f'analysis ({"; ".join(f"{a} sets {b}" for b, a in summary["set_by"].items())}).', '']
+  imp_columns = ['choice', 'importance', 'best_value', 'best_p95', 'worst_value', 'worst_p95']
+  md += ['![importance](figures/importance.png)', '',
+         _md_table(imp, imp_columns + (['set_by'] if summary['set_by'] else [])), '',
+         '## Score quantiles per task', '',
+         _md_table(tables['quantiles'], ['task', 'score', 'q90', 'q95', 'q99', 'max', 'n_runs']),
+         '']
   if curves:
     md += ['## Training curves of the top configurations', '', '![curves](figures/curves.png)', '']
   if top_choices:
@@ -281,9 +293,13 @@ def write(out, prep, tables, pairs, curves, summary, progress):
     choice, variants = summary['best_variant']
     best_variant_figure(os.path.join(fig_dir, 'best_variants.png'), tables['best_variants'],
                         choice)
+    fixed = [v for v in variants if summary['set_by'].get(v) == choice]
+    note = (f' Here {choice} sets {", ".join(fixed)} (one variant per value): the comparison is '
+            'at those variants, not a search for the best.' if fixed else '')
     md += [f'## {choice} at its best variant of {", ".join(variants)}', '',
            f'Per task and {choice}: the variant with the best mean score over its runs (seeds), '
-           'its mean normalized curve below.', '', '![best variants](figures/best_variants.png)',
+           f'its mean normalized curve below.{note}', '',
+           '![best variants](figures/best_variants.png)',
            '', _md_table(tables['best_variants'], ['task', choice, *variants, 'mean', 'std',
                                                    'n_runs']), '']
   if 'cells' in tables:
