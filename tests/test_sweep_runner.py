@@ -202,8 +202,9 @@ def test_a_run_whose_result_is_in_its_directory_is_done(tmp_path, capsys):
 
 
 def test_a_portable_copy_of_a_sweep_goes_on_where_it_stopped(tmp_path, capsys):
-  """ailgin-sweep --portable_copy: finished runs without checkpoints, started ones without their
-  replays; the copy queues only the runs that are not finished."""
+  """ailgin-sweep --portable_copy: finished runs without checkpoints, started ones left out (they
+  start again, to end as uninterrupted runs); the copy queues only the runs that are not
+  finished."""
   from ailgin.run import runio  # pylint: disable=import-outside-toplevel
   sweep = sweeps.load(SMOKE)
   workdir, copy = str(tmp_path / 'sweep'), str(tmp_path / 'copy')
@@ -214,7 +215,7 @@ def test_a_portable_copy_of_a_sweep_goes_on_where_it_stopped(tmp_path, capsys):
   assert sweep_runner.portable_copy(workdir, copy) == (1, 1)
   assert not os.path.exists(os.path.join(copy, 'runs', done, runio.CHECKPOINT))
   assert os.path.exists(os.path.join(copy, 'runs', done, 'result.json'))
-  assert runio.load_checkpoint(os.path.join(copy, 'runs', started))['replay']['next_index'] == 0
+  assert not os.path.exists(os.path.join(copy, 'runs', started))
   rows = sweep_runner.run_sweep(sweep, copy, dry_run=True)
   queued = _queued(capsys)
   assert queued == [started, sweep_runner.run_id(2, 'quickstart', 0)]

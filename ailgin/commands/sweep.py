@@ -16,9 +16,9 @@ only writer of the sweep index,
 DIR/index.sqlite (run id, configuration, task, seed, status, error, times, scores). Re-running
 the same command skips finished runs and re-queues failed and unfinished ones, which resume from
 their own checkpoints (DIR/runs/<run id>/). A run whose directory holds its result.json is
-finished: --portable_copy writes those runs without their checkpoints and the started ones
-without their replays (which they refill when resumed), so the sweep's command with
---workdir=NEW goes on where this one stopped, on any machine.
+finished: --portable_copy writes those runs without their checkpoints and leaves the started
+ones out (they start again, and end as uninterrupted runs would), so the sweep's command with
+--workdir=NEW goes on from the finished runs, on any machine.
 """
 import sys
 
@@ -28,7 +28,6 @@ from absl import flags
 from ailgin import config
 from ailgin.commands import cli
 from ailgin.study import sweeps
-from ailgin.run.runio import CheckpointError
 from ailgin.study.runner import Index, RayExecutor, export, portable_copy, run_sweep, summary
 
 flags.DEFINE_string('sweep', None, 'Sweep file (TOML, e.g. launch/sweeps/main.toml).')
@@ -57,10 +56,11 @@ def main(argv):
   workdir = cli.require_workdir()
   if cli.PORTABLE_COPY.value:
     try:
-      finished, started = portable_copy(workdir, cli.PORTABLE_COPY.value)
-    except (OSError, CheckpointError) as e:
+      finished, left_out = portable_copy(workdir, cli.PORTABLE_COPY.value)
+    except OSError as e:
       sys.exit(f'ailgin-sweep: {e}')
-    print(f'{cli.PORTABLE_COPY.value}: {finished} finished and {started} started runs')
+    print(f'{cli.PORTABLE_COPY.value}: {finished} finished runs; {left_out} started ones left '
+          'out (they start again)')
     return
   if FLAGS.status or FLAGS.export:
     rows = Index(workdir).rows()

@@ -295,24 +295,27 @@ def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.s
 
 def portable_copy(workdir, dst):
   """Copies the sweep in ``workdir`` to ``dst`` in a few MB: each finished run's files without its
-  checkpoint (its result.json marks it finished), each started one without its replay
-  (``runio.portable_copy``); returns (finished, started) counts. The copy has no index: the
-  sweep's command with ``--workdir=dst`` writes one, skips the finished runs and resumes the
-  started ones."""
+  checkpoint (its result.json marks it finished); returns (finished, left out) counts. A started
+  run is left out and starts again from the beginning, so that it ends as an uninterrupted run of
+  its configuration and seed would: resumed without its replay it would not (a run refills the
+  replay with its current policy first; see ailgin-train --refill_replay_size). The copy has no
+  index: the sweep's command with ``--workdir=dst`` writes one, skips the finished runs and runs
+  the others."""
   runio.require_new_directory(dst)
   runs = os.path.join(workdir, 'runs')
   if not os.path.isdir(runs):
     raise FileNotFoundError(f'{workdir} is not a sweep directory (it has no runs/).')
-  finished = started = 0
+  finished = left_out = 0
   for rid in sorted(os.listdir(runs)):
-    src, out = os.path.join(runs, rid), os.path.join(dst, 'runs', rid)
+    src = os.path.join(runs, rid)
     if os.path.exists(os.path.join(src, 'result.json')):
-      shutil.copytree(src, out, ignore=shutil.ignore_patterns(runio.CHECKPOINT))
+      shutil.copytree(src, os.path.join(dst, 'runs', rid),
+                      ignore=shutil.ignore_patterns(runio.CHECKPOINT))
       finished += 1
     elif os.path.exists(os.path.join(src, runio.CHECKPOINT)):
-      runio.portable_copy(src, out)
-      started += 1
-  return finished, started
+      left_out += 1
+  os.makedirs(os.path.join(dst, 'runs'), exist_ok=True)
+  return finished, left_out
 
 
 # The export's per-evaluation columns (<name>_<i>) and the result.json lists they come from.
