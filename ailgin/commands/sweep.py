@@ -59,8 +59,8 @@ def main(argv):
       finished, left_out = portable_copy(workdir, cli.PORTABLE_COPY.value)
     except OSError as e:
       sys.exit(f'ailgin-sweep: {e}')
-    print(f'{cli.PORTABLE_COPY.value}: {finished} finished runs; {left_out} started ones left '
-          'out (they start again)')
+    print(f'{cli.PORTABLE_COPY.value}: finished runs {finished}; started runs left out (they '
+          f'start again) {left_out}')
     return
   if FLAGS.status or FLAGS.export:
     rows = Index(workdir).rows()
