@@ -96,18 +96,6 @@ def parse_best_variant(text):
   return choice, variants.split(',')
 
 
-def confounds(runs, pairs):
-  """{B: A} for the pairs (A, B) of which one choice sets the other in ``runs``
-  (analysis.sets; where each sets the other, the pair's second is set by its first)."""
-  out = {}
-  for a, b in pairs:
-    if analysis.sets(runs, a, b):
-      out.setdefault(b, a)
-    elif analysis.sets(runs, b, a):
-      out.setdefault(a, b)
-  return out
-
-
 def analyze(results, out, score='avg', failed='exclude', choices=None, pairs=(),
             num_interactions=3, num_halves=20, bootstrap_reps=1000, min_runs=20, num_curves=5,
             seed=0, figures=True, progress=None, best_variant=None, cells=()):
@@ -134,8 +122,9 @@ def analyze(results, out, score='avg', failed='exclude', choices=None, pairs=(),
   tables['quantiles'] = stage('quantile_table', analysis.quantile_table, runs)
   present = lambda ps: [(a, b) for a, b in ps if a in prep.choices and b in prep.choices]
   requested = present(pairs)
-  set_by = confounds(runs, requested + present((best_variant[0], v) for v in best_variant[1])
-                     if best_variant else requested)
+  set_by = analysis.set_by(runs, requested + present((best_variant[0], v)
+                                                      for v in best_variant[1])
+                           if best_variant else requested)
   tables['importance'] = analysis.importance(tables['percentiles'])
   tables['importance']['set_by'] = tables['importance']['choice'].map(set_by).fillna('')
   strongest = stage('strongest_interactions', analysis.strongest_interactions, prep,

@@ -368,6 +368,18 @@ def sets(runs, choice_a, choice_b):
   return bool((runs.groupby(choice_a)[choice_b].nunique() == 1).all())
 
 
+def set_by(runs, pairs):
+  """{B: A} for the pairs (A, B) of which one choice ``sets`` the other in ``runs`` (where each
+  sets the other, the pair's second is set by its first)."""
+  out = {}
+  for a, b in pairs:
+    if sets(runs, a, b):
+      out.setdefault(b, a)
+    elif sets(runs, b, a):
+      out.setdefault(a, b)
+  return out
+
+
 def interaction_strength(table):
   """Departure from additivity of a two-way table [A, B] of percentiles: the largest
   |P[a, b] - row mean - column mean + grand mean| over the cells (nan where < 2 x 2)."""
