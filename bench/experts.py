@@ -3,6 +3,7 @@
   python bench/experts.py --runs=/work/runs/experts/walker2d              # still training
   python bench/experts.py --runs=/work/runs/experts/walker2d --shipped    # its demos shipped
   python bench/experts.py --runs=/work/runs/experts/ant --superseded      # stopped for new settings
+  python bench/experts.py --runs=RUN --superseded --note="C17 = 3e-4, before the launch file's 1e-3"
   python bench/experts.py --figure_only
 
 For each expert run directory (an ``ailgin-expert`` workdir) it records, under the run's task
@@ -12,7 +13,7 @@ the entry's ``in_training``, beside the shipped expert's; with ``--superseded``,
 algorithm and command (``command.txt``), every evaluation of its ``eval.csv`` as [env steps,
 mean, std] (the mode policy over the run's ``eval_episodes``), the issue-13 target and, where
 ``ailgin-demos --pick_snapshot`` has chosen one, the shipped snapshot and its 50-episode score
-(``policies/selection.json``). Tasks not named keep their entries. Then it draws every curve in
+(``policies/selection.json``), and ``--note`` where given. Tasks not named keep their entries. Then it draws every curve in
 the file, one panel per task, its target dashed.
 """
 import csv
@@ -32,6 +33,8 @@ flags.DEFINE_string('results', os.path.join(ROOT, 'bench', 'results'), 'Where re
 flags.DEFINE_boolean('shipped', False, 'The runs are the experts of the shipped demonstrations.')
 flags.DEFINE_boolean('superseded', False, 'The runs were stopped in favour of other settings.')
 flags.DEFINE_boolean('figure_only', False, 'Only redraw the figure.')
+flags.DEFINE_string('note', None, 'Stored with each run recorded: what its command no longer says '
+                    '(settings of its launch file that have changed since).')
 FLAGS = flags.FLAGS
 
 # Issue 13's required mean returns (50 episodes of the mode policy).
@@ -114,6 +117,8 @@ def main(argv):
   if not FLAGS.figure_only:
     for run in FLAGS.runs:
       record, task = entry(run), task_of(run)
+      if FLAGS.note:
+        record['note'] = FLAGS.note
       task_entry = results.setdefault(task, {})
       if FLAGS.shipped:  # Replaces the task's entry, its superseded runs kept.
         results[task] = {**record, 'target': TARGETS.get(task),

@@ -1,13 +1,18 @@
 """Probe of issue 13: resume an expert run's portable copy after refilling its replay from the
-run's policy snapshots (PER transitions of each, by its exploration policy), then train on as
-ailgin-expert would, logging into the copy's train.csv.
+run's policy snapshots (PER transitions of each, by its exploration policy; a checkpoint saved
+after an earlier refill is used as it is), optionally hold the policy and temperature for WARMUP
+critic-only updates, then train on as ailgin-expert would, logging into the copy's train.csv.
+The run is the first Humanoid-v5 SAC expert (C17 = 3e-4), whose portable copy is in the
+repository at commit 7059a53:
 
-  cp -r bench/runs/experts/humanoid /tmp/hsnap
-  taskset -c 1 python bench/resume_probe.py /tmp/hsnap 6250
+  git archive 7059a53 bench/runs/experts/humanoid | tar -x -C /tmp && mv /tmp/bench/runs/experts/humanoid /tmp/hsnap
+  taskset -c 1 python bench/resume_probe.py /tmp/hsnap 50000 20000
 
-Session 12: the Humanoid-v5 SAC copy at 810k env steps, refilled with 100k transitions so (the
-early snapshots' episodes 85-370 steps long, the late ones' 830-1,000), fell within 1,000 updates
-as it did refilled by its current policy alone.
+The copy at 810k env steps fell (training episodes from 1,000 steps to a few hundred) within
+1,000-3,000 updates each time: refilled with 6,250 transitions of each of its 16 snapshots
+(session 12), and with 50,000 of each (800k, the replay's size; session 13), without and with
+20k critic-only updates first. On the 800k refilled transitions the critics' TD loss was 56-83
+against 24-27 on the run's own replay, and the warm-up did not lower it (56 -> 83, q 430 -> 394).
 """
 import os
 import sys
@@ -15,6 +20,7 @@ import sys
 import flax
 import jax
 import numpy as np
+import optax
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
@@ -50,22 +56,50 @@ def refill(exp, prefix, params, per, key):
   return key
 
 
-def main(workdir, per):
-  config.parse([os.path.join(ROOT, 'launch', 'expert_humanoid.gin'), 'expert/sac.gin'], [])
+def critic_warmup(exp, state, num_updates, chunk=250):
+  """``num_updates`` SAC critic steps (targets included) on the replay, the policy and the
+  temperature held: the critics fit the refilled replay before the policy follows them."""
+  rl = exp.rl
+
+  @jax.jit
+  def run(rl_state, batches, keys):
+    def step(s, xs):
+      grads, info = jax.grad(rl.critic_loss, has_aux=True)(s.critic_params, s, xs['rl'], xs['key'])
+      updates, opt = rl.optimizer.update(grads, s.critic_opt)
+      params = optax.apply_updates(s.critic_params, updates)
+      target = optax.incremental_update(params, s.target_critic_params, rl.config.tau)
+      return s.replace(critic_params=params, critic_opt=opt, target_critic_params=target), info
+    return jax.lax.scan(step, rl_state, {'rl': batches, 'key': keys})
+
+  for i in range(num_updates // chunk):
+    state.key, key = jax.random.split(state.key)
+    state.rl, info = run(state.rl, exp.sampler.rl(chunk), jax.random.split(key, chunk))
+    if (i + 1) * chunk % 2000 == 0:
+      print(f'critic warm-up {(i + 1) * chunk}: critic_loss {float(info["critic_loss"].mean()):.2f} '
+            f'q_mean {float(info["q_mean"].mean()):.1f}', flush=True)
+
+
+def main(workdir, per, warmup=0):
+  # The launch file's C17 has been 1e-3 since; the probed run trained at 3e-4.
+  config.parse([os.path.join(ROOT, 'launch', 'expert_humanoid.gin'), 'expert/sac.gin'],
+               ['sac_learning_rate = 0.0003'])
   exp = experiment.Experiment(workdir=workdir, seed=0, progress=False)
   writer = runio.MetricsWriter(workdir)
   state = exp._restore()  # pylint: disable=protected-access
   writer.truncate(state.step)
   writer.tensorboard(purge_step=state.step + 1)
-  key = jax.random.PRNGKey(999)
-  for prefix in expert_policy.snapshots(workdir):
-    with np.load(prefix + '.npz') as f:
-      params = flax.traverse_util.unflatten_dict(
-          {tuple(k.split('/')[1:]): v for k, v in f.items() if k.startswith('params/')})
-    key = refill(exp, prefix, params, per, key)
+  if not len(exp.replay):  # A checkpoint saved after an earlier refill is used as it is.
+    key = jax.random.PRNGKey(999)
+    for prefix in expert_policy.snapshots(workdir):
+      with np.load(prefix + '.npz') as f:
+        params = flax.traverse_util.unflatten_dict(
+            {tuple(k.split('/')[1:]): v for k, v in f.items() if k.startswith('params/')})
+      key = refill(exp, prefix, params, per, key)
+    exp.checkpoint(state)
   print('restored at', state.step, 'env steps; replay', len(exp.replay), flush=True)
+  critic_warmup(exp, state, warmup)
   offpolicy.train(state, **exp.loop_arguments(exp.recorder(writer)))
 
 
 if __name__ == '__main__':
-  main(sys.argv[1], int(sys.argv[2]))
+  main(sys.argv[1], int(sys.argv[2]), int(sys.argv[3]) if len(sys.argv) > 3 else 0)
