@@ -179,6 +179,32 @@ def test_read_results_round_trips_csv_and_parquet(tmp_path):
     analysis.read_results(str(tmp_path / 'missing.csv'))
 
 
+def test_the_exports_of_two_sweeps_are_analysed_as_one_table(tmp_path):
+  """A follow-up sweep (no regularizer at a second C42) beside the one it follows: the best
+  variant of 'none' is then chosen between the two rates, and configuration 0 of each sweep
+  stays its own."""
+  main = table([('hopper', 0.3, {'regularizer': 'none', 'lr': '1e-06'}),
+                ('hopper', 0.8, {'regularizer': 'gp', 'lr': '3e-05'})], ['regularizer', 'lr'])
+  follow = table([('hopper', 0.7, {'regularizer': 'none', 'lr': '3e-05'})], ['regularizer', 'lr'])
+  follow['config_id'] = 0
+  paths = []
+  for name, df in (('reg', main), ('reg_lr', follow.drop(columns=['seed']))):
+    os.makedirs(tmp_path / name)
+    paths.append(str(tmp_path / name / 'results.csv'))
+    df.to_csv(paths[-1], index=False)
+  both = analysis.read_results(paths)
+  assert list(both['run_id']) == ['reg/r0', 'reg/r1', 'reg_lr/r0']
+  assert list(both['config_id']) == ['reg/0', 'reg/1', 'reg_lr/0']
+  best = analysis.best_variants(analysis.select_runs(both)[0], 'regularizer', ['lr'])
+  assert best.set_index('regularizer').loc['none', 'lr'] == '3e-05'
+  assert analysis.top_configurations(both, num=3)['hopper'][1][0] == 'reg_lr/0'
+  os.makedirs(tmp_path / 'other' / 'reg')
+  again = str(tmp_path / 'other' / 'reg' / 'results.csv')
+  main.to_csv(again, index=False)
+  with pytest.raises(analysis.ResultsError, match='directories of different names'):
+    analysis.read_results([paths[0], again])
+
+
 @pytest.fixture(scope='module')
 def planted(tmp_path_factory):
   """A main-design table with a planted main effect and a planted interaction."""

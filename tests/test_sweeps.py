@@ -86,6 +86,10 @@ def test_the_index_records_the_defaults_that_depend_on_a_swept_choice():
   # Where the learning rate is swept or bound, the record is what the sweep says.
   sweep, draws = _draws('regularizers', 2)
   assert sweeps.recorded(sweep, 0) == draws[0]
+  follow = sweeps.load(os.path.join(config.REPO_ROOT, 'launch', 'sweeps',
+                                    'regularizers_hopper_none_lr.toml'))
+  assert sweeps.recorded(follow, 0) == {'regularizer': 'none',
+                                        'gail_discriminator_learning_rate': 3e-5}
 
 
 def test_grid_errors(tmp_path):

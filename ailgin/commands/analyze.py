@@ -2,6 +2,7 @@
 
   ailgin-sweep --workdir=/tmp/sweep --export=/tmp/sweep/results.csv
   ailgin-analyze --results=/tmp/sweep/results.csv --out=/tmp/sweep/analysis
+  ailgin-analyze --results=/tmp/sweep/results.csv,/tmp/follow_up/results.csv --out=/tmp/both
 
 Writes to --out:
   percentiles.csv   choice, value, group, p95_all, p95_mean, p95_std, n_runs, few_runs
@@ -37,7 +38,9 @@ from ailgin.commands import cli
 from ailgin.run import runio
 from ailgin.study import analysis
 
-flags.DEFINE_string('results', None, 'The results table of ailgin-sweep --export (.csv or .parquet).')
+flags.DEFINE_list('results', None, 'The results table of ailgin-sweep --export (.csv or .parquet); '
+                  'several, comma-separated, are analysed as one (run ids prefixed with their '
+                  "directories' names).")
 flags.DEFINE_enum('score', 'avg', list(analysis.SCORES), 'Score analysed: avg (mean of the '
                   'evaluations, the paper\'s) or final (last evaluation).')
 flags.DEFINE_enum('failed', 'exclude', list(analysis.FAILED), 'Runs not done: exclude, or '
@@ -99,8 +102,8 @@ def parse_best_variant(text):
 def analyze(results, out, score='avg', failed='exclude', choices=None, pairs=(),
             num_interactions=3, num_halves=20, bootstrap_reps=1000, min_runs=20, num_curves=5,
             seed=0, figures=True, progress=None, best_variant=None, cells=()):
-  """Runs every analysis of ``results`` (a path or a DataFrame) into directory ``out``; returns
-  the tables and the summary (with each stage's seconds)."""
+  """Runs every analysis of ``results`` (a path, a list of paths analysed as one, or a DataFrame)
+  into directory ``out``; returns the tables and the summary (with each stage's seconds)."""
   seconds = {}
 
   def stage(name, fn, *args):
@@ -109,7 +112,10 @@ def analyze(results, out, score='avg', failed='exclude', choices=None, pairs=(),
     seconds[name] = round(time.time() - start, 2)
     return out_
 
-  df = analysis.read_results(results) if isinstance(results, str) else analysis.clean(results)
+  if isinstance(results, (list, tuple)) and len(results) == 1:
+    results = results[0]
+  is_table = isinstance(results, pd.DataFrame)
+  df = analysis.clean(results) if is_table else analysis.read_results(results)
   runs, counts = stage('select', analysis.select_runs, df, score, failed)
   if not len(runs):
     raise analysis.ResultsError(f'No run to analyse: {counts}')
@@ -143,7 +149,7 @@ def analyze(results, out, score='avg', failed='exclude', choices=None, pairs=(),
     tables['cells'] = analysis.cell_curves(runs, list(cells))
   for name, table in tables.items():
     _write_csv(table, os.path.join(out, f'{name}.csv'))
-  summary = {'results': results if isinstance(results, str) else None, 'score': score,
+  summary = {'results': None if is_table else results, 'score': score,
              'counts': counts, 'tasks': prep.tasks, 'groups': {g: list(t) for g, t in
                                                                prep.groups.items()},
              'choices': prep.choices, 'pairs': [list(p) for p in chosen], 'set_by': set_by,

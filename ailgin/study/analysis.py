@@ -50,7 +50,10 @@ def _is_eval_column(name):
 
 
 def read_results(path):
-  """Reads an export (.csv or .parquet); choice columns become strings, '' where inactive."""
+  """Reads an export (.csv or .parquet), or several (a list of paths, see ``combine``); choice
+  columns become strings, '' where inactive."""
+  if not isinstance(path, str):
+    return combine(path)
   if not os.path.exists(path):
     raise ResultsError(f'Results file {path!r} does not exist.')
   if path.endswith('.parquet'):
@@ -61,6 +64,27 @@ def read_results(path):
   else:
     raise ResultsError(f'Results file {path!r}: the extension must be .csv or .parquet.')
   return clean(df, path)
+
+
+def combine(paths):
+  """The exports of several sweeps as one table (a follow-up sweep beside the one it follows).
+
+  Each file's run and configuration ids are prefixed with the name of the directory it is in
+  (``reg/results.csv``: ``reg/c000000-hopper-s0``), which must differ between the files, so
+  configurations of different sweeps stay apart; a choice column one sweep lacks is inactive
+  ('') in its runs.
+  """
+  paths = list(paths)
+  names = [os.path.basename(os.path.dirname(os.path.abspath(p))) for p in paths]
+  if len(set(names)) < len(names):
+    raise ResultsError(f'Results files {paths} must lie in directories of different names: run '
+                       f'ids are prefixed with them (here {names}).')
+  tables = [read_results(p) for p in paths]
+  for name, df in zip(names, tables):
+    for column in ('run_id', 'config_id'):
+      if column in df.columns:
+        df[column] = name + '/' + df[column].astype(str)
+  return clean(pd.concat(tables, ignore_index=True), ' + '.join(paths))
 
 
 def clean(df, source='the results table'):

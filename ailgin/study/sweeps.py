@@ -138,13 +138,15 @@ def sample(sweep, k):
 
 
 def recorded(sweep, k):
-  """What the index records of configuration ``k``: its sampled choices, and the defaults that
-  depend on one of them (C42's per-regularizer learning rate where only C45 is swept), so the
-  analysis sees every value that differs between configurations."""
+  """What the index records of configuration ``k``: its sampled choices, and the value of each
+  choice whose default depends on one of them (C42's learning rate where only C45 is swept: App.
+  D's per-regularizer value, or the sweep's binding), so the analysis sees every value that
+  differs between configurations, and between sweeps analysed together."""
   sampled = sample(sweep, k)
   context = {**{c.name: c.default for c in registry.CHOICES}, **sweep.bindings, **sampled}
-  extra = {c.name: c.conditional_default(context) for c in registry.CHOICES
-           if c.default_by and c.default_by[0] in sampled and context[c.name] is None}
+  extra = {c.name: context[c.name] if context[c.name] is not None
+           else c.conditional_default(context)
+           for c in registry.CHOICES if c.default_by and c.default_by[0] in sampled}
   return {**sampled, **extra}
 
 
