@@ -13,8 +13,8 @@ the entry's ``in_training``, beside the shipped expert's; with ``--superseded``,
 algorithm and command (``command.txt``), every evaluation of its ``eval.csv`` as [env steps,
 mean, std] (the mode policy over the run's ``eval_episodes``), the issue-13 target and, where
 ``ailgin-demos --pick_snapshot`` has chosen one, the shipped snapshot and its 50-episode score
-(``policies/selection.json``), and ``--note`` where given. Tasks not named keep their entries. Then it draws every curve in
-the file, one panel per task, its target dashed.
+(``policies/selection.json``), and ``--note`` where given. Tasks not named keep their entries.
+Then it draws every curve in the file, one panel per task, its target dashed.
 """
 import csv
 import json
