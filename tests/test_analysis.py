@@ -193,6 +193,7 @@ def test_the_exports_of_two_sweeps_are_analysed_as_one_table(tmp_path):
     paths.append(str(tmp_path / name / 'results.csv'))
     df.to_csv(paths[-1], index=False)
   both = analysis.read_results(paths)
+  assert list(analysis.read_results(paths[:1])['run_id']) == ['r0', 'r1']  # One file: as it is.
   assert list(both['run_id']) == ['reg/r0', 'reg/r1', 'reg_lr/r0']
   assert list(both['config_id']) == ['reg/0', 'reg/1', 'reg_lr/0']
   best = analysis.best_variants(analysis.select_runs(both)[0], 'regularizer', ['lr'])

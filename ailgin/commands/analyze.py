@@ -112,8 +112,6 @@ def analyze(results, out, score='avg', failed='exclude', choices=None, pairs=(),
     seconds[name] = round(time.time() - start, 2)
     return out_
 
-  if isinstance(results, (list, tuple)) and len(results) == 1:
-    results = results[0]
   is_table = isinstance(results, pd.DataFrame)
   df = analysis.clean(results) if is_table else analysis.read_results(results)
   runs, counts = stage('select', analysis.select_runs, df, score, failed)

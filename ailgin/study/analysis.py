@@ -53,7 +53,8 @@ def read_results(path):
   """Reads an export (.csv or .parquet), or several (a list of paths, see ``combine``); choice
   columns become strings, '' where inactive."""
   if not isinstance(path, str):
-    return combine(path)
+    paths = list(path)
+    return read_results(paths[0]) if len(paths) == 1 else combine(paths)
   if not os.path.exists(path):
     raise ResultsError(f'Results file {path!r} does not exist.')
   if path.endswith('.parquet'):
