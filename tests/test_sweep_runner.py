@@ -1,3 +1,4 @@
+import concurrent.futures
 import csv
 import dataclasses
 import json
@@ -178,6 +179,48 @@ def test_started_runs_go_first_then_every_configuration_s_first_seed(tmp_path, c
   order = _queued(capsys)
   assert order == [started, sweep_runner.run_id(0, 'quickstart', 0),
                    sweep_runner.run_id(1, 'quickstart', 0), sweep_runner.run_id(0, 'quickstart', 1)]
+
+
+class _Refuser:
+  """An executor that records the index as it finds it and runs nothing (each run fails)."""
+  seen = None
+
+  def __init__(self, index):
+    _Refuser.seen = {r['run_id']: r['status'] for r in index.rows()}
+
+  def submit(self, rid, args, log_path):
+    del rid, args, log_path
+    future = concurrent.futures.Future()
+    future.set_exception(RuntimeError('not run'))
+    return future
+
+  def shutdown(self):
+    pass
+
+
+def test_one_driver_per_sweep_directory_and_a_dead_driver_s_runs_are_pending_again(tmp_path):
+  sweep = sweeps.load(SMOKE)
+  workdir = str(tmp_path)
+  sweep_runner.run_sweep(sweep, workdir, dry_run=True)
+  stale = sweep_runner.run_id(1, 'quickstart', 0)
+  sweep_runner.Index(workdir).set(stale, status='running')  # As a killed driver leaves it.
+  status = subprocess.run([sys.executable, '-m', 'ailgin.commands.sweep', f'--workdir={workdir}',
+                           '--status'], cwd=config.REPO_ROOT, capture_output=True, text=True,
+                          check=True).stdout
+  assert status.splitlines() == [
+      'pending: 2, running: 1',
+      "no driver is running: the runs marked running were interrupted; the sweep's command "
+      'resumes them']
+  lock = sweep_runner.claim_driver(workdir)  # A live driver: a second one is refused.
+  assert sweep_runner.driver_running(workdir)
+  with pytest.raises(RuntimeError, match=rf'driven by another ailgin-sweep \(pid {os.getpid()}\)'):
+    sweep_runner.run_sweep(sweep, workdir, executor=_Refuser)
+  lock.close()
+  assert not sweep_runner.driver_running(workdir)
+  rows = sweep_runner.run_sweep(sweep, workdir, executor=_Refuser)
+  assert _Refuser.seen[stale] == 'pending'  # Queued again, not counted as running.
+  assert [r['status'] for r in rows] == ['failed'] * 3
+  assert not sweep_runner.driver_running(workdir)  # The driver let go of the directory.
 
 
 def test_a_run_whose_result_is_in_its_directory_is_done(tmp_path, capsys):

@@ -11,8 +11,8 @@
 Runs are separate processes (gin state is global) launched by an executor: the local one, a
 pool of ``--workers`` concurrent subprocesses, or the Ray one, a Ray task per run (on this
 machine, or on a cluster with --ray_address; DIR must then be on storage every node sees).
-A run's process is killed with the driver (or Ray worker) that started it. The driver is the
-only writer of the sweep index,
+A run's process is killed with the driver (or Ray worker) that started it. The driver (one
+per directory: a second one is refused, DIR/driver.lock) is the only writer of the sweep index,
 DIR/index.sqlite (run id, configuration, task, seed, status, error, times, scores). Re-running
 the same command skips finished runs and re-queues failed and unfinished ones, which resume from
 their own checkpoints (DIR/runs/<run id>/). A run whose directory holds its result.json is
@@ -28,7 +28,8 @@ from absl import flags
 from ailgin import config
 from ailgin.commands import cli
 from ailgin.study import sweeps
-from ailgin.study.runner import Index, RayExecutor, export, portable_copy, run_sweep, summary
+from ailgin.study.runner import (Index, RayExecutor, driver_running, export, portable_copy,
+                                 run_sweep, summary)
 
 flags.DEFINE_string('sweep', None, 'Sweep file (TOML, e.g. launch/sweeps/main.toml).')
 flags.DEFINE_integer('workers', 1, 'Runs at once (local backend).')
@@ -69,6 +70,9 @@ def main(argv):
       print(f'wrote {len(rows)} runs to {FLAGS.export}')
     else:
       print(summary(rows))
+      if any(r['status'] == 'running' for r in rows) and not driver_running(workdir):
+        print('no driver is running: the runs marked running were interrupted; the sweep\'s '
+              'command resumes them')
     return
   if not FLAGS.sweep:
     raise app.UsageError('--sweep is required (unless --status or --export).')

@@ -30,6 +30,7 @@ from ailgin.study import sweeps
 
 
 PARENT_PID_ENV = 'AILGIN_PARENT_PID'
+DRIVER_LOCK = 'driver.lock'  # In the sweep directory, held by its driver (claim_driver).
 
 
 def die_with_parent():
@@ -93,6 +94,34 @@ def train_args(workdir, rid, seed, files, bindings):
   """The ailgin.commands.train arguments of one run (its directory is DIR/runs/<run id>)."""
   return ([f'--workdir={os.path.join(workdir, "runs", rid)}', f'--seed={seed}', '--noprogress']
           + [f'--gin_files={f}' for f in files] + [f'--gin_bindings={b}' for b in bindings])
+
+
+def claim_driver(workdir):
+  """The lock (an exclusive flock on DIR/driver.lock, released when the returned file is closed
+  or the process dies) that makes this process the sweep directory's one driver; RuntimeError
+  when another process holds it."""
+  f = open(os.path.join(workdir, DRIVER_LOCK), 'a+')  # pylint: disable=consider-using-with
+  try:
+    fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+  except BlockingIOError:
+    f.seek(0)
+    pid = f.read().strip() or 'unknown'
+    f.close()
+    raise RuntimeError(f'{workdir} is driven by another ailgin-sweep (pid {pid}): one driver per '
+                       'sweep directory (--status, --export and --dry_run read it safely)') from None
+  f.truncate(0)
+  f.write(str(os.getpid()))
+  f.flush()
+  return f
+
+
+def driver_running(workdir):
+  """Whether a process drives the sweep in ``workdir`` now."""
+  try:
+    claim_driver(workdir).close()
+  except RuntimeError:
+    return True
+  return False
 
 
 def claim_cores(count, poll_seconds=1.0):
@@ -265,6 +294,10 @@ def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.s
                         *train_args(workdir, rid, seed, files, bindings)]))
     return index.rows()
   os.makedirs(os.path.join(workdir, 'runs'), exist_ok=True)
+  driver = claim_driver(workdir)
+  for r in index.rows():  # Left 'running' by a driver that died: queued again below.
+    if r['status'] == 'running':
+      index.set(r['run_id'], status='pending')
   start, done = time.time(), 0
   runner = executor(index) if executor else LocalExecutor(index, workers, cores_per_run)
   try:
@@ -290,6 +323,7 @@ def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.s
             flush=True)
   finally:
     runner.shutdown()
+    driver.close()
   return index.rows()
 
 
