@@ -1,4 +1,6 @@
+import atexit
 import os
+import shutil
 import tempfile
 
 import gin
@@ -10,6 +12,7 @@ from ailgin.study import runner
 # Sweeps run by the tests claim cores among themselves only, not from the sweeps that may be
 # running on the machine (which would keep them waiting for a free core); their subprocesses too.
 runner.CORE_LOCK_DIR = os.environ['AILGIN_CORE_LOCK_DIR'] = tempfile.mkdtemp(prefix='ailgin-cores-')
+atexit.register(shutil.rmtree, runner.CORE_LOCK_DIR, ignore_errors=True)
 
 
 @pytest.fixture(autouse=True)
