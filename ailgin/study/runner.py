@@ -10,6 +10,7 @@ from their checkpoints; ``export`` writes the results table the analysis reads;
 ``portable_copy`` carries a sweep to another machine.
 """
 import concurrent.futures
+import contextlib
 import ctypes
 import fcntl
 import json
@@ -294,36 +295,35 @@ def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.s
                         *train_args(workdir, rid, seed, files, bindings)]))
     return index.rows()
   os.makedirs(os.path.join(workdir, 'runs'), exist_ok=True)
-  driver = claim_driver(workdir)
-  for r in index.rows():  # Left 'running' by a driver that died: queued again below.
-    if r['status'] == 'running':
-      index.set(r['run_id'], status='pending')
-  start, done = time.time(), 0
-  runner = executor(index) if executor else LocalExecutor(index, workers, cores_per_run)
-  try:
-    futures = {}
-    for rid, seed, files, bindings in todo:
-      os.makedirs(os.path.join(workdir, 'runs', rid), exist_ok=True)
-      log = os.path.join(workdir, 'runs', rid, 'log.txt')
-      futures[runner.submit(rid, train_args(workdir, rid, seed, files, bindings), log)] = rid
-    pending = set(futures)
-    while pending:  # A progress line at each finished run, and every ``progress_every`` s.
-      finished, pending = concurrent.futures.wait(
-          pending, timeout=progress_every, return_when=concurrent.futures.FIRST_COMPLETED)
-      for future in finished:
-        rid = futures[future]
-        try:
-          future.result()
-          with open(os.path.join(workdir, 'runs', rid, 'result.json')) as f:
-            index.set(rid, status='done', ended=time.time(), result=f.read())
-        except Exception as e:  # A failed run is recorded and does not stop the sweep.
-          index.set(rid, status='failed', ended=time.time(), error=str(e))
-        done += 1
-      print(progress_line(index.rows(), done, len(todo), time.time() - start), file=out,
-            flush=True)
-  finally:
-    runner.shutdown()
-    driver.close()
+  with contextlib.closing(claim_driver(workdir)):  # Released however the driver ends.
+    for r in index.rows():  # Left 'running' by a driver that died: queued again below.
+      if r['status'] == 'running':
+        index.set(r['run_id'], status='pending')
+    start, done = time.time(), 0
+    runner = executor(index) if executor else LocalExecutor(index, workers, cores_per_run)
+    try:
+      futures = {}
+      for rid, seed, files, bindings in todo:
+        os.makedirs(os.path.join(workdir, 'runs', rid), exist_ok=True)
+        log = os.path.join(workdir, 'runs', rid, 'log.txt')
+        futures[runner.submit(rid, train_args(workdir, rid, seed, files, bindings), log)] = rid
+      pending = set(futures)
+      while pending:  # A progress line at each finished run, and every ``progress_every`` s.
+        finished, pending = concurrent.futures.wait(
+            pending, timeout=progress_every, return_when=concurrent.futures.FIRST_COMPLETED)
+        for future in finished:
+          rid = futures[future]
+          try:
+            future.result()
+            with open(os.path.join(workdir, 'runs', rid, 'result.json')) as f:
+              index.set(rid, status='done', ended=time.time(), result=f.read())
+          except Exception as e:  # A failed run is recorded and does not stop the sweep.
+            index.set(rid, status='failed', ended=time.time(), error=str(e))
+          done += 1
+        print(progress_line(index.rows(), done, len(todo), time.time() - start), file=out,
+              flush=True)
+    finally:
+      runner.shutdown()
   return index.rows()
 
 
