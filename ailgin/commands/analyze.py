@@ -130,7 +130,7 @@ def analyze(results, out, score='avg', failed='exclude', choices=None, pairs=(),
                                                       for v in best_variant[1])
                            if best_variant else requested)
   tables['importance'] = analysis.importance(tables['percentiles'])
-  tables['importance']['set_by'] = tables['importance']['choice'].map(set_by).fillna('')
+  tables['importance']['set_by'] = [set_by.get(c, '') for c in tables['importance']['choice']]
   strongest = stage('strongest_interactions', analysis.strongest_interactions, prep,
                     num_interactions, 0.95, 'all', None, say)
   chosen = [(a, b) for a, b in requested if set_by.get(a) != b and set_by.get(b) != a]
