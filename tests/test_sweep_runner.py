@@ -259,7 +259,19 @@ def test_a_portable_copy_of_a_sweep_goes_on_where_it_stopped(tmp_path, capsys):
   assert not os.path.exists(os.path.join(copy, 'runs', done, runio.CHECKPOINT))
   assert os.path.exists(os.path.join(copy, 'runs', done, 'result.json'))
   assert not os.path.exists(os.path.join(copy, 'runs', started))
+  command = lambda flag: subprocess.run(  # Before the sweep's command indexed the copy.
+      [sys.executable, '-m', 'ailgin.commands.sweep', f'--workdir={copy}', flag],
+      cwd=config.REPO_ROOT, capture_output=True, text=True)
+  note = (f'1 finished runs in {copy}/runs are not recorded in its index (a portable copy has '
+          "none): the sweep's command with this --workdir records them")
+  status = command('--status')
+  assert status.returncode == 0 and status.stdout.splitlines() == ['no runs', note]
+  exported = command(f'--export={tmp_path / "results.csv"}')
+  assert exported.returncode != 0 and f'not exported: {note}' in exported.stderr
+  assert not os.path.exists(tmp_path / 'results.csv')
+  assert not os.path.exists(os.path.join(copy, sweep_runner.INDEX))  # Read, not written.
   rows = sweep_runner.run_sweep(sweep, copy, dry_run=True)
+  assert sweep_runner.unrecorded_finished(copy, rows) == []
   queued = _queued(capsys)
   assert queued == [started, sweep_runner.run_id(2, 'quickstart', 0)]
   assert {r['run_id']: r['status'] for r in rows}[done] == 'done'

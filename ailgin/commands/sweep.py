@@ -28,8 +28,8 @@ from absl import flags
 from ailgin import config
 from ailgin.commands import cli
 from ailgin.study import sweeps
-from ailgin.study.runner import (Index, RayExecutor, driver_running, export, portable_copy,
-                                 run_sweep, summary)
+from ailgin.study.runner import (RayExecutor, driver_running, export, portable_copy, read_index,
+                                 run_sweep, summary, unrecorded_finished)
 
 flags.DEFINE_string('sweep', None, 'Sweep file (TOML, e.g. launch/sweeps/main.toml).')
 flags.DEFINE_integer('workers', 1, 'Runs at once (local backend).')
@@ -64,12 +64,20 @@ def main(argv):
           f'start again) {left_out}')
     return
   if FLAGS.status or FLAGS.export:
-    rows = Index(workdir).rows()
+    rows = read_index(workdir)
+    unrecorded = unrecorded_finished(workdir, rows)
+    if unrecorded:
+      note = (f'{len(unrecorded)} finished runs in {workdir}/runs are not recorded in its index '
+              '(a portable copy has none): the sweep\'s command with this --workdir records them')
+      if FLAGS.export:
+        sys.exit(f'ailgin-sweep: not exported: {note}')
     if FLAGS.export:
       export(rows, FLAGS.export)
       print(f'wrote {len(rows)} runs to {FLAGS.export}')
     else:
       print(summary(rows))
+      if unrecorded:
+        print(note)
       if any(r['status'] == 'running' for r in rows) and not driver_running(workdir):
         print('no driver is running: the runs marked running were interrupted; the sweep\'s '
               'command resumes them')

@@ -32,6 +32,7 @@ from ailgin.study import sweeps
 
 PARENT_PID_ENV = 'AILGIN_PARENT_PID'
 DRIVER_LOCK = 'driver.lock'  # In the sweep directory, held by its driver (claim_driver).
+INDEX = 'index.sqlite'  # In the sweep directory, written by its driver only.
 
 
 def die_with_parent():
@@ -60,7 +61,7 @@ class Index:
 
   def __init__(self, workdir):
     os.makedirs(workdir, exist_ok=True)
-    self.db = sqlite3.connect(os.path.join(workdir, 'index.sqlite'), check_same_thread=False)
+    self.db = sqlite3.connect(os.path.join(workdir, INDEX), check_same_thread=False)
     self.lock = threading.Lock()
     self.db.execute(SCHEMA)
     self.db.commit()
@@ -249,6 +250,21 @@ class RayExecutor:
     self.ray.shutdown()
 
 
+def unrecorded_finished(workdir, rows):
+  """The runs whose directory holds a result.json that ``rows`` (the index) does not record as
+  done: copied in (a portable copy has no index) or finished as their driver died. The sweep's
+  command records them (``run_sweep``)."""
+  runs = os.path.join(workdir, 'runs')
+  done = {r['run_id'] for r in rows if r['status'] == 'done'}
+  return sorted(rid for rid in (os.listdir(runs) if os.path.isdir(runs) else ())
+                if rid not in done and os.path.exists(os.path.join(runs, rid, 'result.json')))
+
+
+def read_index(workdir):
+  """The index rows of the sweep in ``workdir``, [] where it has no index yet (nothing written)."""
+  return Index(workdir).rows() if os.path.exists(os.path.join(workdir, INDEX)) else []
+
+
 def summary(rows):
   counts = {}
   for r in rows:
@@ -277,11 +293,13 @@ def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.s
     if max_runs is not None and len(todo) >= max_runs:
       break
   index.commit()
-  for r in index.rows():  # Finished where the index did not see it: copied in, or the driver died.
-    result = os.path.join(workdir, 'runs', r['run_id'], 'result.json')
-    if r['status'] != 'done' and os.path.exists(result):
+  rows = index.rows()
+  known = {r['run_id'] for r in rows}
+  for rid in unrecorded_finished(workdir, rows):  # Copied in, or finished as the driver died.
+    if rid in known:
+      result = os.path.join(workdir, 'runs', rid, 'result.json')
       with open(result) as f:
-        index.set(r['run_id'], status='done', ended=os.path.getmtime(result), result=f.read())
+        index.set(rid, status='done', ended=os.path.getmtime(result), result=f.read())
   status = {r['run_id']: r['status'] for r in index.rows()}
   todo = [t for t in todo if status[t[0]] != 'done']
   # Started runs first (they resume from their checkpoints), then every configuration's first
