@@ -298,10 +298,14 @@ def test_best_variant_figure_plots_env_steps_with_readable_labels(tmp_path, monk
   best = pd.DataFrame([{'task': 'hopper', 'regularizer': r, 'norm_eval_0': 0.1, 'norm_eval_1': y,
                         'step_0': 20000.0, 'step_1': 40000.0} for r, y in (('gp', 0.9),
                                                                             ('none', 0.3))])
-  report.best_variant_figure(str(tmp_path / 'b.png'), best, 'regularizer')
+  best['gail_discriminator_learning_rate'] = [3e-5, 1e-6]
+  report.best_variant_figure(str(tmp_path / 'b.png'), best, 'regularizer',
+                             ['gail_discriminator_learning_rate'])
   ax = saved[0].axes[0]
-  assert ax.get_xlabel() == 'env steps'
-  assert [list(line.get_xdata()) for line in ax.get_lines()[:2]] == [[20000.0, 40000.0]] * 2
+  assert ax.get_xlabel() == 'env steps (thousands)'
+  assert [list(line.get_xdata()) for line in ax.get_lines()[:2]] == [[20.0, 40.0]] * 2
+  # Each value is labelled with the variant it is shown at.
+  assert [t.get_text() for t in ax.get_legend().get_texts()] == ['gp (3e-05)', 'none (1e-06)']
   report.best_variant_figure(str(tmp_path / 'b.png'), best.drop(columns=['step_0', 'step_1']),
                              'regularizer')
   assert saved[1].axes[0].get_xlabel() == 'evaluation'

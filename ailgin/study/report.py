@@ -133,24 +133,29 @@ def curves_figure(path, curves):
   _save(fig, path)
 
 
-def best_variant_figure(path, best, choice):
+def best_variant_figure(path, best, choice, variants=()):
   """Per task: the mean normalized curve of each value's best variant, against env steps where
-  the results have them (else the evaluation index)."""
+  the results have them (else the evaluation index), labelled with the variant's values."""
   curve_cols = [c for c in best.columns if c.startswith('norm_eval_')]
   step_cols = [f'step_{i}' for i in range(len(curve_cols))]
   by_steps = all(c in best.columns for c in step_cols) and best[step_cols].notna().all().all()
   tasks = sorted(best['task'].unique())
-  fig, axes = _grid(len(tasks), xlabels=True)
-  for ax, task in zip(axes, tasks):
+  fig, axes = plt.subplots(1, len(tasks), figsize=(4.5 * len(tasks) + 2, 3.2), squeeze=False)
+  for ax, task in zip(axes[0], tasks):
     for i, (_, row) in enumerate(best[best['task'] == task].iterrows()):
       curve = row[curve_cols].to_numpy(float)
-      x = row[step_cols].to_numpy(float) if by_steps else np.arange(1, len(curve) + 1)
-      ax.plot(x, curve, color=_color(i), marker='.')
+      x = row[step_cols].to_numpy(float) / 1000 if by_steps else np.arange(1, len(curve) + 1)
+      at = ', '.join(str(row[v]) for v in variants)
+      ax.plot(x, curve, color=_color(i), marker='.',
+              label=f'{row[choice]} ({at})' if variants else str(row[choice]))
     ax.axhline(1.0, color='k', linestyle='--', linewidth=0.8)
     ax.set_title(task, fontsize=8)
-    ax.set_xlabel('env steps' if by_steps else 'evaluation', fontsize=7)
+    ax.set_xlabel('env steps (thousands)' if by_steps else 'evaluation', fontsize=7)
     ax.tick_params(labelsize=7)
-  _legend(fig, list(best[best['task'] == tasks[0]][choice]), f'{choice} (best variant)')
+    ax.legend(fontsize=6, title=f'{choice} ({", ".join(variants)})' if variants else choice,
+              title_fontsize=6, loc='upper left', bbox_to_anchor=(1.02, 1.0))  # Beside.
+  axes[0][0].set_ylabel('normalized return', fontsize=8)
+  fig.tight_layout()
   _save(fig, path)
 
 
@@ -292,7 +297,7 @@ def write(out, prep, tables, pairs, curves, summary, progress):
   if 'best_variants' in tables:
     choice, variants = summary['best_variant']
     best_variant_figure(os.path.join(fig_dir, 'best_variants.png'), tables['best_variants'],
-                        choice)
+                        choice, variants)
     fixed = [v for v in variants if summary['set_by'].get(v) == choice]
     note = (f' Here {choice} sets {", ".join(fixed)} (one variant per value): the comparison is '
             'at those variants, not a search for the best.' if fixed else '')
