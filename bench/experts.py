@@ -75,6 +75,14 @@ def entry(run):
   return out
 
 
+def same_run(a, b):
+  """Whether two records are one run (at any path: a portable copy is the run it copies): the
+  same command and the same evaluations as far as both go. Two runs of one command, made before
+  and after its launch file changed, differ in their first evaluation."""
+  n = min(len(a['curve']), len(b['curve']))
+  return a['command'] == b['command'] and n > 0 and a['curve'][:n] == b['curve'][:n]
+
+
 def labelled_runs(task_entry):
   """(label, run) of the task's shipped expert, its run in training and its superseded runs."""
   runs = [('shipped', task_entry)] if 'curve' in task_entry else []
@@ -123,15 +131,15 @@ def main(argv):
       if FLAGS.shipped:  # Replaces the task's entry, its superseded runs kept.
         results[task] = {**record, 'target': TARGETS.get(task),
                          'superseded': task_entry.get('superseded', [])}
-      elif FLAGS.superseded:
-        if task_entry.get('in_training', {}).get('source') == record['source']:
+      else:  # A run moves between in_training and superseded (resumed, or stopped).
+        if 'in_training' in task_entry and same_run(task_entry['in_training'], record):
           del task_entry['in_training']
         task_entry['superseded'] = [r for r in task_entry.get('superseded', [])
-                                    if r['source'] != record['source']] + [record]
-      else:  # A superseded run resumed leaves the superseded list.
-        task_entry['in_training'] = record
-        task_entry['superseded'] = [r for r in task_entry.get('superseded', [])
-                                    if r['source'] != record['source']]
+                                    if not same_run(r, record)]
+        if FLAGS.superseded:
+          task_entry['superseded'].append(record)
+        else:
+          task_entry['in_training'] = record
     runio.write_json(path, results)
   figure(results, os.path.join(FLAGS.results, 'experts.png'))
   for task, r in sorted(results.items()):

@@ -39,6 +39,30 @@ def test_networks_follow_c1_to_c5():
   assert [q0[f'Dense_{i}']['kernel'].shape for i in range(2)] == [(6, 16), (16, 1)]
 
 
+def test_critic_layer_norm_normalizes_each_critic_hidden_layer_before_its_activation():
+  """NetworkSpec.critic_layer_norm (not a paper choice, off by default): relu(LN(x W + b)) in
+  every critic hidden layer, with LN's own scale and offset; the policy stays a plain MLP."""
+  spec = network_spec(num_critic_layers=1, critic_layer_size=3, critic_layer_norm=True)
+  learner = sac.SACLearner(sac_config(), spec, 2, 1, 0.9)
+  state = learner.init(jax.random.PRNGKey(0))
+  assert 'LayerNorm_0' not in state.policy_params['params']['MLP_0']
+  params = jax.tree_util.tree_map(np.asarray, state.critic_params)
+  q0 = params['params']['q0']
+  q0['Dense_0'] = {'kernel': np.array([[1., 0., 2.], [0., 1., 0.], [1., 1., 1.]]),
+                   'bias': np.array([0., 0., -1.])}
+  q0['LayerNorm_0'] = {'scale': np.array([1., 2., 1.]), 'bias': np.array([0., 0., 0.5])}
+  q0['Dense_1'] = {'kernel': np.array([[1.], [1.], [1.]]), 'bias': np.array([0.])}
+  obs, action = np.array([[1., 2.]]), np.array([[0.]])
+  # h = [1, 2, 1]: mean 4/3, variance 2/9; (h - mean) / sqrt(var + 1e-6) = [-1/sqrt2, sqrt2,
+  # -1/sqrt2], scaled [1, 2, 1] and offset [0, 0, 0.5]: [-0.7071, 2.8284, -0.2071]; relu; sum.
+  q = learner.critic.apply(params, obs, action)[0, 0]
+  np.testing.assert_allclose(q, 2.0 * np.sqrt(2.0), rtol=1e-5)
+  plain = networks.MLP([3], 1)
+  without = plain.apply({'params': {k: q0[k] for k in ('Dense_0', 'Dense_1')}},
+                        np.concatenate([obs, action], -1))[0, 0]
+  np.testing.assert_allclose(without, 4.0, rtol=1e-6)  # relu([1, 2, 1]) summed: LN changed it.
+
+
 def test_target_critic_polyak_with_tau():
   learner = sac.SACLearner(sac_config(tau=0.25), network_spec(policy_layer_size=8, critic_layer_size=8), 3, 1, 0.9)
   state = learner.init(jax.random.PRNGKey(0))

@@ -36,9 +36,7 @@ class DistributionalCritic(nn.Module):
 
   @nn.compact
   def __call__(self, obs, actions):
-    hidden = [self.spec.critic_layer_size] * self.spec.num_critic_layers
-    return networks.MLP(hidden, self.num_atoms, networks.activation_fn(self.spec.activation))(
-        jnp.concatenate([obs, actions], axis=-1))
+    return self.spec.critic_mlp(self.num_atoms)(jnp.concatenate([obs, actions], axis=-1))
 
 
 def categorical_projection(target_atoms, probs, support):

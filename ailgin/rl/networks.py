@@ -26,23 +26,36 @@ def activation_fn(name):
 @gin.configurable
 @dataclasses.dataclass(frozen=True)
 class NetworkSpec:
-  """Policy and critic architectures (C1-C5): hidden layers, widths, activation."""
+  """Policy and critic architectures (C1-C5): hidden layers, widths, activation.
+
+  ``critic_layer_norm`` is not a paper choice (the paper's critics are plain MLPs): layer
+  normalization of each critic hidden layer before its activation (Ba et al., 2016), for RL
+  experts whose critics diverge without it (launch/expert_humanoid.gin).
+  """
   num_policy_layers: int
   policy_layer_size: int
   num_critic_layers: int
   critic_layer_size: int
   activation: str
+  critic_layer_norm: bool = False
+
+  def critic_mlp(self, out, name=None):
+    """The MLP of a critic (Q or V) with ``out`` outputs."""
+    return MLP([self.critic_layer_size] * self.num_critic_layers, out,
+               activation_fn(self.activation), self.critic_layer_norm, name=name)
 
 
 class MLP(nn.Module):
   hidden: Sequence[int]
   out: int
   activation: Callable = nn.relu
+  layer_norm: bool = False  # LayerNorm (learned scale and offset) after each hidden Dense.
 
   @nn.compact
   def __call__(self, x):
     for width in self.hidden:
-      x = self.activation(nn.Dense(width)(x))
+      x = nn.Dense(width)(x)
+      x = self.activation(nn.LayerNorm()(x) if self.layer_norm else x)
     return nn.Dense(self.out)(x)
 
 
@@ -130,6 +143,4 @@ class TwinCritic(nn.Module):
   @nn.compact
   def __call__(self, obs, actions):
     x = jnp.concatenate([obs, actions], axis=-1)
-    hidden = [self.spec.critic_layer_size] * self.spec.num_critic_layers
-    act = activation_fn(self.spec.activation)
-    return jnp.stack([MLP(hidden, 1, act, name=f'q{i}')(x)[..., 0] for i in range(2)])
+    return jnp.stack([self.spec.critic_mlp(1, f'q{i}')(x)[..., 0] for i in range(2)])

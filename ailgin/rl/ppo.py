@@ -70,8 +70,7 @@ class PPOLearner(networks.TanhGaussianPolicy):
     self.obs_dim, self.action_dim = obs_dim, action_dim
     self.window = None
     self.policy = networks.Policy(action_dim, spec)
-    self.value = networks.MLP([spec.critic_layer_size] * spec.num_critic_layers, 1,
-                              networks.activation_fn(spec.activation))
+    self.value = spec.critic_mlp(1)
     self.optimizer = optax.adam(config.learning_rate)
 
   def init(self, key):
