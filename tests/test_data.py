@@ -118,24 +118,30 @@ def test_bad_demonstration_files_fail_clearly(tmp_path):
 
 
 @pytest.mark.parametrize('length', [45, 40, 41])
-def test_a_demonstration_keeps_its_terminal_transition_whatever_the_offset(length):
-  """Over every offset: the grid, plus the terminal transition (once) of a terminated
-  trajectory, and so its terminal -> absorbing and absorbing -> absorbing transitions."""
-  offsets = set()
+def test_subsampling_keeps_a_terminal_transition_as_often_as_any_other(length):
+  """Every 20th transition from the trajectory's offset, the terminal one included only where it
+  lies on the grid: over the 20 offsets the kept transitions hold the trajectory's terminations
+  at its own rate, 1 per ``length`` steps (kept whatever the offset, it would be 20 per
+  ``length`` + 19), and the absorbing state follows each kept terminal transition."""
+  offsets, kept_steps, kept_terminals = set(), 0, 0
   for seed in range(200):
     offset = int(np.random.default_rng(seed).integers(0, 20))
-    offsets.add(offset)
     trajs = [_traj(length, terminal=True), _traj(length, terminal=False)]
     kept = demos.select(trajs, np.random.default_rng(seed), num_demonstrations=1)
     grid = list(range(offset, length, 20))
-    expected = grid + ([length - 1] if grid[-1] != length - 1 else [])
-    np.testing.assert_array_equal(kept['obs'], trajs[0]['observations'][expected])
-    assert kept['terminal'].sum() == 1 and kept['terminal'][-1]
-    processed = absorbing.process(kept['obs'], kept['action'], kept['next_obs'],
-                                  kept['terminal'], True)
-    np.testing.assert_array_equal(processed['next_obs'][-2:], [absorbing.absorbing_obs(2)] * 2)
-    np.testing.assert_array_equal(processed['obs'][-1], absorbing.absorbing_obs(2))
+    np.testing.assert_array_equal(kept['obs'], trajs[0]['observations'][grid])
+    assert kept['terminal'].sum() == (grid[-1] == length - 1)
+    if kept['terminal'].any():
+      processed = absorbing.process(kept['obs'], kept['action'], kept['next_obs'],
+                                    kept['terminal'], True)
+      np.testing.assert_array_equal(processed['next_obs'][-2:], [absorbing.absorbing_obs(2)] * 2)
+      np.testing.assert_array_equal(processed['obs'][-1], absorbing.absorbing_obs(2))
+    if offset not in offsets:
+      offsets.add(offset)
+      kept_steps += len(kept['obs'])
+      kept_terminals += int(kept['terminal'].sum())
     # A truncated trajectory keeps its grid alone.
     kept = demos.select(trajs[1:], np.random.default_rng(seed), num_demonstrations=1)
     assert len(kept['obs']) == len(grid) and not kept['terminal'].any()
   assert offsets == set(range(20))
+  assert (kept_steps, kept_terminals) == (length, 1)

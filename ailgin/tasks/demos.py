@@ -182,23 +182,23 @@ def _check(path, name, traj, obs_dim, action_dim):
 def select(trajectories, rng, num_demonstrations=11, subsampling=20):
   """The first ``num_demonstrations`` trajectories, keeping every ``subsampling``-th transition.
 
-  Each trajectory gets its own random offset in [0, subsampling), as in GAIL and DAC. The
-  terminal transition of a trajectory that terminates is kept whatever the offset: App. C
-  processes the demonstration episodes with the absorbing state (C32), and its terminal ->
-  absorbing and absorbing -> absorbing transitions are the only signal of the expert's episode
-  length (kept on the grid, they would survive about one time in ``subsampling``). Returns flat
-  arrays (obs, action, next_obs, terminal, reward) of the kept transitions.
+  Each trajectory gets its own random offset in [0, subsampling), as in GAIL and DAC, and its
+  terminal transition, like any other, is kept only where it lies on that grid (Sec. 4: "every
+  20th state-action pair"; App. C's absorbing-state processing then applies to the kept ones).
+  Kept whatever the offset, a terminal transition would stand for ``subsampling`` times as many
+  of the expert's steps as its neighbours: the demonstrations would say the expert terminates
+  ``subsampling`` times as often as it does, and with the absorbing state (C32) the
+  discriminator would pay the agent for it (on Hopper-v5, whose 11 demonstrations end in 2
+  falls in 10,636 steps, the absorbing state's reward rose above the agent's living reward and
+  the agent learned to fall within 10-13 steps). Returns flat arrays (obs, action, next_obs,
+  terminal, reward) of the kept transitions.
   """
   if num_demonstrations > len(trajectories):
     raise DemonstrationError(f'{num_demonstrations} demonstrations requested, the file has '
                              f'{len(trajectories)}.')
   parts = []
   for traj in trajectories[:num_demonstrations]:
-    offset = int(rng.integers(0, subsampling))
-    last = len(traj['actions']) - 1
-    idx = np.arange(offset, last + 1, subsampling)
-    if traj['terminations'][last] and (not len(idx) or idx[-1] != last):
-      idx = np.append(idx, last)
+    idx = np.arange(int(rng.integers(0, subsampling)), len(traj['actions']), subsampling)
     parts.append({'obs': traj['observations'][idx], 'action': traj['actions'][idx],
                   'next_obs': traj['next_observations'][idx],
                   'terminal': traj['terminations'][idx], 'reward': traj['rewards'][idx]})
