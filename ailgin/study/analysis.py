@@ -1,4 +1,4 @@
-"""The paper's analysis of a sweep (Sec. 3 "Analysis", App. F-H) and more, as a library.
+"""The paper's analysis of a sweep (Sec. 2 "Analysis", App. F-H) and more, as a library.
 
 Input: the table of ``ailgin-sweep --export`` (CSV or Parquet): one row per run with
 ``run_id, config_id, task, seed``, one column per sampled choice (empty where inactive),

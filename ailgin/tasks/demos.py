@@ -183,7 +183,7 @@ def select(trajectories, rng, num_demonstrations=11, subsampling=20):
   """The first ``num_demonstrations`` trajectories, keeping every ``subsampling``-th transition.
 
   Each trajectory gets its own random offset in [0, subsampling), as in GAIL and DAC, and its
-  terminal transition, like any other, is kept only where it lies on that grid (Sec. 4: "every
+  terminal transition, like any other, is kept only where it lies on that grid (Sec. 2: "every
   20th state-action pair"; App. C's absorbing-state processing then applies to the kept ones).
   Kept whatever the offset, a terminal transition would stand for ``subsampling`` times as many
   of the expert's steps as its neighbours: the demonstrations would say the expert terminates
