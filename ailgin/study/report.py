@@ -67,7 +67,7 @@ def _same_ylim(axes, tops, lows=()):
 
 def _save(fig, path):
   tmp = path + '.tmp.png'
-  fig.savefig(tmp, dpi=90)
+  fig.savefig(tmp, dpi=90, bbox_inches='tight')  # Legends beside the axes included.
   plt.close(fig)
   os.replace(tmp, path)
 
