@@ -40,6 +40,11 @@ def _legend(fig, labels, title):
   fig.legend(handles=handles, title=title, loc='upper right', fontsize=7, title_fontsize=8)
 
 
+def _legend_beside(ax, title):
+  """The legend of ``ax``'s labelled lines, to the right of it (``_save`` keeps it in the file)."""
+  ax.legend(fontsize=6, title=title, title_fontsize=6, loc='upper left', bbox_to_anchor=(1.02, 1.0))
+
+
 def _grid(num_panels, cols=5, xlabels=False):
   """A figure of ``num_panels`` panels wrapped in rows of ``cols`` (flat list of axes), with
   room below for x tick labels and an axis label where ``xlabels``."""
@@ -152,8 +157,7 @@ def best_variant_figure(path, best, choice, variants=()):
     ax.set_title(task, fontsize=8)
     ax.set_xlabel('env steps (thousands)' if by_steps else 'evaluation', fontsize=7)
     ax.tick_params(labelsize=7)
-    ax.legend(fontsize=6, title=f'{choice} ({", ".join(variants)})' if variants else choice,
-              title_fontsize=6, loc='upper left', bbox_to_anchor=(1.02, 1.0))  # Beside.
+    _legend_beside(ax, f'{choice} ({", ".join(variants)})' if variants else choice)
   axes[0][0].set_ylabel('normalized return', fontsize=8)
   fig.tight_layout()
   _save(fig, path)
@@ -187,8 +191,7 @@ def cells_figure(path, cells, choices):
     axes[1][j].set_xlabel('env steps (thousands)' if by_steps else 'evaluation', fontsize=7)
   axes[0][0].set_ylabel('normalized return', fontsize=8)
   axes[1][0].set_ylabel('training-episode length', fontsize=8)
-  axes[0][-1].legend(fontsize=6, title=', '.join(choices), title_fontsize=6,
-                     loc='upper left', bbox_to_anchor=(1.02, 1.0))  # Beside the curves.
+  _legend_beside(axes[0][-1], ', '.join(choices))
   fig.tight_layout()
   _save(fig, path)
 
