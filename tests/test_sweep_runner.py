@@ -13,6 +13,7 @@ import pytest
 
 from ailgin import config
 from ailgin.commands import analyze
+from ailgin.run import runio
 from ailgin.study import analysis, runner as sweep_runner, sweeps
 
 SMOKE = os.path.join(config.REPO_ROOT, 'launch', 'sweeps', 'smoke.toml')
@@ -209,6 +210,7 @@ def test_one_driver_per_sweep_directory_and_a_dead_driver_s_runs_are_pending_aga
                           check=True).stdout
   assert status.splitlines() == [
       'pending: 2, running: 1',
+      f'running {stale}: 0 env steps',  # Not started: no files of its own yet.
       "no driver is running: the runs marked running were interrupted; the sweep's command "
       'resumes them']
   lock = sweep_runner.claim_driver(workdir)  # A live driver: a second one is refused.
@@ -221,6 +223,28 @@ def test_one_driver_per_sweep_directory_and_a_dead_driver_s_runs_are_pending_aga
   assert _Refuser.seen[stale] == 'pending'  # Queued again, not counted as running.
   assert [r['status'] for r in rows] == ['failed'] * 3
   assert not sweep_runner.driver_running(workdir)  # The driver let go of the directory.
+
+
+def test_status_tells_how_far_each_running_run_got_and_why_each_failed_run_failed(tmp_path):
+  sweep = sweeps.load(SMOKE)
+  workdir = str(tmp_path)
+  sweep_runner.run_sweep(sweep, workdir, dry_run=True)
+  running, failed, _ = [sweep_runner.run_id(k, 'quickstart', 0) for k in range(3)]
+  index = sweep_runner.Index(workdir)
+  index.set(running, status='running')
+  index.set(failed, status='failed', error='exit code 1: ailgin-train: loss is not finite')
+  index.commit()
+  rundir = os.path.join(workdir, 'runs', running)
+  os.makedirs(rundir)
+  with open(os.path.join(rundir, 'operative_config.gin'), 'w') as f:
+    f.write('Experiment.num_env_steps = %num_env_steps\nnum_env_steps = 200000\n')
+  logs = runio.MetricsWriter(rundir)
+  for step in (1000, 2000, 3000):
+    logs.write('train', {'step': step, 'episode_return': 1.0})
+  logs.write('eval', {'step': 2000, 'eval_index': 0, 'return': 250.4, 'normalized_return': 0.123})
+  assert sweep_runner.run_lines(workdir, index.rows()) == [
+      f'running {running}: 3,000 of 200,000 env steps; evaluation 1 at 2,000: 0.12 normalized',
+      f'failed {failed}: exit code 1: ailgin-train: loss is not finite']
 
 
 def test_a_run_whose_result_is_in_its_directory_is_done(tmp_path, capsys):

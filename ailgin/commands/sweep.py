@@ -2,7 +2,8 @@
 
   ailgin-sweep --sweep=launch/sweeps/smoke.toml --workdir=DIR [--workers=2]
   ailgin-sweep --sweep=... --workdir=DIR --dry_run      # print the commands only
-  ailgin-sweep --workdir=DIR --status                   # summary of the index
+  ailgin-sweep --workdir=DIR --status                   # the index's summary, each running
+                                                        # run's progress, each failed run's error
   ailgin-sweep --workdir=DIR --export=results.csv       # the analysis input (or .parquet)
   ailgin-sweep --workdir=DIR --portable_copy=NEW        # the sweep in a few MB, to move
 
@@ -29,7 +30,7 @@ from ailgin import config
 from ailgin.commands import cli
 from ailgin.study import sweeps
 from ailgin.study.runner import (RayExecutor, driver_running, export, portable_copy, read_index,
-                                 run_sweep, summary, unrecorded_finished)
+                                 run_lines, run_sweep, summary, unrecorded_finished)
 
 flags.DEFINE_string('sweep', None, 'Sweep file (TOML, e.g. launch/sweeps/main.toml).')
 flags.DEFINE_integer('workers', 1, 'Runs at once (local backend).')
@@ -46,7 +47,8 @@ flags.DEFINE_float('ray_gpus_per_run', 0, 'GPUs Ray reserves for each run.')
 flags.DEFINE_integer('ray_max_retries', 3, 'Retries of a run whose Ray worker or node dies.')
 flags.DEFINE_integer('max_runs', None, 'Stop after queueing this many runs (for trying a sweep).')
 flags.DEFINE_boolean('dry_run', False, 'Print the commands of the pending runs and exit.')
-flags.DEFINE_boolean('status', False, 'Print the index summary and exit.')
+flags.DEFINE_boolean('status', False, "Print the index summary, each running run's progress and "
+                     "each failed run's error, and exit.")
 flags.DEFINE_string('export', None, 'Write the results table to this file (.csv or .parquet) and exit.')
 FLAGS = flags.FLAGS
 
@@ -76,6 +78,8 @@ def main(argv):
       print(f'wrote {len(rows)} runs to {FLAGS.export}')
     else:
       print(summary(rows))
+      for line in run_lines(workdir, rows):
+        print(line)
       if unrecorded:
         print(note)
       if any(r['status'] == 'running' for r in rows) and not driver_running(workdir):

@@ -15,6 +15,7 @@ import ctypes
 import fcntl
 import json
 import os
+import re
 import shlex
 import shutil
 import signal
@@ -270,6 +271,34 @@ def summary(rows):
   for r in rows:
     counts[r['status']] = counts.get(r['status'], 0) + 1
   return ', '.join(f'{k}: {v}' for k, v in sorted(counts.items())) or 'no runs'
+
+
+def run_lines(workdir, rows):
+  """One line per running or failed run: how far it got (env steps of its total, its last
+  evaluation, from its own files) or its error."""
+  lines = []
+  for r in rows:
+    if r['status'] == 'failed':
+      lines.append(f"failed {r['run_id']}: {r['error']}")
+    elif r['status'] == 'running':
+      rundir = os.path.join(workdir, 'runs', r['run_id'])
+      logs = runio.MetricsWriter(rundir)
+      train, evals = logs.read('train'), logs.read('eval')
+      line = f"running {r['run_id']}: {train[-1]['step'] if train else 0:,}"
+      try:
+        with open(os.path.join(rundir, 'operative_config.gin')) as f:
+          total = re.search(r'^num_env_steps = (\d+)$', f.read(), re.M)
+        line += f' of {int(total.group(1)):,}' if total else ''
+      except FileNotFoundError:  # Not started yet.
+        pass
+      line += ' env steps'
+      if evals:
+        e = evals[-1]
+        score = e.get('normalized_return')
+        line += (f"; evaluation {e['eval_index'] + 1} at {e['step']:,}: "
+                 + (f'{score:.2f} normalized' if score is not None else f"return {e['return']:.0f}"))
+      lines.append(line)
+  return lines
 
 
 def progress_line(rows, finished, total, elapsed):
