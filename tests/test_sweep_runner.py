@@ -125,11 +125,40 @@ def test_ray_backend_runs_the_smoke_sweep(tmp_path):
   assert _done_lines(workdir) == {sweep_runner.run_id(k, 'quickstart', 0): 1 for k in range(3)}
 
 
+def _log_steps(rundir, steps, total=200000):
+  os.makedirs(rundir, exist_ok=True)
+  with open(os.path.join(rundir, 'operative_config.gin'), 'w') as f:
+    f.write(f'Experiment.num_env_steps = %num_env_steps\nnum_env_steps = {total}\n')
+  logs = runio.MetricsWriter(rundir)
+  for step in steps:
+    logs.write('train', {'step': step, 'episode_return': 1.0})
+
+
 def test_progress_line():
   rows = [{'status': 'done'}, {'status': 'running'}, {'status': 'failed'}, {'status': 'pending'}]
-  assert sweep_runner.progress_line(rows, 2, 4, 3600.0) == (
+  assert sweep_runner.progress_line(rows, 2, 2, 3600.0) == (
       '[sweep] done: 1, failed: 1, pending: 1, running: 1 | 2.0 runs/h | ~60 min left')
   assert sweep_runner.progress_line(rows, 0, 4, 10.0).endswith('0.0 runs/h | time left unknown yet')
+
+
+def test_driver_progress_counts_the_env_steps_of_started_runs(tmp_path):
+  """A run resumed at 50k of 200k counts from there: 50k more env steps are a quarter run."""
+  workdir = str(tmp_path)
+  ids = ['a', 'b', 'c', 'd']
+  progress = sweep_runner.DriverProgress(workdir, ids)
+  rows = lambda *statuses: [{'run_id': i, 'status': s} for i, s in zip(ids, statuses)]
+  _log_steps(os.path.join(workdir, 'runs', 'a'), [50000])  # Resumed from its checkpoint.
+  assert progress.done_and_left(rows('running', 'pending', 'pending', 'done')) == (0.0, 2.75)
+  _log_steps(os.path.join(workdir, 'runs', 'a'), [100000])
+  assert progress.done_and_left(rows('running', 'pending', 'pending', 'done')) == (0.25, 2.5)
+  assert progress.line(rows('running', 'pending', 'pending', 'done'), 900.0).endswith(
+      '| 1.0 runs/h | ~150 min left')
+  _log_steps(os.path.join(workdir, 'runs', 'a'), [200000])
+  progress.finished.append('a')
+  _log_steps(os.path.join(workdir, 'runs', 'b'), [20000])  # First seen at 20k: counts from there.
+  assert progress.done_and_left(rows('done', 'running', 'pending', 'done')) == (0.75, 1.9)
+  _log_steps(os.path.join(workdir, 'runs', 'b'), [70000])
+  assert progress.done_and_left(rows('done', 'running', 'pending', 'done')) == (1.0, 1.65)
 
 
 def test_runs_claim_cores_of_their_own(tmp_path, monkeypatch):

@@ -273,25 +273,30 @@ def summary(rows):
   return ', '.join(f'{k}: {v}' for k, v in sorted(counts.items())) or 'no runs'
 
 
+def run_steps(rundir):
+  """(env steps a run has logged, env steps it runs in all or None before it starts), from its
+  own files (the total from the operative config it writes at its start)."""
+  train = runio.MetricsWriter(rundir).read('train')
+  try:
+    with open(os.path.join(rundir, 'operative_config.gin')) as f:
+      total = re.search(r'^num_env_steps = (\d+)$', f.read(), re.M)
+  except FileNotFoundError:
+    total = None
+  return (train[-1]['step'] if train else 0), (int(total.group(1)) if total else None)
+
+
 def run_lines(workdir, rows):
   """One line per running or failed run: how far it got (env steps of its total, its last
-  evaluation, from its own files) or its error."""
+  evaluation) or its error."""
   lines = []
   for r in rows:
     if r['status'] == 'failed':
       lines.append(f"failed {r['run_id']}: {r['error']}")
     elif r['status'] == 'running':
       rundir = os.path.join(workdir, 'runs', r['run_id'])
-      logs = runio.MetricsWriter(rundir)
-      train, evals = logs.read('train'), logs.read('eval')
-      line = f"running {r['run_id']}: {train[-1]['step'] if train else 0:,}"
-      try:
-        with open(os.path.join(rundir, 'operative_config.gin')) as f:
-          total = re.search(r'^num_env_steps = (\d+)$', f.read(), re.M)
-        line += f' of {int(total.group(1)):,}' if total else ''
-      except FileNotFoundError:  # Not started yet.
-        pass
-      line += ' env steps'
+      step, total = run_steps(rundir)
+      line = f"running {r['run_id']}: {step:,}{f' of {total:,}' if total else ''} env steps"
+      evals = runio.MetricsWriter(rundir).read('eval')
       if evals:
         e = evals[-1]
         score = e.get('normalized_return')
@@ -301,10 +306,45 @@ def run_lines(workdir, rows):
   return lines
 
 
-def progress_line(rows, finished, total, elapsed):
-  """'[sweep] done: 3, running: 2, ... | 1.5 runs/h | ~80 min left' (this driver's rate)."""
-  rate = finished / elapsed * 3600 if elapsed > 0 else 0.0
-  left = f'~{(total - finished) / rate * 60:.0f} min left' if rate else 'time left unknown yet'
+class DriverProgress:
+  """A driver's work in runs, a started run counting the share of its env steps logged: so the
+  rate and the time left are known within minutes of the start, not at the first finished run,
+  and a run resumed half-way counts half."""
+
+  def __init__(self, workdir, run_ids):
+    self.workdir, self.run_ids = workdir, set(run_ids)
+    self.first = {}  # Run id -> share done when this driver first saw it running.
+    self.finished = []
+
+  def share(self, rid):
+    step, total = run_steps(os.path.join(self.workdir, 'runs', rid))
+    return min(step / total, 1.0) if total else 0.0
+
+  def done_and_left(self, rows):
+    """(runs' worth done by this driver, runs' worth left) given the index ``rows``."""
+    done = sum(1.0 - self.first.get(rid, 0.0) for rid in self.finished)
+    left = 0.0
+    for r in rows:
+      rid = r['run_id']
+      if rid not in self.run_ids:
+        continue
+      if r['status'] == 'running':
+        share = self.share(rid)
+        done += share - self.first.setdefault(rid, share)
+        left += 1.0 - share
+      elif r['status'] == 'pending':
+        left += 1.0
+    return done, left
+
+  def line(self, rows, elapsed):
+    return progress_line(rows, *self.done_and_left(rows), elapsed)
+
+
+def progress_line(rows, runs_done, runs_left, elapsed):
+  """'[sweep] done: 3, running: 2, ... | 1.5 runs/h | ~80 min left': the index's summary, this
+  driver's rate (``runs_done`` in ``elapsed`` seconds) and the time ``runs_left`` take at it."""
+  rate = runs_done / elapsed * 3600 if elapsed > 0 else 0.0
+  left = f'~{runs_left / rate * 60:.0f} min left' if rate else 'time left unknown yet'
   return f'[sweep] {summary(rows)} | {rate:.1f} runs/h | {left}'
 
 
@@ -346,7 +386,7 @@ def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.s
     for r in index.rows():  # Left 'running' by a driver that died: queued again below.
       if r['status'] == 'running':
         index.set(r['run_id'], status='pending')
-    start, done = time.time(), 0
+    start, progress = time.time(), DriverProgress(workdir, [t[0] for t in todo])
     runner = executor(index) if executor else LocalExecutor(index, workers, cores_per_run)
     try:
       futures = {}
@@ -366,9 +406,8 @@ def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.s
               index.set(rid, status='done', ended=time.time(), result=f.read())
           except Exception as e:  # A failed run is recorded and does not stop the sweep.
             index.set(rid, status='failed', ended=time.time(), error=str(e))
-          done += 1
-        print(progress_line(index.rows(), done, len(todo), time.time() - start), file=out,
-              flush=True)
+          progress.finished.append(rid)
+        print(progress.line(index.rows(), time.time() - start), file=out, flush=True)
     finally:
       runner.shutdown()
   return index.rows()
