@@ -271,6 +271,8 @@ def test_status_tells_how_far_each_running_run_got_and_why_each_failed_run_faile
   for step in (1000, 2000, 3000):
     logs.write('train', {'step': step, 'episode_return': 1.0})
   logs.write('eval', {'step': 2000, 'eval_index': 0, 'return': 250.4, 'normalized_return': 0.123})
+  with open(os.path.join(rundir, 'train.jsonl'), 'a') as f:
+    f.write('{"step": 4000, "episode_ret')  # The run is writing its next row.
   assert sweep_runner.run_lines(workdir, index.rows()) == [
       f'running {running}: 3,000 of 200,000 env steps; evaluation 1 at 2,000: 0.12 normalized',
       f'failed {failed}: exit code 1: ailgin-train: loss is not finite']
