@@ -206,6 +206,29 @@ def test_the_exports_of_two_sweeps_are_analysed_as_one_table(tmp_path):
     analysis.read_results([paths[0], again])
 
 
+def test_a_rerun_of_part_of_a_sweep_replaces_its_runs_with_reruns(tmp_path):
+  """Finding 1's absorbing-state half rerun after a data fix: the rerun's runs replace the first
+  sweep's of the same task, seed and choice values; the other half and other seeds stay."""
+  choices = ['reward', 'absorbing']
+  first = table([('hopper', 0.1, {'reward': 'log_d', 'absorbing': 'False'}),
+                 ('hopper', 0.2, {'reward': 'log_d', 'absorbing': 'True'}),
+                 ('hopper', 0.3, {'reward': 'airl', 'absorbing': 'True'}),
+                 ('hopper', 0.4, {'reward': 'airl', 'absorbing': 'True'})], choices)
+  first.loc[3, 'seed'] = 1
+  rerun = table([('hopper', 0.9, {'reward': 'log_d', 'absorbing': 'True'}),
+                 ('hopper', 0.8, {'reward': 'airl', 'absorbing': 'True'})], choices)
+  paths = []
+  for name, df in (('reward_absorbing', first), ('reward_absorbing_with_absorbing', rerun)):
+    os.makedirs(tmp_path / name)
+    paths.append(str(tmp_path / name / 'results.csv'))
+    df.to_csv(paths[-1], index=False)
+  assert len(analysis.read_results(paths)) == 6  # Without reruns: both, side by side.
+  both = analysis.read_results(paths, reruns=True)
+  assert dict(zip(both['run_id'], both['avg'])) == {
+      'reward_absorbing/r0': 0.1, 'reward_absorbing/r3': 0.4,
+      'reward_absorbing_with_absorbing/r0': 0.9, 'reward_absorbing_with_absorbing/r1': 0.8}
+
+
 @pytest.fixture(scope='module')
 def planted(tmp_path_factory):
   """A main-design table with a planted main effect and a planted interaction."""

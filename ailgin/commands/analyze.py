@@ -3,6 +3,7 @@
   ailgin-sweep --workdir=/tmp/sweep --export=/tmp/sweep/results.csv
   ailgin-analyze --results=/tmp/sweep/results.csv --out=/tmp/sweep/analysis
   ailgin-analyze --results=/tmp/sweep/results.csv,/tmp/follow_up/results.csv --out=/tmp/both
+  ailgin-analyze --results=/tmp/sweep/results.csv,/tmp/rerun/results.csv --reruns --out=/tmp/new
 
 Writes to --out:
   percentiles.csv   choice, value, group, p95_all, p95_mean, p95_std, n_runs, few_runs
@@ -41,6 +42,8 @@ from ailgin.study import analysis
 flags.DEFINE_list('results', None, 'The results table of ailgin-sweep --export (.csv or .parquet); '
                   'several, comma-separated, are analysed as one (run ids prefixed with their '
                   "directories' names).")
+flags.DEFINE_boolean('reruns', False, 'Each --results file reruns part of the ones before it: its '
+                     'runs replace theirs of the same task, seed and choice values.')
 flags.DEFINE_enum('score', 'avg', list(analysis.SCORES), 'Score analysed: avg (mean of the '
                   'evaluations, the paper\'s) or final (last evaluation).')
 flags.DEFINE_enum('failed', 'exclude', list(analysis.FAILED), 'Runs not done: exclude, or '
@@ -101,7 +104,7 @@ def parse_best_variant(text):
 
 def analyze(results, out, score='avg', failed='exclude', choices=None, pairs=(),
             num_interactions=3, num_halves=20, bootstrap_reps=1000, min_runs=20, num_curves=5,
-            seed=0, figures=True, progress=None, best_variant=None, cells=()):
+            seed=0, figures=True, progress=None, best_variant=None, cells=(), reruns=False):
   """Runs every analysis of ``results`` (a path, a list of paths analysed as one, or a DataFrame)
   into directory ``out``; returns the tables and the summary (with each stage's seconds)."""
   seconds = {}
@@ -113,7 +116,7 @@ def analyze(results, out, score='avg', failed='exclude', choices=None, pairs=(),
     return out_
 
   is_table = isinstance(results, pd.DataFrame)
-  df = analysis.clean(results) if is_table else analysis.read_results(results)
+  df = analysis.clean(results) if is_table else analysis.read_results(results, reruns)
   runs, counts = stage('select', analysis.select_runs, df, score, failed)
   if not len(runs):
     raise analysis.ResultsError(f'No run to analyse: {counts}')
@@ -147,7 +150,7 @@ def analyze(results, out, score='avg', failed='exclude', choices=None, pairs=(),
     tables['cells'] = analysis.cell_curves(runs, list(cells))
   for name, table in tables.items():
     _write_csv(table, os.path.join(out, f'{name}.csv'))
-  summary = {'results': None if is_table else results, 'score': score,
+  summary = {'results': None if is_table else results, 'reruns': reruns, 'score': score,
              'counts': counts, 'tasks': prep.tasks, 'groups': {g: list(t) for g, t in
                                                                prep.groups.items()},
              'choices': prep.choices, 'pairs': [list(p) for p in chosen], 'set_by': set_by,
@@ -175,7 +178,7 @@ def main(argv):
                          FLAGS.bootstrap_reps, FLAGS.min_runs, FLAGS.num_curves, FLAGS.stats_seed,
                          FLAGS.figures, Progress(),
                          parse_best_variant(FLAGS.best_variant) if FLAGS.best_variant else None,
-                         FLAGS.cells)
+                         FLAGS.cells, FLAGS.reruns)
   except analysis.ResultsError as e:
     sys.exit(f'ailgin-analyze: {e}')
   c = summary['counts']

@@ -49,12 +49,12 @@ def _is_eval_column(name):
   return name.startswith(('eval_', 'norm_eval_', 'ep_len_', 'step_'))
 
 
-def read_results(path):
+def read_results(path, reruns=False):
   """Reads an export (.csv or .parquet), or several (a list of paths, see ``combine``); choice
   columns become strings, '' where inactive."""
   if not isinstance(path, str):
     paths = list(path)
-    return read_results(paths[0]) if len(paths) == 1 else combine(paths)
+    return read_results(paths[0]) if len(paths) == 1 else combine(paths, reruns)
   if not os.path.exists(path):
     raise ResultsError(f'Results file {path!r} does not exist.')
   if path.endswith('.parquet'):
@@ -67,13 +67,15 @@ def read_results(path):
   return clean(df, path)
 
 
-def combine(paths):
+def combine(paths, reruns=False):
   """The exports of several sweeps as one table (a follow-up sweep beside the one it follows).
 
   Each file's run and configuration ids are prefixed with the name of the directory it is in
   (``reg/results.csv``: ``reg/c000000-hopper-s0``), which must differ between the files, so
   configurations of different sweeps stay apart; a choice column one sweep lacks is inactive
-  ('') in its runs.
+  ('') in its runs. With ``reruns``, a file reruns part of the files before it: its runs replace
+  theirs of the same task, seed and choice values (every choice column, so the rerun's sweep
+  must record the choices the first one did, e.g. a grid over the same choices with fewer values).
   """
   paths = list(paths)
   names = [os.path.basename(os.path.dirname(os.path.abspath(p))) for p in paths]
@@ -85,7 +87,14 @@ def combine(paths):
     for column in ('run_id', 'config_id'):
       if column in df.columns:
         df[column] = name + '/' + df[column].astype(str)
-  return clean(pd.concat(tables, ignore_index=True), ' + '.join(paths))
+  df = clean(pd.concat(tables, ignore_index=True), ' + '.join(paths))
+  if reruns:
+    key = ['task', 'seed'] + choice_columns(df)
+    key = [c for c in key if c in df.columns]
+    file_index = pd.Series(np.repeat(np.arange(len(tables)), [len(t) for t in tables]))
+    df = df[file_index == file_index.groupby([df[c] for c in key], dropna=False).transform('max')]
+    df = df.reset_index(drop=True)
+  return df
 
 
 def clean(df, source='the results table'):
