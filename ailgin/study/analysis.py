@@ -89,8 +89,7 @@ def combine(paths, reruns=False):
         df[column] = name + '/' + df[column].astype(str)
   df = clean(pd.concat(tables, ignore_index=True), ' + '.join(paths))
   if reruns:
-    key = ['task', 'seed'] + choice_columns(df)
-    key = [c for c in key if c in df.columns]
+    key = [c for c in ('task', 'seed') if c in df.columns] + choice_columns(df)
     file_index = pd.Series(np.repeat(np.arange(len(tables)), [len(t) for t in tables]))
     df = df[file_index == file_index.groupby([df[c] for c in key], dropna=False).transform('max')]
     df = df.reset_index(drop=True)
