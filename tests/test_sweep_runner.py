@@ -127,8 +127,8 @@ def test_ray_backend_runs_the_smoke_sweep(tmp_path):
 
 def _log_steps(rundir, steps, total=200000):
   os.makedirs(rundir, exist_ok=True)
-  with open(os.path.join(rundir, 'operative_config.gin'), 'w') as f:
-    f.write(f'Experiment.num_env_steps = %num_env_steps\nnum_env_steps = {total}\n')
+  with open(os.path.join(rundir, 'config.gin'), 'w') as f:
+    f.write(f'num_env_steps = {total}\nExperiment.num_env_steps = %num_env_steps\n')
   logs = runio.MetricsWriter(rundir)
   for step in steps:
     logs.write('train', {'step': step, 'episode_return': 1.0})
@@ -264,13 +264,8 @@ def test_status_tells_how_far_each_running_run_got_and_why_each_failed_run_faile
   index.set(failed, status='failed', error='exit code 1: ailgin-train: loss is not finite')
   index.commit()
   rundir = os.path.join(workdir, 'runs', running)
-  os.makedirs(rundir)
-  with open(os.path.join(rundir, 'operative_config.gin'), 'w') as f:
-    f.write('Experiment.num_env_steps = %num_env_steps\nnum_env_steps = 200000\n')
-  logs = runio.MetricsWriter(rundir)
-  for step in (1000, 2000, 3000):
-    logs.write('train', {'step': step, 'episode_return': 1.0})
-  logs.write('eval', {'step': 2000, 'eval_index': 0, 'return': 250.4, 'normalized_return': 0.123})
+  _log_steps(rundir, (1000, 2000, 3000))
+  runio.MetricsWriter(rundir).write('eval', {'step': 2000, 'eval_index': 0, 'return': 250.4, 'normalized_return': 0.123})
   with open(os.path.join(rundir, 'train.jsonl'), 'a') as f:
     f.write('{"step": 4000, "episode_ret')  # The run is writing its next row.
   assert sweep_runner.run_lines(workdir, index.rows()) == [

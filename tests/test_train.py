@@ -335,3 +335,22 @@ def test_the_loops_read_only_their_arguments(tmp_path, algo):
   schedule = args['schedule']
   assert state.step >= schedule.num_env_steps and len(state.evals) == len(schedule.eval_steps)
   assert state.rl_updates > 0 and runio.load_checkpoint(str(tmp_path)) is not None
+
+
+def test_metrics_drop_a_row_a_kill_cut_off_on_resume(tmp_path):
+  """A run killed while appending a row leaves a line without its newline: reading skips it and
+  the resume's truncate rewrites the files without it; a broken line before the last still
+  raises."""
+  writer = runio.MetricsWriter(str(tmp_path), names=('train',))
+  for step in (1000, 2000):
+    writer.write('train', {'step': step, 'episode_return': float(step)})
+  with open(tmp_path / 'train.jsonl', 'a') as f:
+    f.write('{"step": 3000, "episode_re')
+  assert [r['step'] for r in writer.read('train')] == [1000, 2000]
+  writer.truncate(2000)
+  assert (tmp_path / 'train.jsonl').read_text().count('\n') == 2
+  assert (tmp_path / 'train.csv').read_text().splitlines()[1:] == ['1000,1000.0', '2000,2000.0']
+  with open(tmp_path / 'train.jsonl', 'a') as f:
+    f.write('{"step": 3000, "episode_re\n{"step": 4000}\n')
+  with pytest.raises(json.JSONDecodeError):
+    writer.read('train')

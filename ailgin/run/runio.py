@@ -229,7 +229,10 @@ class MetricsWriter:
     if not os.path.exists(jsonl):
       return []
     with open(jsonl) as f:
-      return [json.loads(line) for line in f if line.strip()]
+      lines = f.read().split('\n')
+    # Each row is written whole with its newline: a last line without one is being written (read
+    # by ailgin-sweep while the run goes on) or was cut off by a kill (dropped on resume).
+    return [json.loads(line) for line in lines[:-1] if line.strip()]
 
   def tensorboard(self, purge_step=None):
     if self._tb is None:

@@ -273,32 +273,16 @@ def summary(rows):
   return ', '.join(f'{k}: {v}' for k, v in sorted(counts.items())) or 'no runs'
 
 
-def last_row(rundir, name):
-  """The last complete row of a run's ``<name>.jsonl`` (None if none), read while the run may be
-  appending to it."""
-  try:
-    with open(os.path.join(rundir, f'{name}.jsonl')) as f:
-      lines = f.read().splitlines()
-  except FileNotFoundError:
-    return None
-  for line in reversed(lines):
-    try:
-      return json.loads(line)
-    except json.JSONDecodeError:  # Being written.
-      continue
-  return None
-
-
 def run_steps(rundir):
   """(env steps a run has logged, env steps it runs in all or None before it starts), from its
-  own files (the total from the operative config it writes at its start)."""
+  own files (the total from the config.gin it writes at its start, which binds every macro)."""
   try:
-    with open(os.path.join(rundir, 'operative_config.gin')) as f:
+    with open(os.path.join(rundir, 'config.gin')) as f:
       total = re.search(r'^num_env_steps = (\d+)$', f.read(), re.M)
   except FileNotFoundError:
     total = None
-  row = last_row(rundir, 'train')
-  return (row['step'] if row else 0), (int(total.group(1)) if total else None)
+  train = runio.MetricsWriter(rundir).read('train')
+  return (train[-1]['step'] if train else 0), (int(total.group(1)) if total else None)
 
 
 def run_lines(workdir, rows):
@@ -312,8 +296,9 @@ def run_lines(workdir, rows):
       rundir = os.path.join(workdir, 'runs', r['run_id'])
       step, total = run_steps(rundir)
       line = f"running {r['run_id']}: {step:,}{f' of {total:,}' if total else ''} env steps"
-      e = last_row(rundir, 'eval')
-      if e:
+      evals = runio.MetricsWriter(rundir).read('eval')
+      if evals:
+        e = evals[-1]
         score = e.get('normalized_return')
         line += (f"; evaluation {e['eval_index'] + 1} at {e['step']:,}: "
                  + (f'{score:.2f} normalized' if score is not None else f"return {e['return']:.0f}"))
