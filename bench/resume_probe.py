@@ -1,18 +1,22 @@
 """Probe of issue 13: resume an expert run's portable copy after refilling its replay from the
 run's policy snapshots (PER transitions of each, by its exploration policy; a checkpoint saved
 after an earlier refill is used as it is), optionally hold the policy and temperature for WARMUP
-critic-only updates, then train on as ailgin-expert would, logging into the copy's train.csv.
-The run is the first Humanoid-v5 SAC expert (C17 = 3e-4), whose portable copy is in the
-repository at commit 7059a53:
+critic-only updates, then train on as ailgin-expert would (with the copy's own config.gin),
+logging into the copy's train.csv; once it has checkpointed, the run's own ailgin-expert command
+goes on from the copy, refilled replay included.
 
-  git archive 7059a53 bench/runs/experts/humanoid | tar -x -C /tmp && mv /tmp/bench/runs/experts/humanoid /tmp/hsnap
-  taskset -c 1 python bench/resume_probe.py /tmp/hsnap 50000 20000
+  taskset -c 1 python bench/resume_probe.py COPY PER [WARMUP]
 
-The copy at 810k env steps fell (training episodes from 1,000 steps to a few hundred) within
-1,000-3,000 updates each time: refilled with 6,250 transitions of each of its 16 snapshots
+The first Humanoid-v5 SAC expert (C17 = 3e-4; its portable copy at 810k env steps is at commit
+7059a53) fell (training episodes from 1,000 steps to a few hundred) within 1,000-3,000 updates
+each time and did not come back: refilled with 6,250 transitions of each of its 16 snapshots
 (session 12), and with 50,000 of each (800k, the replay's size; session 13), without and with
 20k critic-only updates first. On the 800k refilled transitions the critics' TD loss was 56-83
 against 24-27 on the run's own replay, and the warm-up did not lower it (56 -> 83, q 430 -> 394).
+The third (C17 = 1e-3, layer-normalized critics), from its copy at 456,752 env steps with PER =
+25000 (225k transitions of its 9 snapshots), dipped and came back: training episodes mostly of 185-770
+steps from 458k to 481k (critic loss 60-150 against 45-65 before), 1,000-step episodes of
+5,2xx-5,3xx again from 482k (session 17).
 """
 import os
 import sys
@@ -80,9 +84,7 @@ def critic_warmup(exp, state, num_updates, chunk=250):
 
 
 def main(workdir, per, warmup=0):
-  # The launch file's C17 has been 1e-3 since; the probed run trained at 3e-4.
-  config.parse([os.path.join(ROOT, 'launch', 'expert_humanoid.gin'), 'expert/sac.gin'],
-               ['sac_learning_rate = 0.0003'])
+  config.parse([os.path.join(workdir, 'config.gin')])  # The configuration the run started with.
   exp = experiment.Experiment(workdir=workdir, seed=0, progress=False)
   writer = runio.MetricsWriter(workdir)
   state = exp._restore()  # pylint: disable=protected-access
