@@ -1,5 +1,6 @@
 import json
 import os
+import shutil
 import subprocess
 import sys
 
@@ -10,7 +11,7 @@ import pytest
 
 from ailgin import config
 from ailgin.commands import train
-from ailgin.run import experiment, offpolicy, runio
+from ailgin.run import experiment, expert_policy, offpolicy, runio
 
 TINY = ['num_env_steps = 600', 'min_replay_size = 200', 'bc_steps = 10', 'eval_episodes = 2',
         'num_evaluations = 2', 'policy_layer_size = 16', 'critic_layer_size = 16',
@@ -314,6 +315,49 @@ def test_a_portable_copy_resumes_the_run_with_an_empty_replay_refilled_before_up
   # adds 7 (with its absorbing one), so the refill takes more than 150 env steps.
   assert 0 < updates < steps_left - 150
   assert json.loads((copy / 'result.json').read_text())['evals']
+
+
+def test_a_portable_copy_refilled_from_its_policy_snapshots_updates_at_once(tmp_path, monkeypatch):
+  """--refill_per_snapshot: the copy's empty replay gets N env steps of each snapshot up to the
+  checkpoint's step (here the one of the evaluation at 300), checkpointed before training goes
+  on, so a resume after a kill does not refill again; the updates go on at once. A copy without
+  snapshots is refused."""
+  run, copy = tmp_path / 'run', tmp_path / 'copy'
+  tiny = TINY + ['Experiment.policy_snapshots = True']
+  _killed_run(run, monkeypatch, offpolicy, 'update', 60, tiny)
+  before = runio.load_checkpoint(str(run))['state']
+  assert 300 < before['step'] < 600
+  later = expert_policy.snapshot_prefix(str(run), 400)  # Written after the checkpoint: not used.
+  for ext in ('.npz', '.gin'):
+    shutil.copy(expert_policy.snapshot_prefix(str(run), 300) + ext, later + ext)
+  runio.portable_copy(str(run), str(copy))
+  refills, loop = [], offpolicy.train
+  monkeypatch.setattr(offpolicy, 'refill',
+                      lambda *args, f=offpolicy.refill: (refills.append(len(args[3])), f(*args)))
+
+  def killed(*args, **kwargs):
+    raise _Killed()
+  monkeypatch.setattr(offpolicy, 'train', killed)
+  with pytest.raises(_Killed):
+    train.run(str(copy), 0, FILES, tiny, progress=False, refill_per_snapshot=250)
+  refilled = runio.load_checkpoint(str(copy))
+  # 250 env steps of the one snapshot, plus an absorbing transition for each fall.
+  assert refills == [1] and 250 <= refilled['replay']['next_index'] < 300
+  assert refilled['state']['step'] == before['step']
+  monkeypatch.setattr(offpolicy, 'train', loop)
+  train.run(str(copy), 0, FILES, tiny, progress=False, refill_per_snapshot=250)
+  assert refills == [1]
+  last = runio.MetricsWriter(str(copy)).read('train')[-1]
+  updates = last['rl_updates'] - before['rl_updates']
+  assert updates >= 600 - before['step'] - 4  # One per env step from the first, in calls of 4.
+  bare = tmp_path / 'bare'
+  runio.portable_copy(str(run), str(bare))
+  shutil.rmtree(bare / expert_policy.SNAPSHOT_DIR)
+  with pytest.raises(runio.CheckpointError, match='no policy snapshot up to env step'):
+    train.run(str(bare), 0, FILES, tiny, progress=False, refill_per_snapshot=250)
+  with pytest.raises(config.ConfigError, match='off-policy learners'):
+    train.run(str(tmp_path / 'ppo'), 0, FILES, TINY + PPO_BINDINGS, progress=False,
+              refill_per_snapshot=250)
 
 
 @pytest.mark.parametrize('algo', ['ppo', 'sac'])

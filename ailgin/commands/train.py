@@ -10,7 +10,8 @@ binds gin/expert/sac.gin after the gin files (before the bindings).
 Re-running the same command on the same workdir resumes from its last checkpoint. To carry a
 long run to another machine (or into a commit), --portable_copy=DIR copies it without its replay
 (a few MB); the same command with --workdir=DIR resumes it there, refilling the replay to
-min_replay_size transitions before the updates go on.
+min_replay_size transitions before the updates go on, or, with --refill_per_snapshot=N, first
+with N env steps of each of its policy snapshots (an expert run's).
 """
 import os
 import sys
@@ -27,6 +28,12 @@ from ailgin.tasks import demos
 
 flags.DEFINE_integer('seed', 0, 'Seed of the run.')
 flags.DEFINE_boolean('progress', True, 'Print a progress line every few seconds.')
+flags.DEFINE_integer(
+    'refill_per_snapshot', 0, 'Resuming a checkpoint without replay (a --portable_copy) of an '
+    'off-policy run: first add this many env steps of each policy snapshot\'s exploration '
+    'policy (<workdir>/policies/, up to the checkpoint\'s step) to the replay. A long run\'s '
+    'critics are fit to a replay of all its policies, not to its last one\'s transitions.',
+    lower_bound=0)
 FLAGS = flags.FLAGS
 
 
@@ -37,13 +44,13 @@ def write_run_record(workdir, choices):
   runio.write_json(os.path.join(workdir, 'choices.json'), config.record(choices))
 
 
-def run(workdir, seed, gin_files=(), gin_bindings=(), progress=True):
+def run(workdir, seed, gin_files=(), gin_bindings=(), progress=True, refill_per_snapshot=0):
   """Parses the configuration, trains, and writes the run record; returns the scores."""
   choices = config.parse(gin_files, gin_bindings)
   write_run_record(workdir, choices)
   from ailgin.run import experiment  # pylint: disable=import-outside-toplevel
   exp = experiment.Experiment(workdir=workdir, seed=seed, progress=progress)
-  scores = exp.run()
+  scores = exp.run(refill_per_snapshot)
   runio.atomic_write(os.path.join(workdir, 'operative_config.gin'), gin.operative_config_str())
   runio.write_json(os.path.join(workdir, 'result.json'), {'seed': seed, **scores})
   return scores
@@ -65,7 +72,7 @@ def main(argv, extra_files=()):
     return
   try:
     scores = run(cli.require_workdir(), FLAGS.seed, cli.GIN_FILES.value + list(extra_files),
-                 cli.GIN_BINDINGS.value, FLAGS.progress)
+                 cli.GIN_BINDINGS.value, FLAGS.progress, FLAGS.refill_per_snapshot)
   except config.ConfigError as e:
     sys.exit(f'ailgin-train: configuration error: {cli.one_line(e)}')
   except demos.DemonstrationError as e:

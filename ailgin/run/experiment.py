@@ -173,6 +173,24 @@ class Experiment:
     except ValueError as e:
       raise runio.CheckpointError(f'{self.workdir}: {e}') from e
 
+  def refill(self, state, steps_per_snapshot):
+    """Refills the empty replay of a resumed run from its policy snapshots up to its step, then
+    checkpoints (a run killed later resumes with this replay)."""
+    prefixes = [p for p in expert_policy.snapshots(self.workdir)
+                if expert_policy.snapshot_step(p) <= state.step]
+    if not prefixes:
+      raise runio.CheckpointError(
+          f'{self.workdir} has no policy snapshot up to env step {state.step} to refill its '
+          f'replay from ({expert_policy.SNAPSHOT_DIR}/, written at the evaluations of a run with '
+          'Experiment.policy_snapshots = True, as ailgin-expert binds it).')
+    if self.progress:
+      print(f'refilling the replay: {steps_per_snapshot} env steps of each of {len(prefixes)} '
+            'policy snapshots', file=sys.stderr)
+    offpolicy.refill(self.replay, self.env, self.agent,
+                     [expert_policy.read_arrays(p) for p in prefixes], steps_per_snapshot,
+                     self.seed, self.explicit_absorbing_state)
+    self.checkpoint(state)
+
   def loop_arguments(self, recorder):
     """The keyword arguments of the loop of this run's learner (offpolicy / onpolicy.train)."""
     common = dict(seed=self.seed, agent=self.agent, replay=self.replay, sampler=self.sampler,
@@ -191,8 +209,15 @@ class Experiment:
     ratio = self.discriminator_to_rl_updates_ratio if self.imitation else 0
     return runio.Recorder(writer, self.task, self.schedule.num_env_steps, ratio, self.progress)
 
-  def run(self):
-    """Trains to ``num_env_steps`` (resuming from the workdir's checkpoint) and returns scores."""
+  def run(self, refill_per_snapshot=0):
+    """Trains to ``num_env_steps`` (resuming from the workdir's checkpoint) and returns scores.
+
+    ``refill_per_snapshot``: where the checkpoint has no replay (a portable copy), first add
+    this many env steps of each policy snapshot's exploration policy to it (``refill``).
+    """
+    if refill_per_snapshot and self.on_policy:
+      raise config.ConfigError('refill_per_snapshot applies to the off-policy learners (SAC, TD3, '
+                               f'D4PG), which keep a replay; {self.direct_rl_algorithm} has none.')
     writer = runio.MetricsWriter(self.workdir)
     state = self._restore()
     if state is None:
@@ -200,6 +225,8 @@ class Experiment:
       writer.truncate(-1)
     else:
       writer.truncate(state.step)
+      if refill_per_snapshot and not len(self.replay):
+        self.refill(state, refill_per_snapshot)
     writer.tensorboard(purge_step=state.step + 1)
     loop = onpolicy.train if self.on_policy else offpolicy.train
     loop(state, **self.loop_arguments(self.recorder(writer)))

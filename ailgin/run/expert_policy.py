@@ -65,6 +65,13 @@ def load(prefix):
       raise demos.DemonstrationError(f'No expert policy {prefix + ext!r}: an expert is a '
                                      '<name>.npz and <name>.gin pair (ailgin/data/experts/).')
   config.parse([os.path.abspath(prefix + '.gin')], [], finalize=False)
+  params, stats = read_arrays(prefix)
+  task = gin.query_parameter('%task')
+  return task, policy_fn(learner(task), params, stats), params, stats
+
+
+def read_arrays(prefix):
+  """(params, stats) of ``<prefix>.npz``, as ``save`` wrote them."""
   try:
     with np.load(prefix + '.npz', allow_pickle=False) as f:
       arrays = dict(f)
@@ -73,8 +80,7 @@ def load(prefix):
   params = flax.traverse_util.unflatten_dict(
       {tuple(k.split('/')[1:]): v for k, v in arrays.items() if k.startswith('params/')})
   stats = {k[len('stats/'):]: v for k, v in arrays.items() if k.startswith('stats/')}
-  task = gin.query_parameter('%task')
-  return task, policy_fn(learner(task), params, stats), params, stats
+  return params, stats
 
 
 def metadata(prefix, key):
@@ -93,6 +99,11 @@ def snapshots(workdir):
     return []
   return [os.path.join(folder, name[:-len('.gin')]) for name in sorted(os.listdir(folder))
           if name.endswith('.gin') and os.path.isfile(os.path.join(folder, name[:-4] + '.npz'))]
+
+
+def snapshot_step(prefix):
+  """The env step at which the snapshot ``prefix`` was written."""
+  return int(os.path.basename(prefix))
 
 
 def snapshot_prefix(workdir, step):

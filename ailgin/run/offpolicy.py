@@ -111,6 +111,42 @@ def update(state, agent, batches, stats, num_updates, workdir):
   return info
 
 
+def add_step(replay, obs, action, next_obs, reward, terminated, truncated,
+             explicit_absorbing_state):
+  """Adds one env step to the replay (two transitions where C32 adds the absorbing one)."""
+  t = absorbing.process(obs[None], action[None], next_obs[None], [terminated],
+                        explicit_absorbing_state)
+  t['reward'] = np.full(len(t['obs']), reward, np.float32)
+  t['reward'][1:] = 0.0  # The absorbing->absorbing transition has no environment reward.
+  t['end'] = np.zeros(len(t['obs']), np.float32)
+  t['end'][-1] = float(terminated or truncated)  # Where n-step windows stop.
+  replay.add(t)
+
+
+def refill(replay, env, agent, policies, steps_per_policy, seed, explicit_absorbing_state):
+  """Adds ``steps_per_policy`` env steps of each policy's exploration behaviour to the replay.
+
+  ``policies`` is a list of (params, normalization stats), e.g. an expert run's snapshots: a
+  portable copy (no replay) of a long run resumes on a mixture of the policies it trained on
+  rather than on its last one's transitions alone (README, "What a run writes"). Episode j of
+  policy i resets with the seed (``seed``, 4, i, j); the normalization statistics are not touched.
+  """
+  key = jax.random.fold_in(jax.random.PRNGKey(seed), 4)
+  for i, (params, stats) in enumerate(policies):
+    episode = 0
+    obs, _ = env.reset(seed=evaluation.episode_seed(seed, 4, i, episode))
+    for _ in range(steps_per_policy):
+      action, key = agent.explore(params, stats, obs.astype(np.float32), key)
+      action = np.asarray(action)
+      next_obs, reward, terminated, truncated, _ = env.step(action)
+      add_step(replay, obs, action, next_obs, reward, terminated, truncated,
+               explicit_absorbing_state)
+      obs = next_obs
+      if terminated or truncated:
+        episode += 1
+        obs, _ = env.reset(seed=evaluation.episode_seed(seed, 4, i, episode))
+
+
 def reset(env, seed, state, normalizer):
   """Starts the next training episode; its first observation joins online statistics."""
   obs, _ = env.reset(seed=evaluation.episode_seed(seed, 0, state.episode))
@@ -144,13 +180,8 @@ def train(state, *, env, seed, agent, replay, sampler, normalizer, evaluator, re
                                       state.key)
     action = np.asarray(action)
     next_obs, reward, terminated, truncated, _ = env.step(action)
-    t = absorbing.process(obs[None], action[None], next_obs[None], [terminated],
-                          explicit_absorbing_state)
-    t['reward'] = np.full(len(t['obs']), reward, np.float32)
-    t['reward'][1:] = 0.0  # The absorbing->absorbing transition has no environment reward.
-    t['end'] = np.zeros(len(t['obs']), np.float32)
-    t['end'][-1] = float(terminated or truncated)  # Where n-step windows stop.
-    replay.add(t)
+    add_step(replay, obs, action, next_obs, reward, terminated, truncated,
+             explicit_absorbing_state)
     normalizer.observe(next_obs[None])
     obs = next_obs
     ep_return += reward
