@@ -208,7 +208,8 @@ def test_the_exports_of_two_sweeps_are_analysed_as_one_table(tmp_path):
 
 def test_a_rerun_of_part_of_a_sweep_replaces_its_runs_with_reruns(tmp_path):
   """Finding 1's absorbing-state half rerun after a data fix: the rerun's runs replace the first
-  sweep's of the same task, seed and choice values; the other half and other seeds stay."""
+  sweep's of the same task, seed and choice values; the other half and other seeds stay. The
+  rerun binds C55 as the first sweep ran it by default: a column the first lacks is no key."""
   choices = ['reward', 'absorbing']
   first = table([('hopper', 0.1, {'reward': 'log_d', 'absorbing': 'False'}),
                  ('hopper', 0.2, {'reward': 'log_d', 'absorbing': 'True'}),
@@ -217,6 +218,7 @@ def test_a_rerun_of_part_of_a_sweep_replaces_its_runs_with_reruns(tmp_path):
   first.loc[3, 'seed'] = 1
   rerun = table([('hopper', 0.9, {'reward': 'log_d', 'absorbing': 'True'}),
                  ('hopper', 0.8, {'reward': 'airl', 'absorbing': 'True'})], choices)
+  rerun.insert(list(rerun.columns).index('absorbing'), 'obs_normalization', 'fixed')
   paths = []
   for name, df in (('reward_absorbing', first), ('reward_absorbing_with_absorbing', rerun)):
     os.makedirs(tmp_path / name)

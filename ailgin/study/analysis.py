@@ -74,8 +74,8 @@ def combine(paths, reruns=False):
   (``reg/results.csv``: ``reg/c000000-hopper-s0``), which must differ between the files, so
   configurations of different sweeps stay apart; a choice column one sweep lacks is inactive
   ('') in its runs. With ``reruns``, a file reruns part of the files before it: its runs replace
-  theirs of the same task, seed and choice values (every choice column, so the rerun's sweep
-  must record the choices the first one did, e.g. a grid over the same choices with fewer values).
+  theirs of the same task, seed and values of the choice columns every file has (a rerun may
+  bind a choice the first sweep left at its default, to keep it as that sweep ran).
   """
   paths = list(paths)
   names = [os.path.basename(os.path.dirname(os.path.abspath(p))) for p in paths]
@@ -89,7 +89,9 @@ def combine(paths, reruns=False):
         df[column] = name + '/' + df[column].astype(str)
   df = clean(pd.concat(tables, ignore_index=True), ' + '.join(paths))
   if reruns:
-    key = [c for c in ('task', 'seed') if c in df.columns] + choice_columns(df)
+    shared = set.intersection(*(set(choice_columns(t)) for t in tables))
+    key = [c for c in ('task', 'seed') if c in df.columns] + [
+        c for c in choice_columns(df) if c in shared]
     file_index = pd.Series(np.repeat(np.arange(len(tables)), [len(t) for t in tables]))
     df = df[file_index == file_index.groupby([df[c] for c in key], dropna=False).transform('max')]
     df = df.reset_index(drop=True)
