@@ -289,7 +289,8 @@ def test_best_variant_per_task_and_value():
 def test_a_choice_set_by_another_gets_no_interaction_and_is_named_in_the_importance(tmp_path):
   """The regularizer comparison at App. D's C42 per regularizer: each regularizer runs at one
   learning rate, so the rate's spread repeats the regularizer's and their two-choice table has
-  one bar per panel. The default pair regularizer:C42 is left out and the importance says why."""
+  one bar per panel. The default pair regularizer:C42 is left out and the importance says why.
+  C55, bound by one of the two sweeps combined, has one value: no figure, a line that says so."""
   lr = {'none': '1e-06', 'pugail': '1e-06', 'gp': '3e-05', 'mixup': '3e-05'}
   out = []
   for i, (reg, seed) in enumerate((r, s) for r in lr for s in (0, 1)):
@@ -297,7 +298,7 @@ def test_a_choice_set_by_another_gets_no_interaction_and_is_named_in_the_importa
                 'regularizer': reg, 'gail_discriminator_learning_rate': lr[reg],
                 'norm_eval_0': 0.1, 'norm_eval_1': 0.5 + 0.1 * seed + 0.2 * (reg == 'gp'),
                 'step_0': 20000 + seed, 'step_1': 40000 + seed, 'avg': 0.3 + 0.1 * i,
-                'final': 0.5, 'status': 'done'})
+                'final': 0.5, 'status': 'done', 'obs_normalization': 'online' if i % 2 else ''})
   runs = analysis.select_runs(analysis.clean(pd.DataFrame(out)))[0]
   assert analysis.sets(runs, 'regularizer', 'gail_discriminator_learning_rate')
   assert not analysis.sets(runs, 'gail_discriminator_learning_rate', 'regularizer')
@@ -313,6 +314,9 @@ def test_a_choice_set_by_another_gets_no_interaction_and_is_named_in_the_importa
   text = (tmp_path / 'report.md').read_text()
   assert 'regularizer sets gail_discriminator_learning_rate' in text and '× ' not in text
   assert 'Here regularizer sets gail_discriminator_learning_rate (one variant per value)' in text
+  assert 'One value in these runs (online): nothing to compare.' in text
+  assert not (tmp_path / 'figures' / 'choice_obs_normalization.png').exists()
+  assert (tmp_path / 'figures' / 'choice_regularizer.png').exists()
   gp = tables['best_variants'].set_index('regularizer').loc['gp']
   assert gp['norm_eval_1'] == pytest.approx(0.75) and gp['step_1'] == 40000.5
 

@@ -241,12 +241,13 @@ def write(out, prep, tables, pairs, curves, summary, progress):
   """Writes figures/ and report.md / report.html into ``out``."""
   fig_dir = os.path.join(out, 'figures')
   os.makedirs(fig_dir, exist_ok=True)
-  figures = {}
+  figures = {}  # A choice with one value in these runs (a sweep's binding) has nothing to compare.
   for j, choice in enumerate(prep.choices):
-    name = f'choice_{_slug(choice)}.png'
-    choice_figure(os.path.join(fig_dir, name), choice, prep.values[j], tables['percentiles'],
-                  tables['top5'], list(prep.groups), prep.tasks)
-    figures[choice] = name
+    if len(prep.values[j]) > 1:
+      name = f'choice_{_slug(choice)}.png'
+      choice_figure(os.path.join(fig_dir, name), choice, prep.values[j], tables['percentiles'],
+                    tables['top5'], list(prep.groups), prep.tasks)
+      figures[choice] = name
     progress('figures', j + 1, len(prep.choices))
   inter_figs = []
   groups = list(prep.groups)
@@ -324,8 +325,9 @@ def write(out, prep, tables, pairs, curves, summary, progress):
   iqm_all = tables['iqm'][tables['iqm']['group'] == 'all']
   md += [_md_table(iqm_all, ['choice', 'value', 'iqm', 'ci_low', 'ci_high', 'n_runs']), '']
   md += ['## Per choice', '']
-  for choice in prep.choices:
-    md += [f'### {choice}', '', f'![{choice}](figures/{figures[choice]})', '']
+  for j, choice in enumerate(prep.choices):
+    md += [f'### {choice}', '', f'![{choice}](figures/{figures[choice]})' if choice in figures
+           else f'One value in these runs ({prep.values[j][0]}): nothing to compare.', '']
   text = '\n'.join(md) + '\n'
   runio.atomic_write(os.path.join(out, 'report.md'), text)
   runio.atomic_write(os.path.join(out, 'report.html'), markdown_to_html(text))
