@@ -199,7 +199,7 @@ SHIPPED_LAUNCH = _task_launch_files_with_shipped_demonstrations()
 
 
 def test_the_shipped_tasks_have_launch_files():
-  tasks = {'hopper', 'half_cheetah', 'walker2d', 'ant', 'quickstart'}
+  tasks = {'hopper', 'half_cheetah', 'walker2d', 'ant', 'humanoid', 'quickstart'}
   assert {f'launch/{t}.gin' for t in tasks} <= set(SHIPPED_LAUNCH)
 
 
