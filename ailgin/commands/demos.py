@@ -95,7 +95,7 @@ def rollout(env, policy_fn, seed):
 
 def score_episodes(task, policy_fn, stream):
   """Returns of ``policy_fn`` over --score_episodes episodes of ``task``, their reset seeds from
-  seed stream ``stream`` of --rollout_seed (2: demonstrations, 3: scores, 4: snapshot picking)."""
+  seed stream ``stream`` of --rollout_seed (evaluation.SCORE_STREAM, SELECTION_STREAM)."""
   score_envs = [envs.make_env(task) for _ in range(FLAGS.score_episodes)]
   seeds = [evaluation.episode_seed(FLAGS.rollout_seed, stream, i)
            for i in range(FLAGS.score_episodes)]
@@ -105,7 +105,7 @@ def score_episodes(task, policy_fn, stream):
 def random_score(task, episodes, seed):
   """Returns of a uniform random policy on ``task``, one episode per seed."""
   score_envs = [envs.make_env(task) for _ in range(episodes)]
-  seeds = [evaluation.episode_seed(seed, 3, i) for i in range(episodes)]
+  seeds = [evaluation.episode_seed(seed, evaluation.SCORE_STREAM, i) for i in range(episodes)]
   for i, e in enumerate(score_envs):
     e.action_space.seed(seeds[i])
   random_policy = lambda obs: np.stack([e.action_space.sample() for e in score_envs])
@@ -162,7 +162,7 @@ def pick_snapshot(workdir):
   rows = []
   for prefix in candidates[:FLAGS.snapshot_candidates]:
     task, policy_fn, _, _ = expert_policy.load(prefix)
-    returns = score_episodes(task, policy_fn, 4)  # Not the episodes the scores (3) see.
+    returns = score_episodes(task, policy_fn, evaluation.SELECTION_STREAM)  # Not the scores'.
     rows.append({'snapshot': prefix, 'env_steps': expert_policy.metadata(prefix, 'expert_env_steps'),
                  'train_eval_return': expert_policy.metadata(prefix, 'eval_return'),
                  'mean': float(returns.mean()), 'std': float(returns.std()),
@@ -217,14 +217,15 @@ def make():
                        {k: provenance[k] for k in ('expert_command', 'expert_env_steps')})
   expert_command, expert_steps = provenance['expert_command'], provenance['expert_env_steps']
   env = envs.make_env(task)
-  trajs = [rollout(env, policy_fn, evaluation.episode_seed(FLAGS.rollout_seed, 2, i))
+  trajs = [rollout(env, policy_fn,
+                   evaluation.episode_seed(FLAGS.rollout_seed, evaluation.DEMO_STREAM, i))
            for i in range(FLAGS.num_trajectories)]
   returns = [float(t['rewards'].sum()) for t in trajs]
   demos.save(out, trajs, {
       'task': task, 'source': 'rl_expert', 'command': runio.command_line(sys.argv),
       **provenance, 'seed': FLAGS.rollout_seed, 'returns': returns})
   print(f'wrote {len(trajs)} trajectories to {out}: returns {returns}')
-  expert = score_episodes(task, policy_fn, 3)
+  expert = score_episodes(task, policy_fn, evaluation.SCORE_STREAM)
   rand = random_score(task, FLAGS.score_episodes, FLAGS.rollout_seed)
   record_scores(task, {
       'random': float(rand.mean()), 'expert': float(expert.mean()),

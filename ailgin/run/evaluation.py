@@ -37,6 +37,12 @@ def normalize(key, raw):
   return (raw - entry['random']) / (entry['expert'] - entry['random'])
 
 
+# Seed streams: the second part of an episode_seed, one per kind of episode. The run's streams
+# (training, evaluation, refill) and ailgin-demos' (its --rollout_seed's) never share a base seed.
+TRAIN_STREAM, EVAL_STREAM, DEMO_STREAM, SCORE_STREAM, SELECTION_STREAM = range(5)
+REFILL_STREAM = 4  # A run's refill of a portable copy's replay (offpolicy.refill).
+
+
 def episode_seed(*parts):
   """A reset seed determined by the run seed and the episode's position, nothing else."""
   return int(np.random.SeedSequence([int(p) for p in parts]).generate_state(1)[0])
@@ -83,7 +89,7 @@ class Evaluator:
       return self.act(state.rl.policy_params, stats, jax.numpy.asarray(absorbing.add_flag(obs)),
                       jax.random.fold_in(key, counter[0]), self.behavior)
 
-    seeds = [episode_seed(self.seed, 1, index, e) for e in range(len(self.envs))]
+    seeds = [episode_seed(self.seed, EVAL_STREAM, index, e) for e in range(len(self.envs))]
     returns = run_episodes(self.envs, policy_fn, seeds)
     raw = float(np.mean(returns))
     lengths, state.since_eval = state.since_eval, []

@@ -123,22 +123,19 @@ def add_step(replay, obs, action, next_obs, reward, terminated, truncated,
   replay.add(t)
 
 
-REFILL_STREAM = 4  # Seed stream of the refill's episodes and actions (0: training, 1: evaluation).
-
-
 def refill(replay, env, agent, policies, steps_per_policy, seed, explicit_absorbing_state):
   """Adds ``steps_per_policy`` env steps of each policy's exploration behaviour to the replay.
 
   ``policies`` is a list of (params, normalization stats), e.g. an expert run's snapshots: a
   portable copy (no replay) of a long run resumes on a mixture of the policies it trained on
   rather than on its last one's transitions alone (README, "What a run writes"). Episode j of
-  policy i resets with the seed (``seed``, REFILL_STREAM, i, j); the normalization statistics
-  are not touched.
+  policy i resets with the seed (``seed``, evaluation.REFILL_STREAM, i, j); the normalization
+  statistics are not touched.
   """
-  key = jax.random.fold_in(jax.random.PRNGKey(seed), REFILL_STREAM)
+  key = jax.random.fold_in(jax.random.PRNGKey(seed), evaluation.REFILL_STREAM)
   for i, (params, stats) in enumerate(policies):
     episode = 0
-    obs, _ = env.reset(seed=evaluation.episode_seed(seed, REFILL_STREAM, i, episode))
+    obs, _ = env.reset(seed=evaluation.episode_seed(seed, evaluation.REFILL_STREAM, i, episode))
     for _ in range(steps_per_policy):
       action, key = agent.explore(params, stats, obs.astype(np.float32), key)
       action = np.asarray(action)
@@ -148,12 +145,12 @@ def refill(replay, env, agent, policies, steps_per_policy, seed, explicit_absorb
       obs = next_obs
       if terminated or truncated:
         episode += 1
-        obs, _ = env.reset(seed=evaluation.episode_seed(seed, REFILL_STREAM, i, episode))
+        obs, _ = env.reset(seed=evaluation.episode_seed(seed, evaluation.REFILL_STREAM, i, episode))
 
 
 def reset(env, seed, state, normalizer):
   """Starts the next training episode; its first observation joins online statistics."""
-  obs, _ = env.reset(seed=evaluation.episode_seed(seed, 0, state.episode))
+  obs, _ = env.reset(seed=evaluation.episode_seed(seed, evaluation.TRAIN_STREAM, state.episode))
   normalizer.observe(obs[None])
   return obs
 

@@ -67,7 +67,7 @@ def disc_steps_per_iteration(discriminator_steps, ppo_config):
 def fresh_env_state(envs, seed, normalizer):
   """The parallel environments' first observations and episode counters."""
   n = len(envs)
-  obs = np.stack([env.reset(seed=evaluation.episode_seed(seed, 0, i))[0]
+  obs = np.stack([env.reset(seed=evaluation.episode_seed(seed, evaluation.TRAIN_STREAM, i))[0]
                   for i, env in enumerate(envs)])
   normalizer.observe(obs)
   return {'obs': obs, 'next_episode': n, 'returns': np.zeros(n), 'lengths': np.zeros(n, int),
@@ -101,7 +101,8 @@ def collect(envs, state, sample, stats, unroll_length, seed, normalizer):
     for i in np.flatnonzero(term | trunc):
       state.end_episode(es['returns'][i], es['lengths'][i])
       es['returns'][i], es['lengths'][i] = 0.0, 0
-      obs[i] = envs[i].reset(seed=evaluation.episode_seed(seed, 0, es['next_episode']))[0]
+      obs[i] = envs[i].reset(
+          seed=evaluation.episode_seed(seed, evaluation.TRAIN_STREAM, es['next_episode']))[0]
       es['next_episode'] += 1
       normalizer.observe(obs[i][None])
     es['obs'] = obs
