@@ -229,6 +229,11 @@ def test_a_rerun_of_part_of_a_sweep_replaces_its_runs_with_reruns(tmp_path):
   assert dict(zip(both['run_id'], both['avg'])) == {
       'reward_absorbing/r0': 0.1, 'reward_absorbing/r3': 0.4,
       'reward_absorbing_with_absorbing/r0': 0.9, 'reward_absorbing_with_absorbing/r1': 0.8}
+  _, summary = analyze.analyze(paths, str(tmp_path / 'out'), num_halves=2, bootstrap_reps=10,
+                               min_runs=1, reruns=True)
+  assert summary['replaced_by_reruns'] == 2 and summary['counts']['runs'] == 4
+  assert (f'Results: `{paths[0]}`, `{paths[1]}`. With `--reruns`: 2 runs of a file replaced' in
+          (tmp_path / 'out' / 'report.md').read_text())
 
 
 @pytest.fixture(scope='module')

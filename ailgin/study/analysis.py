@@ -93,8 +93,9 @@ def combine(paths, reruns=False):
     key = [c for c in ('task', 'seed') if c in df.columns] + [
         c for c in choice_columns(df) if c in shared]
     file_index = pd.Series(np.repeat(np.arange(len(tables)), [len(t) for t in tables]))
-    df = df[file_index == file_index.groupby([df[c] for c in key], dropna=False).transform('max')]
-    df = df.reset_index(drop=True)
+    kept = file_index == file_index.groupby([df[c] for c in key], dropna=False).transform('max')
+    df = df[kept].reset_index(drop=True)
+    df.attrs['replaced'] = int((~kept).sum())  # The report says how many runs reruns replaced.
   return df
 
 

@@ -237,6 +237,19 @@ def _slug(name):
   return ''.join(ch if ch.isalnum() or ch in '-_' else '_' for ch in name)
 
 
+def _sources(summary):
+  """The report's sentence on its results files, and on the runs that reruns replaced."""
+  paths = summary['results']
+  if paths is None:
+    return ''
+  paths = [paths] if isinstance(paths, str) else list(paths)
+  text = ' Results: ' + ', '.join(f'`{p}`' for p in paths) + '.'
+  if summary['reruns']:
+    text += (f' With `--reruns`: {summary["replaced_by_reruns"]} runs of a file replaced by the '
+             'runs of a later file with the same task, seed and choice values.')
+  return text
+
+
 def write(out, prep, tables, pairs, curves, summary, progress):
   """Writes figures/ and report.md / report.html into ``out``."""
   fig_dir = os.path.join(out, 'figures')
@@ -273,7 +286,7 @@ def write(out, prep, tables, pairs, curves, summary, progress):
         f'{c["unscored"]} without a normalized score. Tasks: {", ".join(prep.tasks)}. '
         f'Error bars: mean ± std over {summary["num_halves"]} random halves of each task\'s runs; '
         f'hatched bars: a value with fewer than {summary["min_runs"]} runs (`--min_runs`) '
-        'on some task.', '',
+        'on some task.' + _sources(summary), '',
         '## Choices by importance', '',
         'Spread of the conditional 95th percentile across a choice\'s values (all tasks).', '']
   if summary['set_by']:
