@@ -119,6 +119,30 @@ def test_same_seed_same_result(tmp_path):
   assert a == b
 
 
+def test_a_workdir_of_another_run_is_refused_before_its_record_is_rewritten(tmp_path):
+  """A command with another gin config or another seed than the workdir's checkpoint is refused,
+  and the record of the run there stays that run's. A checkpoint written before checkpoints kept
+  their seed resumes."""
+  run = tmp_path / 'run'
+  scores = train.run(str(run), 3, FILES, TINY, progress=False)
+  names = ('command.txt', 'config.gin', 'choices.json', 'result.json', runio.CHECKPOINT)
+  record = {name: (run / name).read_bytes() for name in names}
+  gin.clear_config()
+  with pytest.raises(config.ConfigError, match='another gin config'):
+    train.run(str(run), 3, FILES, TINY + ['bc_steps = 11'], progress=False)
+  gin.clear_config()
+  with pytest.raises(config.ConfigError, match=r'seed 3, not of seed 4; .*--seed=3'):
+    train.run(str(run), 4, FILES, TINY, progress=False)
+  assert {name: (run / name).read_bytes() for name in names} == record
+  arrays = dict(np.load(run / runio.CHECKPOINT))
+  meta = json.loads(arrays['__meta__'].tobytes())
+  del meta['tree']['__dict__']['seed']
+  arrays['__meta__'] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
+  np.savez(run / runio.CHECKPOINT, **arrays)
+  gin.clear_config()
+  assert train.run(str(run), 3, FILES, TINY, progress=False) == scores
+
+
 def test_non_finite_loss_stops_the_run_and_keeps_the_checkpoint(tmp_path, monkeypatch):
   original = offpolicy.BatchSampler.update_batches
   calls = []

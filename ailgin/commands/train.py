@@ -45,11 +45,13 @@ def write_run_record(workdir, choices):
 
 
 def run(workdir, seed, gin_files=(), gin_bindings=(), progress=True, refill_per_snapshot=0):
-  """Parses the configuration, trains, and writes the run record; returns the scores."""
+  """Parses the configuration, writes the run record, and trains; returns the scores. A workdir
+  holding another run's checkpoint is refused before its record is overwritten."""
   choices = config.parse(gin_files, gin_bindings)
-  write_run_record(workdir, choices)
   from ailgin.run import experiment  # pylint: disable=import-outside-toplevel
   exp = experiment.Experiment(workdir=workdir, seed=seed, progress=progress)
+  exp.check_checkpoint()
+  write_run_record(workdir, choices)
   scores = exp.run(refill_per_snapshot)
   runio.atomic_write(os.path.join(workdir, 'operative_config.gin'), gin.operative_config_str())
   runio.write_json(os.path.join(workdir, 'result.json'), {'seed': seed, **scores})

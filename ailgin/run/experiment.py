@@ -114,7 +114,7 @@ class Experiment:
         self.score_key, self.agent.act,
         expert_policy.snapshot_writer(workdir, eval_episodes) if policy_snapshots else None)
     self.checkpoint = runio.Checkpointer(workdir, self.replay, self.normalizer.running, self.rng,
-                                         self.config_hash())
+                                         self.config_hash(), seed)
 
   def _load_demonstrations(self, demonstrations):
     if demonstrations is None:
@@ -158,13 +158,26 @@ class Experiment:
       structures['/state/disc'] = self.disc.init(key)
     return runio.load_checkpoint(self.workdir, structures)
 
+  def check_checkpoint(self):
+    """Raises ConfigError where the workdir holds the checkpoint of another run: one of another
+    gin config, or of another seed (a checkpoint written before checkpoints kept their seed is
+    taken to be this seed's)."""
+    fields = runio.checkpoint_fields(self.workdir, ('config_hash', 'seed'))
+    if fields is None:
+      return
+    config_hash, seed = fields
+    if config_hash != self.config_hash():
+      raise config.ConfigError(f'{self.workdir} holds a checkpoint of a run with another gin '
+                               'config; use a new --workdir or the original configuration.')
+    if seed is not None and seed != self.seed:
+      raise config.ConfigError(f'{self.workdir} holds a checkpoint of seed {seed}, not of seed '
+                               f'{self.seed}; use a new --workdir or --seed={seed}.')
+
   def _restore(self):
+    self.check_checkpoint()
     ckpt = self.load_checkpoint()
     if ckpt is None:
       return None
-    if ckpt['config_hash'] != self.config_hash():
-      raise config.ConfigError(f'{self.workdir} holds a checkpoint of a run with another gin '
-                               'config; use a new --workdir or the original configuration.')
     self.replay.load_state_dict(ckpt['replay'])
     self.normalizer.running.load_state_dict(ckpt['running_stats'])
     self.rng.bit_generator.state = ckpt['rng']

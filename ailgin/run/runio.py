@@ -131,13 +131,13 @@ def _write(workdir, meta, arrays):
   return len(buffer.getvalue())
 
 
-def _read(path):
-  """(description, arrays) of the checkpoint file ``path``; CheckpointError where it is not one
-  of this format version."""
+def _read(path, with_arrays=True):
+  """(description, arrays) of the checkpoint file ``path`` (no arrays unless ``with_arrays``);
+  CheckpointError where it is not one of this format version."""
   try:
     with np.load(path, allow_pickle=False) as f:
-      arrays = {k: f[k] for k in f.files}
-    meta = json.loads(arrays.pop('__meta__').tobytes().decode())
+      meta = json.loads(f['__meta__'].tobytes().decode())
+      arrays = {k: f[k] for k in f.files if k != '__meta__'} if with_arrays else {}
   except Exception as e:  # A truncated or foreign file: zip, key or JSON errors.
     raise CheckpointError(f'{path} is not a readable ailgin checkpoint ({type(e).__name__}: '
                           f'{e}); delete it to start the run afresh.') from e
@@ -160,6 +160,16 @@ def load_checkpoint(workdir, structures=None):
     return None
   meta, arrays = _read(path)
   return _decode(meta['tree'], arrays, structures or {}, '')
+
+
+def checkpoint_fields(workdir, names):
+  """The values of the plain top-level fields ``names`` of the workdir's checkpoint (None for a
+  field it lacks), or None where there is no checkpoint; reads its description, not its arrays."""
+  path = os.path.join(workdir, CHECKPOINT)
+  if not os.path.exists(path):
+    return None
+  meta, _ = _read(path, with_arrays=False)
+  return [meta['tree']['__dict__'].get(name) for name in names]
 
 
 def _replay_node(tree):
@@ -273,17 +283,19 @@ def _csv_text(rows):
 
 class Checkpointer:
   """``checkpoint(state)`` saves a run: its RunState, the replay, the online normalization
-  statistics, the numpy generator and the hash of the gin config it belongs to."""
+  statistics, the numpy generator, and the hash of the gin config and the seed of the run it
+  belongs to."""
 
-  def __init__(self, workdir, replay, running_stats, rng, config_hash):
+  def __init__(self, workdir, replay, running_stats, rng, config_hash, seed):
     self.workdir, self.replay, self.running_stats = workdir, replay, running_stats
-    self.rng, self.config_hash = rng, config_hash
+    self.rng, self.config_hash, self.seed = rng, config_hash, seed
 
   def __call__(self, state):
     save_checkpoint(self.workdir, {
         'state': state.to_dict(), 'replay': self.replay.state_dict(),
         'running_stats': self.running_stats.state_dict(),
-        'rng': self.rng.bit_generator.state, 'config_hash': self.config_hash})
+        'rng': self.rng.bit_generator.state, 'config_hash': self.config_hash,
+        'seed': self.seed})
 
 
 class Recorder:
