@@ -22,7 +22,8 @@ SEARCH_PATHS = (os.path.join(REPO_ROOT, 'gin'), os.path.join(REPO_ROOT, 'launch'
 
 # Run settings that are not paper choices: plain gin macros -> (consumer, default, meaning).
 RUN_SETTINGS = {
-    'task': ('Experiment.task', None, 'Task name (see ailgin.tasks.envs.TASKS); set by gin/env/*.gin.'),
+    'task': ('Experiment.task', None, 'Gymnasium id of the task, or "module:EnvId" (see '
+             'ailgin.tasks.envs); set by gin/env/*.gin or a launch file.'),
     'demonstrations': ('Experiment.demonstrations', None, 'Path of the demonstration file.'),
     'score_key': ('Experiment.score_key', None, 'Row of ailgin/data/scores.json that normalizes '
                   'returns: the task by default; "<task>/<dataset>" where datasets of one task '
@@ -105,15 +106,16 @@ def find_data_file(path):
   return candidate if os.path.exists(candidate) else path
 
 
-def find_gin_file(path):
-  if os.path.isfile(path):
-    return path
-  for root in SEARCH_PATHS:
+def find_gin_file(path, beside=None):
+  """A gin file: beside the file that includes it (``beside``, a directory) first, then as
+  given (absolute, or relative to the working directory), then under gin/, launch/ and the
+  repository root."""
+  for root in ((beside,) if beside else ()) + ('',) + SEARCH_PATHS:
     candidate = os.path.join(root, path)
     if os.path.isfile(candidate):
-      return candidate
-  raise ConfigError(f'Gin file {path!r} does not exist (searched the working directory and '
-                    f'{", ".join(SEARCH_PATHS)}).')
+      return os.path.abspath(candidate)
+  searched = ', '.join(((beside,) if beside else ()) + ('the working directory',) + SEARCH_PATHS)
+  raise ConfigError(f'Gin file {path!r} does not exist (searched {searched}).')
 
 
 def _statements(text, filename):
@@ -125,18 +127,30 @@ def _statements(text, filename):
     raise ConfigError(f'Cannot parse gin {filename}: {e}') from e
 
 
-def _check_macro_names(text, filename, seen=None):
+def expand(path, stack=()):
+  """The text of gin file ``path`` with each ``include`` replaced by the text of the file it
+  names (found beside the including file first, see ``find_gin_file``), recursively; an include
+  cycle is a ConfigError naming it. Macro names are checked on the way (``_check_macro_names``).
+  """
+  if path in stack:
+    cycle = ' -> '.join(os.path.basename(p) for p in stack + (path,))
+    raise ConfigError(f'Gin include cycle: {cycle}.')
+  with open(path) as f:
+    lines = f.read().splitlines(keepends=True)
+  _check_macro_names(''.join(lines), path)
+  for st in reversed(list(_statements(''.join(lines), path))):
+    if isinstance(st, config_parser.IncludeStatement):
+      nested = find_gin_file(st.filename, beside=os.path.dirname(path))
+      text = expand(nested, stack + (path,))
+      lines[st.location.line_num - 1] = text if text.endswith('\n') else text + '\n'
+  return ''.join(lines)
+
+
+def _check_macro_names(text, filename):
   """Rejects macros that are neither choices nor run settings (gin accepts any macro name)."""
-  seen = set() if seen is None else seen
   known = set(registry.BY_NAME) | set(RUN_SETTINGS)
   for st in _statements(text, filename):
-    if isinstance(st, config_parser.IncludeStatement):
-      path = find_gin_file(st.filename)
-      if path not in seen:
-        seen.add(path)
-        with open(path) as f:
-          _check_macro_names(f.read(), path, seen)
-    elif isinstance(st, config_parser.BindingStatement) and not st.arg_name and not st.scope:
+    if isinstance(st, config_parser.BindingStatement) and not st.arg_name and not st.scope:
       if st.selector not in known:
         close = difflib.get_close_matches(st.selector, known, n=1)
         hint = f' Did you mean {close[0]!r}?' if close else ''
@@ -153,19 +167,17 @@ def parse(gin_files=(), gin_bindings=(), finalize=True):
   """
   import_configurables()
   gin.clear_config()
-  for root in SEARCH_PATHS:
-    gin.add_config_file_search_path(root)
   gin.parse_config(defaults_str())
   gin.parse_config(wiring_str())
-  files = [find_gin_file(f) for f in gin_files]
-  for path in files:
-    with open(path) as f:
-      _check_macro_names(f.read(), path)
+  texts = [expand(find_gin_file(f)) for f in gin_files]
   for i, binding in enumerate(gin_bindings):
     _check_macro_names(binding, f'--gin_bindings[{i}] ({binding!r})')
   try:
-    gin.parse_config_files_and_bindings(files, gin_bindings, skip_unknown=False,
-                                        finalize_config=False)
+    for text in texts + ['\n'.join(gin_bindings)]:
+      gin.parse_config(text, skip_unknown=False)
+  except ImportError as e:
+    raise ConfigError(f'A gin import failed: {e}; run from the directory that holds the module, '
+                      'put it on PYTHONPATH, or pip install it.') from e
   except (ValueError, SyntaxError, KeyError) as e:
     raise ConfigError(f'Invalid gin configuration: {e}') from e
   choices = resolve()

@@ -13,6 +13,10 @@ from ailgin.study import runner
 # running on the machine (which would keep them waiting for a free core); their subprocesses too.
 runner.CORE_LOCK_DIR = os.environ['AILGIN_CORE_LOCK_DIR'] = tempfile.mkdtemp(prefix='ailgin-cores-')
 atexit.register(shutil.rmtree, runner.CORE_LOCK_DIR, ignore_errors=True)
+# Rows the tests' runs score (unscored tasks) go to a table of their own, never the user's.
+_SCORES_DIR = tempfile.mkdtemp(prefix='ailgin-scores-')
+os.environ['AILGIN_SCORES'] = os.path.join(_SCORES_DIR, 'scores.json')
+atexit.register(shutil.rmtree, _SCORES_DIR, ignore_errors=True)
 
 
 @pytest.fixture(autouse=True)

@@ -1,10 +1,11 @@
+import gymnasium as gym
 import numpy as np
 import pytest
 
 from ailgin.tasks import envs
 
 
-@pytest.mark.parametrize('task', list(envs.TASKS))
+@pytest.mark.parametrize('task', envs.PAPER_TASKS + envs.SMALL_TASKS)
 def test_every_task_constructs_steps_and_resets(task):
   env = envs.make_env(task, seed=0)
   obs, _ = env.reset(seed=1)
@@ -36,3 +37,40 @@ def test_time_limit_is_truncation_not_termination():
 def test_unknown_task_lists_the_known_ones():
   with pytest.raises(ValueError, match="Unknown task 'Hoper-v5'. Did you mean 'Hopper-v5'"):
     envs.make_env('Hoper-v5')
+
+
+def test_a_module_env_id_imports_its_module_and_registers_the_env(tmp_path, monkeypatch):
+  """gymnasium's "module:EnvId" form: the module is imported (here from the working directory's
+  path entry) and registers the id; a missing module is one line naming it."""
+  (tmp_path / 'my_tiny_env.py').write_text(
+      'import gymnasium as gym\n'
+      "gym.register('mine/Tiny-v0', entry_point='gymnasium.envs.classic_control:PendulumEnv',\n"
+      '             max_episode_steps=5)\n')
+  monkeypatch.syspath_prepend(str(tmp_path))
+  env = envs.make_env('my_tiny_env:mine/Tiny-v0', seed=0)
+  assert env.action_space.low[0] == -1.0 and env.unwrapped.max_torque == 2.0
+  assert 'my_tiny_env' in envs.user_modules()
+  assert envs.import_record()['paths'] == [str(tmp_path)]
+  with pytest.raises(ValueError, match="cannot import module 'not_a_module_x'"):
+    envs.check_task('not_a_module_x:Foo-v0')
+  with pytest.raises(ValueError, match=r"Unknown task 'my_tiny_env:mine/Tny-v0' \(module "
+                     r"'my_tiny_env' did not register it\). Did you mean 'mine/Tiny-v0'"):
+    envs.check_task('my_tiny_env:mine/Tny-v0')
+
+
+def test_spaces_the_agent_cannot_act_in_are_refused_naming_the_space():
+  with pytest.raises(ValueError, match=r"Task 'CartPole-v1': its action space is Discrete\(2\)"):
+    envs.make_env('CartPole-v1')
+  spaces = lambda obs, act: type('Env', (), {'observation_space': obs, 'action_space': act})()
+  with pytest.raises(ValueError, match="its observation space is Box.*1-D"):
+    envs.check_spaces('T', spaces(gym.spaces.Box(0, 1, (2, 3)), gym.spaces.Box(-1, 1, (1,))))
+  with pytest.raises(ValueError, match='needs finite bounds'):
+    envs.check_spaces('T', spaces(gym.spaces.Box(0, 1, (2,)), gym.spaces.Box(-np.inf, 1, (1,))))
+
+
+def test_an_env_without_a_readable_simulator_state_has_none():
+  env = envs.make_env('Pendulum-v1')
+  env.reset(seed=0)
+  assert envs.get_state(env)['state'].shape == (2,)  # Classic control: its state array.
+  env.unwrapped.state = None
+  assert envs.get_state(env) is None

@@ -172,10 +172,17 @@ def test_normalization_reads_the_row_of_the_score_key(monkeypatch, tmp_path):
   path = tmp_path / 'scores.json'
   path.write_text(json.dumps({'T/human': {'random': 0.0, 'expert': 100.0},
                               'T/expert': {'random': 0.0, 'expert': 400.0}}))
-  monkeypatch.setattr(evaluation, 'SCORES_PATH', str(path))
+  monkeypatch.setattr(evaluation, 'SHIPPED_SCORES', str(path))
+  monkeypatch.setenv('AILGIN_SCORES', str(tmp_path / 'mine' / 'scores.json'))
   assert evaluation.normalize('T/human', 200.0) == 2.0
   assert evaluation.normalize('T/expert', 200.0) == 0.5
   assert evaluation.normalize('T', 200.0) is None
+  # The user's table is written, never the shipped one; its fields replace the shipped row's.
+  shipped = path.read_text()
+  written = evaluation.update_scores('T/human', {'expert': 50.0})
+  assert written == str(tmp_path / 'mine' / 'scores.json') and path.read_text() == shipped
+  assert evaluation.normalize('T/human', 200.0) == 4.0  # The shipped random 0, the user's 50.
+  assert json.loads((tmp_path / 'mine' / 'scores.json').read_text()) == {'T/human': {'expert': 50.0}}
 
 
 def test_a_shipped_expert_rolls_out_the_demonstrations_of_its_run(tmp_path):

@@ -24,7 +24,8 @@ Writes to --out:
 
 ``group`` is a task or a task group (all, Gym, Adroit, Adroit-expert, Adroit-human). Scores are
 normalized (0 = random policy, 1 = expert); ``--score`` picks avg (the area under the curve,
-the paper's measure) or final. Cells where a task has fewer than --min_runs runs are flagged
+the paper's measure) or final, or raw_avg / raw_final of the raw returns (a task without an
+expert score). Cells where a task has fewer than --min_runs runs are flagged
 (few_runs) and hatched in the figures.
 """
 import os
@@ -45,7 +46,9 @@ flags.DEFINE_list('results', None, 'The results table of ailgin-sweep --export (
 flags.DEFINE_boolean('reruns', False, 'Each --results file reruns part of the ones before it: its '
                      'runs replace theirs of the same task, seed and choice values.')
 flags.DEFINE_enum('score', 'avg', list(analysis.SCORES), 'Score analysed: avg (mean of the '
-                  'evaluations, the paper\'s) or final (last evaluation).')
+                  'normalized evaluations, the paper\'s) or final (last one); raw_avg or '
+                  'raw_final: the same of the raw returns, for a task without an expert score '
+                  '(its figures over several tasks then mix their scales).')
 flags.DEFINE_enum('failed', 'exclude', list(analysis.FAILED), 'Runs not done: exclude, or '
                   'score them 0 (the random policy).')
 flags.DEFINE_list('choices', [], 'Choices to analyse (default: every choice column).')
@@ -119,7 +122,9 @@ def analyze(results, out, score='avg', failed='exclude', choices=None, pairs=(),
   df = analysis.clean(results) if is_table else analysis.read_results(results, reruns)
   runs, counts = stage('select', analysis.select_runs, df, score, failed)
   if not len(runs):
-    raise analysis.ResultsError(f'No run to analyse: {counts}')
+    hint = (' (their tasks have no expert score: --score=raw_avg analyses raw returns)'
+            if counts['unscored'] and score in analysis.NORMALIZED_SCORES else '')
+    raise analysis.ResultsError(f'No run to analyse: {counts}{hint}')
   prep = stage('prepare', analysis.Prepared, runs, score, choices or None)
   os.makedirs(out, exist_ok=True)
   say = progress or (lambda *a: None)
@@ -185,7 +190,7 @@ def main(argv):
   c = summary['counts']
   treated = 'excluded' if c['failed_treatment'] == 'exclude' else 'scored 0'
   print(f'analysed {c["analysed"]} of {c["runs"]} runs ({c["not_done"]} not done, {treated}; '
-        f'{c["unscored"]} without a normalized score) -> {out}/report.html')
+        f'{c["unscored"]} without a {FLAGS.score} score) -> {out}/report.html')
 
 
 def console_main():

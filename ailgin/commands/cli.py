@@ -1,4 +1,5 @@
 """What the command-line entry points share: flags and --help."""
+import os
 import sys
 
 from absl import app
@@ -37,6 +38,10 @@ def run(main, doc, module, shared=GIN_FLAGS):
   """``app.run(main)`` for a console script: ``--help`` shows ``doc``, the flags defined in
   ``module`` (absl lists only the main module's, which is pip's wrapper here) and the ``shared``
   flags of this module it uses."""
+  # A user's modules (their env's, named by a "module:EnvId" task or a gin import) are found in
+  # the working directory, as with `python -m`; after the installed packages, never before.
+  if os.getcwd() not in sys.path:
+    sys.path.append(os.getcwd())
   sys.modules['__main__'].__doc__ = doc
   own = flags.FLAGS.get_flags_for_module(module)
   common = [f for f in flags.FLAGS.get_flags_for_module(__name__) if f.name in shared]

@@ -48,7 +48,12 @@ flags.DEFINE_string('score_key', None, 'With --dataset: the scores.json row to w
 flags.DEFINE_integer('num_trajectories', 11, 'Trajectories to write.')
 flags.DEFINE_integer('score_episodes', 50, 'Episodes for the expert and random scores.')
 flags.DEFINE_integer('rollout_seed', 12345, 'Seed of the rollouts.')
-flags.DEFINE_boolean('update_scores', False, 'Write the scores into ailgin/data/scores.json.')
+flags.DEFINE_boolean('update_scores', False, 'Write the scores into the score table of '
+                     '--scores_file.')
+flags.DEFINE_string('scores_file', None, 'The score table --update_scores writes (default: '
+                    f'${evaluation.SCORES_ENV}, else ~/.config/ailgin/scores.json; runs read it '
+                    'over the shipped ailgin/data/scores.json, which only an explicit path here '
+                    'changes).')
 FLAGS = flags.FLAGS
 
 
@@ -58,9 +63,14 @@ def load_expert(workdir):
   if not os.path.isfile(os.path.join(workdir, 'config.gin')):
     raise demos.DemonstrationError(f'{workdir!r} is not an expert run directory (no config.gin): '
                                    'give the --workdir of an ailgin-expert run.')
+  envs.add_recorded_paths(workdir)
   config.import_configurables()
   gin.clear_config()
-  gin.parse_config_file(os.path.join(workdir, 'config.gin'))
+  try:
+    gin.parse_config_file(os.path.join(workdir, 'config.gin'))
+  except ImportError as e:
+    raise config.ConfigError(f'{workdir}/config.gin imports a module that cannot be imported '
+                             f'({e}): put its directory on PYTHONPATH.') from e
   task = gin.query_parameter('%task')
   learner = expert_policy.learner(task)
   obs_dim = learner.obs_dim - 1  # Without the absorbing indicator.
@@ -102,28 +112,17 @@ def score_episodes(task, policy_fn, stream):
   return evaluation.run_episodes(score_envs, policy_fn, seeds)
 
 
-def random_score(task, episodes, seed):
-  """Returns of a uniform random policy on ``task``, one episode per seed."""
-  score_envs = [envs.make_env(task) for _ in range(episodes)]
-  seeds = [evaluation.episode_seed(seed, evaluation.SCORE_STREAM, i) for i in range(episodes)]
-  for i, e in enumerate(score_envs):
-    e.action_space.seed(seeds[i])
-  random_policy = lambda obs: np.stack([e.action_space.sample() for e in score_envs])
-  return evaluation.run_episodes(score_envs, random_policy, seeds)
-
-
 def record_scores(key, entry):
   print(json.dumps({key: entry}, indent=2))
   if FLAGS.update_scores:
-    scores = evaluation.load_scores()
-    scores[key] = {**scores.get(key, {}), **entry}
-    runio.write_json(evaluation.SCORES_PATH, scores)
+    path = evaluation.update_scores(key, entry, FLAGS.scores_file)
+    print(f'wrote row {key!r} of {path}')
 
 
 def score_dataset(path, task):
   """The row of a dataset: its mean return as the expert's; without ``path``, the random score
   alone (the expert score stays what it was, or null until the dataset is scored)."""
-  rand = random_score(task, FLAGS.score_episodes, FLAGS.rollout_seed)
+  rand = evaluation.random_returns(task, FLAGS.score_episodes, FLAGS.rollout_seed)
   entry = {'random': float(rand.mean()), 'random_std': float(rand.std()),
            'episodes': FLAGS.score_episodes}
   how = f'{runio.command_line(sys.argv)}; random: uniform actions in [-1, 1]'
@@ -226,7 +225,7 @@ def make():
       **provenance, 'seed': FLAGS.rollout_seed, 'returns': returns})
   print(f'wrote {len(trajs)} trajectories to {out}: returns {returns}')
   expert = score_episodes(task, policy_fn, evaluation.SCORE_STREAM)
-  rand = random_score(task, FLAGS.score_episodes, FLAGS.rollout_seed)
+  rand = evaluation.random_returns(task, FLAGS.score_episodes, FLAGS.rollout_seed)
   record_scores(task, {
       'random': float(rand.mean()), 'expert': float(expert.mean()),
       'random_std': float(rand.std()), 'expert_std': float(expert.std()),

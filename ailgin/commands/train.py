@@ -24,7 +24,7 @@ from ailgin import config
 from ailgin.commands import cli
 from ailgin.run import runio
 from ailgin.study import runner
-from ailgin.tasks import demos
+from ailgin.tasks import demos, envs
 
 flags.DEFINE_integer('seed', 0, 'Seed of the run.')
 flags.DEFINE_boolean('progress', True, 'Print a progress line every few seconds.')
@@ -42,11 +42,13 @@ def write_run_record(workdir, choices):
   runio.atomic_write(os.path.join(workdir, 'command.txt'), runio.command_line(sys.argv) + '\n')
   runio.atomic_write(os.path.join(workdir, 'config.gin'), gin.config_str())
   runio.write_json(os.path.join(workdir, 'choices.json'), config.record(choices))
+  runio.write_json(os.path.join(workdir, envs.IMPORTS), envs.import_record())
 
 
 def run(workdir, seed, gin_files=(), gin_bindings=(), progress=True, refill_per_snapshot=0):
   """Parses the configuration, writes the run record, and trains; returns the scores. A workdir
   holding another run's checkpoint is refused before its record is overwritten."""
+  envs.add_recorded_paths(workdir)
   choices = config.parse(gin_files, gin_bindings)
   from ailgin.run import experiment  # pylint: disable=import-outside-toplevel
   exp = experiment.Experiment(workdir=workdir, seed=seed, progress=progress)

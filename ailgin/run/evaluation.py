@@ -1,4 +1,5 @@
 """Evaluation: episodes of the policy's evaluation behaviour (C29) and normalized scores."""
+import fcntl
 import json
 import os
 
@@ -6,14 +7,56 @@ import jax
 import numpy as np
 
 from ailgin import absorbing
+from ailgin.run import runio
 
-SCORES_PATH = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'data',
-                           'scores.json')
+# The score table shipped with ailgin (read-only: ailgin never writes it unless a command is
+# given its path) and the user's, where ailgin-demos --update_scores and a run of an unscored task
+# write; a row of the user's table replaces the shipped row of the same key.
+SHIPPED_SCORES = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'data',
+                              'scores.json')
+SCORES_ENV = 'AILGIN_SCORES'
+
+
+def user_scores_path():
+  """$AILGIN_SCORES, else $XDG_CONFIG_HOME/ailgin/scores.json (~/.config/ailgin/scores.json)."""
+  if os.environ.get(SCORES_ENV):
+    return os.path.abspath(os.environ[SCORES_ENV])
+  base = os.environ.get('XDG_CONFIG_HOME') or os.path.join(os.path.expanduser('~'), '.config')
+  return os.path.join(base, 'ailgin', 'scores.json')
+
+
+def _read_table(path):
+  try:
+    with open(path) as f:
+      table = json.load(f)
+  except FileNotFoundError:
+    return {}
+  except (OSError, ValueError) as e:
+    raise ValueError(f'Score table {path}: not readable JSON ({e}).') from e
+  if not isinstance(table, dict):
+    raise ValueError(f'Score table {path}: a JSON object of rows is needed.')
+  return table
 
 
 def load_scores():
-  with open(SCORES_PATH) as f:
-    return json.load(f)
+  """The shipped rows, each field of them replaced by the user table's, which adds rows too."""
+  table = _read_table(SHIPPED_SCORES)
+  for key, row in _read_table(user_scores_path()).items():
+    table[key] = {**table.get(key, {}), **row}
+  return table
+
+
+def update_scores(key, entry, path=None):
+  """Merges ``entry`` into row ``key`` of the score table ``path`` (the user's by default),
+  under a lock, so that runs scoring tasks at once do not lose each other's rows."""
+  path = path or user_scores_path()
+  os.makedirs(os.path.dirname(path), exist_ok=True)
+  with open(path + '.lock', 'a') as lock:
+    fcntl.flock(lock, fcntl.LOCK_EX)
+    table = _read_table(path)
+    table[key] = {**table.get(key, {}), **entry}
+    runio.write_json(path, table)
+  return path
 
 
 def expert_score(key):
@@ -32,9 +75,21 @@ def normalize(key, raw):
   the datasets of one task come from different experts (door-human and door-expert, App. E).
   """
   entry = expert_score(key)
-  if entry is None:
+  if entry is None or entry.get('random') is None or entry['expert'] == entry['random']:
     return None
   return (raw - entry['random']) / (entry['expert'] - entry['random'])
+
+
+def random_returns(task, episodes, seed):
+  """Returns of a uniform random policy on ``task``: one episode per env, each reset with a seed
+  of (``seed``, SCORE_STREAM, i) and sampling actions from its own seeded action space."""
+  from ailgin.tasks import envs  # pylint: disable=import-outside-toplevel
+  score_envs = [envs.make_env(task) for _ in range(episodes)]
+  seeds = [episode_seed(seed, SCORE_STREAM, i) for i in range(episodes)]
+  for e, s in zip(score_envs, seeds):
+    e.action_space.seed(s)
+  random_policy = lambda obs: np.stack([e.action_space.sample() for e in score_envs])
+  return run_episodes(score_envs, random_policy, seeds)
 
 
 # Seed streams: the second part of an episode_seed, one per kind of episode. The run's streams

@@ -21,6 +21,10 @@ from ailgin.run.state import RunState, Schedule
 from ailgin.tasks import demos, envs
 
 
+# A task's first run scores its random policy as ailgin-demos does by default.
+SCORE_EPISODES, SCORE_SEED = 50, 12345
+
+
 def scores(task, score_key, evals):
   """Area under the curve (mean of the evaluations) and final evaluation, raw and normalized."""
   raw = [e['return'] for e in evals]
@@ -49,10 +53,6 @@ class Experiment:
     envs.check_task(task)  # A missing one is refused by config.check_runnable before this.
     self.workdir, self.seed, self.task = workdir, seed, task
     self.score_key = score_key or task
-    if imitation and evaluation.expert_score(self.score_key) is None and progress:
-      print(f'ailgin-train: no expert score for {self.score_key!r} in {evaluation.SCORES_PATH}: '
-            'returns will not be normalized (ailgin-demos --dataset=... --update_scores writes '
-            'one).', file=sys.stderr)
     # The choices as passed (the parts built below hold them too).
     self.imitation, self.progress = imitation, progress
     self.direct_rl_algorithm, self.obs_normalization = direct_rl_algorithm, obs_normalization
@@ -75,6 +75,7 @@ class Experiment:
     self.expert = self.demo_obs = None
     if imitation:
       self._load_demonstrations(demonstrations)
+      self._score_if_unscored(demonstrations)
     flag_dim = self.obs_dim + 1
     config_cls, self.learner_cls = rl_lib.get(direct_rl_algorithm)
     self.rl = self.learner_cls(config_cls(), networks.NetworkSpec(), flag_dim, self.action_dim,
@@ -127,6 +128,43 @@ class Experiment:
     self.expert['reward'] = np.zeros(len(self.expert['obs']), np.float32)
     self.expert['end'] = np.ones(len(self.expert['obs']), np.float32)  # Subsampled: no windows.
     self.demo_obs = kept['obs']
+    # Returns of every trajectory of the file (None where it has no rewards: all are 0).
+    has_rewards = any(np.any(t['rewards'] != 0) for t in trajectories)
+    self.demo_returns = ([float(t['rewards'].sum()) for t in trajectories] if has_rewards
+                         else None)
+
+  def _score_if_unscored(self, demonstrations):
+    """Scores a task the score tables have no row for (a user's) on its first run, into the
+    user's table (evaluation.user_scores_path): the random score over SCORE_EPISODES episodes of
+    a uniform random policy, as ailgin-demos measures it, and the expert score as the mean
+    return of the demonstration file's trajectories, where they have rewards (how App. E scores
+    the Adroit datasets). Without an expert score, returns are not normalized: analyse the
+    runs with ailgin-analyze --score=raw_avg."""
+    row = evaluation.load_scores().get(self.score_key) or {}
+    entry, how = {}, []
+    if row.get('random') is None:
+      rand = evaluation.random_returns(self.task, SCORE_EPISODES, SCORE_SEED)
+      entry.update(random=float(rand.mean()), random_std=float(rand.std()),
+                   episodes=SCORE_EPISODES)
+      how.append(f'random: uniform actions in [-1, 1] over {SCORE_EPISODES} episodes (reset seeds '
+                 f'of {SCORE_SEED}, as ailgin-demos)')
+    if row.get('expert') is None and self.demo_returns is not None:
+      entry.update(expert=float(np.mean(self.demo_returns)),
+                   expert_std=float(np.std(self.demo_returns)),
+                   expert_trajectories=len(self.demo_returns))
+      how.append(f'expert: mean return of the {len(self.demo_returns)} trajectories of '
+                 f'{demonstrations}')
+    if not entry:
+      return
+    entry['how'] = 'measured by the first run of the task; ' + '; '.join(how)
+    path = evaluation.update_scores(self.score_key, entry)
+    print(f'ailgin: scored {self.score_key!r} (no row in the score tables yet): '
+          + ', '.join(f'{k} {entry[k]:.6g}' for k in ('random', 'expert') if k in entry)
+          + f' -> {path}', file=sys.stderr)
+    if evaluation.expert_score(self.score_key) is None:
+      print(f'ailgin: {self.score_key!r} has no expert score (its demonstrations have no '
+            'rewards): returns are not normalized; ailgin-analyze --score=raw_avg reads them.',
+            file=sys.stderr)
 
   def stats(self):
     """The normalization statistics of the raw observations now (C55)."""

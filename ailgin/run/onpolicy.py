@@ -10,6 +10,7 @@ Absorbing state (C32) under PPO: a terminal step leads into the absorbing state,
 that of staying there forever, r_abs / (1 - discount), with r_abs the reward of the
 absorbing -> absorbing transition under the current discriminator.
 """
+import sys
 import time
 
 import jax
@@ -146,10 +147,23 @@ def save_envs(envs, state):
   state.envs['sims'] = [envs_lib.get_state(env) for env in envs]
 
 
-def restore_envs(envs, state):
-  for env, sim in zip(envs, state.envs['sims']):
-    env.reset(seed=0)
-    envs_lib.set_state(env, sim)
+def restore_envs(envs, state, seed, normalizer):
+  """Continues each env's episode where it was saved; an env whose simulator state could not be
+  read (envs.get_state: None) starts a new episode instead, its interrupted one dropped."""
+  es = state.envs
+  for i, (env, sim) in enumerate(zip(envs, es['sims'])):
+    if sim is not None:
+      env.reset(seed=0)
+      envs_lib.set_state(env, sim)
+      continue
+    print(f'resuming: env {i} has no simulator state to restore (ailgin.tasks.envs.get_state): its '
+          f'interrupted episode (step {int(es["lengths"][i])}) is dropped and a new one starts',
+          file=sys.stderr)
+    es['obs'][i] = env.reset(seed=evaluation.episode_seed(seed, evaluation.TRAIN_STREAM,
+                                                          es['next_episode']))[0]
+    es['next_episode'] += 1
+    es['returns'][i], es['lengths'][i] = 0.0, 0
+    normalizer.observe(es['obs'][i][None])
 
 
 def train(state, *, envs, seed, agent, discount, replay, sampler, normalizer, evaluator,
@@ -167,7 +181,7 @@ def train(state, *, envs, seed, agent, discount, replay, sampler, normalizer, ev
   update, sample = make_update(agent, discount)
   cfg = agent.rl.config
   if state.envs is not None:
-    restore_envs(envs, state)
+    restore_envs(envs, state, seed, normalizer)
   else:
     state.envs = fresh_env_state(envs, seed, normalizer)
   last_ckpt = state.step

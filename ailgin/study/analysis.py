@@ -34,8 +34,13 @@ ADROIT_EXPERT = ('door_expert', 'hammer_expert')
 ADROIT_HUMAN = ('door_human', 'hammer_human')
 GROUPS = {'Gym': GYM, 'Adroit': ('pen_expert',) + ADROIT_EXPERT + ADROIT_HUMAN,
           'Adroit-expert': ADROIT_EXPERT, 'Adroit-human': ADROIT_HUMAN}
-RESERVED = ('run_id', 'config_id', 'task', 'seed', 'avg', 'final', 'status')
-SCORES = ('avg', 'final')
+RESERVED = ('run_id', 'config_id', 'task', 'seed', 'avg', 'final', 'raw_avg', 'raw_final',
+            'status')
+NORMALIZED_SCORES = ('avg', 'final')
+# The same two of the raw returns (eval_*), for runs of a task without an expert score; figures
+# averaged over several tasks then mix their scales.
+RAW_SCORES = ('raw_avg', 'raw_final')
+SCORES = NORMALIZED_SCORES + RAW_SCORES
 FAILED = ('exclude', 'zero')
 INTERACTION_COLUMNS = ['choice_a', 'value_a', 'choice_b', 'value_b', 'group', 'p95_all',
                        'p95_mean', 'p95_std', 'n_runs', 'few_runs']
@@ -101,7 +106,7 @@ def combine(paths, reruns=False):
 
 def clean(df, source='the results table'):
   """Checks the columns and normalizes their types (choices as strings, scores as floats)."""
-  missing = [c for c in ('task', 'status') + SCORES if c not in df.columns]
+  missing = [c for c in ('task', 'status') + NORMALIZED_SCORES if c not in df.columns]
   if missing:
     raise ResultsError(f'{source} lacks the column(s) {missing}; an ailgin-sweep export has '
                        f'{list(RESERVED)}, one column per choice and eval_*/norm_eval_*.')
@@ -109,11 +114,21 @@ def clean(df, source='the results table'):
   for c in choice_columns(df):
     col = df[c].astype(object)
     df[c] = col.where(col.notna(), '').astype(str)
-  for c in SCORES + tuple(c for c in df.columns if _is_eval_column(c)):
+  for c in [c for c in SCORES if c in df] + [c for c in df.columns if _is_eval_column(c)]:
     df[c] = pd.to_numeric(df[c], errors='coerce')
   df['task'] = df['task'].astype(str)
   df['status'] = df['status'].astype(str)
+  raw = _eval_columns(df, 'eval_')
+  if 'raw_avg' not in df:
+    df['raw_avg'] = df[raw].mean(axis=1) if raw else np.nan
+  if 'raw_final' not in df:
+    df['raw_final'] = df[raw].ffill(axis=1).iloc[:, -1] if raw else np.nan
   return df
+
+
+def _eval_columns(df, prefix):
+  return sorted((c for c in df.columns if c.startswith(prefix) and c[len(prefix):].isdigit()),
+                key=lambda c: int(c[len(prefix):]))
 
 
 def choice_columns(df):
@@ -124,15 +139,24 @@ def select_runs(df, score='avg', failed='exclude'):
   """The runs analysed and a count of what was left out.
 
   ``failed``: 'exclude' drops runs whose status is not 'done'; 'zero' scores them 0 (the
-  random policy). Finished runs without a normalized score (a task missing from the score
-  table) are always dropped and counted.
+  random policy). Finished runs without the score (a normalized one of a task without an expert
+  score) are always dropped and counted. With a raw score (RAW_SCORES) the curves
+  (``norm_eval_*``) are the raw returns.
   """
   if score not in SCORES:
     raise ResultsError(f'Unknown score {score!r}; allowed: {SCORES}')
   if failed not in FAILED:
     raise ResultsError(f'Unknown failed-run treatment {failed!r}; allowed: {FAILED}')
+  if failed == 'zero' and score in RAW_SCORES:
+    raise ResultsError(f'failed=zero scores a failed run as the random policy, which a raw score '
+                       f'({score}) does not know; use failed=exclude.')
   done = df['status'] == 'done'
   out = df.copy()
+  if score in RAW_SCORES:  # The curves follow the score: raw returns.
+    for col in _eval_columns(out, 'norm_eval_'):
+      out = out.drop(columns=col)
+    for col in _eval_columns(out, 'eval_'):
+      out[f'norm_{col}'] = out[col]
   if failed == 'zero':
     out.loc[~done, score] = 0.0
   else:
@@ -582,8 +606,7 @@ def top_configurations(runs, num=5, score='avg'):
 
 
 def _curve_columns(runs):
-  return sorted((c for c in runs.columns if c.startswith('norm_eval_')),
-                key=lambda c: int(c.rsplit('_', 1)[1]))
+  return _eval_columns(runs, 'norm_eval_')
 
 
 # cell_curves' columns after the task and the choices.

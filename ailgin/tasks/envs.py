@@ -1,5 +1,17 @@
-"""Task factory: the paper's tasks as gymnasium environments with actions in [-1, 1]."""
+"""Task factory: any gymnasium environment with Box observations and actions, its actions scaled
+to [-1, 1].
+
+A task is a gymnasium id: a registered one (the paper's ten tasks, bound by the ``gin/env/``
+fragments, are ids of gymnasium and gymnasium-robotics), or gymnasium's ``module:EnvId`` form,
+which imports ``module`` (found on ``sys.path``, which ailgin's commands extend with the working
+directory, as ``python -m`` does) so that it registers ``EnvId``. Every task goes through the
+same code: nothing here or in the agent branches on a task's name.
+"""
 import difflib
+import importlib
+import json
+import os
+import sys
 
 import gin
 import gymnasium as gym
@@ -7,19 +19,12 @@ import numpy as np
 
 from ailgin import config
 
-# Task name -> gymnasium id. The Adroit tasks come from gymnasium-robotics.
-TASKS = {
-    'HalfCheetah-v5': 'HalfCheetah-v5',
-    'Hopper-v5': 'Hopper-v5',
-    'Walker2d-v5': 'Walker2d-v5',
-    'Ant-v5': 'Ant-v5',
-    'Humanoid-v5': 'Humanoid-v5',
-    'AdroitHandPen-v1': 'AdroitHandPen-v1',
-    'AdroitHandDoor-v1': 'AdroitHandDoor-v1',
-    'AdroitHandHammer-v1': 'AdroitHandHammer-v1',
-    'InvertedPendulum-v5': 'InvertedPendulum-v5',
-    'Pendulum-v1': 'Pendulum-v1',
-}
+# The paper's tasks (App. E) and the two small ones of the quickstart and tests.
+PAPER_TASKS = ('HalfCheetah-v5', 'Hopper-v5', 'Walker2d-v5', 'Ant-v5', 'Humanoid-v5',
+               'AdroitHandPen-v1', 'AdroitHandDoor-v1', 'AdroitHandHammer-v1')
+SMALL_TASKS = ('InvertedPendulum-v5', 'Pendulum-v1')
+# Packages that register environments when imported, tried for an id gymnasium does not know.
+PROVIDERS = ('gymnasium_robotics',)
 
 
 class RescaleAction(gym.ActionWrapper):
@@ -36,11 +41,101 @@ class RescaleAction(gym.ActionWrapper):
     return (self._low + (action + 1.0) * 0.5 * (self._high - self._low)).astype(np.float32)
 
 
+def to_unit(actions, low, high):
+  """Actions within [low, high] mapped to [-1, 1]: the inverse of RescaleAction's map."""
+  low, high = np.asarray(low, np.float64), np.asarray(high, np.float64)
+  return (2.0 * (np.asarray(actions, np.float64) - low) / (high - low) - 1.0).astype(np.float32)
+
+
+def import_module(name, what):
+  """Imports the user module ``name``; ConfigError in one line where it cannot be."""
+  try:
+    return importlib.import_module(name)
+  except ImportError as e:
+    raise config.ConfigError(
+        f'{what}: cannot import module {name!r} ({e}); run from the directory that holds it, '
+        'put that directory on PYTHONPATH, or pip install the package.') from e
+  except Exception as e:  # The module's own code failed: say where, in one line.
+    raise config.ConfigError(f'{what}: importing module {name!r} failed: '
+                             f'{type(e).__name__}: {e}') from e
+
+
+def user_modules():
+  """The imported modules that are not installed packages nor the standard library (a user's
+  env module, imported by a ``module:EnvId`` task or a gin ``import``): name -> file. A run
+  records them (imports.json) with the directories that hold them."""
+  site = tuple(p for p in sys.path if p.endswith(('site-packages', 'dist-packages')))
+  out = {}
+  for name, module in list(sys.modules.items()):
+    path = getattr(module, '__file__', None)
+    if (not path or '.' in name or path.startswith(site) or path.startswith(sys.base_prefix)
+        or path.startswith(sys.prefix) or path.startswith(config.REPO_ROOT + os.sep)):
+      continue
+    out[name] = os.path.abspath(path)
+  return dict(sorted(out.items()))
+
+
+IMPORTS = 'imports.json'  # In a run directory: the user modules the run imported.
+
+
+def import_record():
+  """What a run records of its imports (IMPORTS): each user module's file, and the directories
+  they were imported from, which a resume puts on sys.path (``add_recorded_paths``)."""
+  modules = user_modules()
+  roots = {os.path.dirname(os.path.dirname(path)) if os.path.basename(path) == '__init__.py'
+           else os.path.dirname(path) for path in modules.values()}
+  return {'cwd': os.getcwd(), 'modules': modules, 'paths': sorted(roots)}
+
+
+def add_recorded_paths(workdir):
+  """Puts the import directories a run in ``workdir`` recorded on sys.path (after the others),
+  so that resuming it or rolling it out works from any directory."""
+  try:
+    with open(os.path.join(workdir, IMPORTS)) as f:
+      paths = json.load(f).get('paths', [])
+  except (OSError, ValueError, AttributeError):
+    return
+  for path in paths:
+    if isinstance(path, str) and path not in sys.path:
+      sys.path.append(path)
+
+
 def check_task(task):
-  if task not in TASKS:
-    close = difflib.get_close_matches(task, TASKS, n=1)
-    hint = f' Did you mean {close[0]!r}?' if close else ''
-    raise config.ConfigError(f'Unknown task {task!r}.{hint} Known tasks: {", ".join(TASKS)}')
+  """The gymnasium id of ``task`` (its module imported where it names one); ConfigError for an
+  id nobody registered."""
+  if not isinstance(task, str) or not task:
+    raise config.ConfigError(f'task must be a gymnasium id (a string), got {task!r}.')
+  module, _, env_id = task.rpartition(':')
+  if module:
+    import_module(module, f'task {task!r}')
+  if env_id not in gym.registry:
+    for provider in PROVIDERS:
+      try:
+        importlib.import_module(provider)
+      except ImportError:
+        pass
+  if env_id in gym.registry:
+    return env_id
+  close = difflib.get_close_matches(env_id, list(gym.registry), n=1)
+  hint = f' Did you mean {close[0]!r}?' if close else ''
+  where = f' (module {module!r} did not register it)' if module else ''
+  raise config.ConfigError(
+      f'Unknown task {task!r}{where}.{hint} A task is a registered gymnasium id (the paper\'s: '
+      f'{", ".join(PAPER_TASKS)}) or "module:EnvId", whose module registers EnvId.')
+
+
+def check_spaces(task, env):
+  """Refuses what the agent cannot act in: it needs flat Box observations and actions with
+  finite bounds."""
+  obs, act = env.observation_space, env.action_space
+  for what, space in (('observation', obs), ('action', act)):
+    if not isinstance(space, gym.spaces.Box) or len(space.shape) != 1:
+      raise config.ConfigError(f'Task {task!r}: its {what} space is {space}; ailgin needs a 1-D '
+                               f'gymnasium.spaces.Box (flatten it with a wrapper in your module).')
+  if not (np.all(np.isfinite(act.low)) and np.all(np.isfinite(act.high))
+          and np.all(act.high > act.low)):
+    raise config.ConfigError(f'Task {task!r}: its action space {act} needs finite bounds with '
+                             'high > low (actions are scaled to [-1, 1]).')
 
 
 @gin.configurable
@@ -50,35 +145,41 @@ def make_env(task=gin.REQUIRED, seed=None):
   Episodes end with gymnasium's (terminated, truncated): termination is a true end of the
   task, truncation a time limit, which the absorbing state treats differently.
   """
-  check_task(task)
-  if task.startswith('Adroit'):
-    import gymnasium_robotics  # pylint: disable=import-outside-toplevel
-    gym.register_envs(gymnasium_robotics)
-  env = RescaleAction(gym.make(TASKS[task]))
+  env = gym.make(check_task(task))
+  check_spaces(task, env)
+  env = RescaleAction(env)
   if seed is not None:
     env.action_space.seed(seed)
   return env
 
 
 def get_state(env):
-  """What a checkpoint needs to continue ``env`` mid-episode: the simulator state and the
-  time-limit counter (MuJoCo tasks: positions, velocities, actuator state, time and the model
-  fields their resets randomize; others: the unwrapped ``state``)."""
+  """What a checkpoint needs to continue ``env`` mid-episode, or None where its simulator
+  state cannot be read: the time-limit counter and the simulator state (MuJoCo tasks: positions,
+  velocities, actuator state, time and the model fields their resets randomize; classic-control
+  tasks: the unwrapped ``state`` array)."""
   u = env.unwrapped
-  state = {'elapsed': env.get_wrapper_attr('_elapsed_steps')}
-  if hasattr(u, 'data') and hasattr(u, 'model'):
+  try:
+    elapsed = env.get_wrapper_attr('_elapsed_steps')
+  except AttributeError:
+    elapsed = None
+  state = {'elapsed': elapsed}
+  if hasattr(u, 'data') and hasattr(u, 'model') and hasattr(u, 'set_state'):
     state['mujoco'] = {'qpos': u.data.qpos.copy(), 'qvel': u.data.qvel.copy(),
                        'act': u.data.act.copy(), 'time': float(u.data.time)}
     state['model'] = {k: getattr(u.model, k).copy()
                       for k in ('body_pos', 'body_quat', 'site_pos', 'site_quat')}
-  else:
+  elif isinstance(getattr(u, 'state', None), np.ndarray):
     state['state'] = np.array(u.state, copy=True)
+  else:
+    return None
   return state
 
 
 def set_state(env, state):
   u = env.unwrapped
-  env.set_wrapper_attr('_elapsed_steps', state['elapsed'])
+  if state['elapsed'] is not None:
+    env.set_wrapper_attr('_elapsed_steps', state['elapsed'])
   if 'mujoco' in state:
     for k, v in state['model'].items():
       getattr(u.model, k)[:] = v
