@@ -24,10 +24,12 @@ SEARCH_PATHS = (os.path.join(REPO_ROOT, 'gin'), os.path.join(REPO_ROOT, 'launch'
 RUN_SETTINGS = {
     'task': ('Experiment.task', None, 'Gymnasium id of the task, or "module:EnvId" (see '
              'ailgin.tasks.envs); set by gin/env/*.gin or a launch file.'),
-    'demonstrations': ('Experiment.demonstrations', None, 'Path of the demonstration file.'),
-    'score_key': ('Experiment.score_key', None, 'Row of ailgin/data/scores.json that normalizes '
-                  'returns: the task by default; "<task>/<dataset>" where datasets of one task '
-                  'have different experts (Adroit).'),
+    'demonstrations': ('Experiment.demonstrations', None, 'Demonstrations: an ailgin or D4RL '
+                       'HDF5 file, or a Minari dataset id or directory.'),
+    'score_key': ('Experiment.score_key', None, 'Row of the score tables (the shipped '
+                  'ailgin/data/scores.json and the user\'s, $AILGIN_SCORES) that normalizes '
+                  'returns: the task\'s gymnasium id by default; "<task>/<dataset>" where '
+                  'datasets of one task have different experts (Adroit).'),
     'imitation': ('Experiment.imitation', True, 'False trains on the environment reward (experts).'),
     'num_env_steps': ('Experiment.num_env_steps', 1000000, 'Environment steps of the run.'),
     'num_evaluations': ('Experiment.num_evaluations', 10, 'Evaluations spread over training.'),
@@ -188,7 +190,8 @@ def parse(gin_files=(), gin_bindings=(), finalize=True):
   return choices
 
 
-def _query(selector):
+def query(selector):
+  """The value gin gives ``selector`` (a parameter or "%macro"), macros followed."""
   value = gin.query_parameter(selector)
   while (isinstance(value, gin_config.ConfigurableReference)
          and value.configurable.selector == 'gin.macro'):
@@ -203,7 +206,7 @@ def resolve():
     targets = [t for t in c.gin if _registered(t)]
     selector = targets[0] if targets else f'%{c.name}'
     try:
-      out[c.name] = _query(selector)
+      out[c.name] = query(selector)
     except ValueError:
       out[c.name] = None
   return out
@@ -266,7 +269,7 @@ def check_runnable(values):
   """What a run needs beyond valid values: a known task and a normalization mode (task
   dependent, C55)."""
   from ailgin.tasks import envs  # pylint: disable=import-outside-toplevel
-  task = _query('%task')
+  task = query('%task')
   if task is None:
     raise ConfigError('No task: include a gin/env/<task>.gin fragment or bind task.')
   envs.check_task(task)

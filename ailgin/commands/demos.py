@@ -2,13 +2,18 @@
 score a D4RL / Minari dataset.
 
   ailgin-demos --expert_workdir=runs/expert --out=ailgin/data/demos/Task.h5
+  ailgin-demos --policy=my_module:expert_action --task=my_module:My-v0 --out=my.h5 --update_scores
   ailgin-demos --dataset=datasets/d4rl/door-human-v0.hdf5 --task=AdroitHandDoor-v1 \
     --score_key=AdroitHandDoor-v1/door-human --update_scores
 
 With ``--expert_workdir``: rolls out ``--num_trajectories`` episodes with the policy's mode and
 writes them in the ailgin HDF5 format (ailgin.tasks.demos) with their provenance; then scores the
 expert (mode) and a uniform random policy over ``--score_episodes`` episodes each and, with
-``--update_scores``, records both in ailgin/data/scores.json under the task.
+``--update_scores``, records both in the user's score table (``--scores_file``) under the task.
+
+With ``--policy=module:function --task=T``: the same from a Python callable (observation ->
+action in the task's own bounds): any library's expert or a scripted controller becomes a
+demonstration file and a score row.
 
 With ``--dataset``: the expert score is the dataset's own mean return over all its trajectories
 (how App. E normalizes the Adroit tasks, each dataset with its own expert score), the random
@@ -41,7 +46,11 @@ flags.DEFINE_boolean('pick_snapshot', False, 'With --expert_workdir: roll out th
                      'whose mean minus standard deviation over --score_episodes fresh episodes is '
                      'highest; the table goes to <expert_workdir>/policies/selection.json.')
 flags.DEFINE_integer('snapshot_candidates', 5, 'With --pick_snapshot: snapshots evaluated.')
-flags.DEFINE_string('dataset', None, 'A D4RL HDF5 file or Minari dataset directory to score.')
+flags.DEFINE_string('policy', None, 'With --task: roll out a Python callable "module:function" '
+                    "(one observation -> one action within the task's own bounds, e.g. a "
+                    "scripted controller or a function calling an SB3 model's predict) as the "
+                    'expert; its module is found on sys.path or in the working directory.')
+flags.DEFINE_string('dataset', None, 'A D4RL HDF5 file, or a Minari dataset id or directory, to score.')
 flags.DEFINE_string('task', None, 'With --dataset: the task the dataset was recorded on.')
 flags.DEFINE_string('score_key', None, 'With --dataset: the scores.json row to write '
                     '(default: "<task>/<dataset file name>").')
@@ -134,7 +143,8 @@ def score_dataset(path, task):
         '(ailgin-demos --dataset=FILE with this --task and --score_key)'})
     return
   env = envs.make_env(task)
-  trajectories, _ = demos.load(path, env.observation_space.shape[0], env.action_space.shape[0])
+  trajectories, _ = demos.load(path, env.observation_space.shape[0], env.action_space.shape[0],
+                               (env.native_low, env.native_high))
   returns = np.array([float(t['rewards'].sum()) for t in trajectories])
   name = os.path.splitext(os.path.basename(os.path.normpath(path)))[0]
   record_scores(FLAGS.score_key or f'{task}/{name}', {
@@ -182,15 +192,31 @@ def main(argv):
     sys.exit(f'ailgin-demos: {cli.one_line(e)}')
 
 
+def user_policy(spec, task):
+  """The callable ``module:function`` of --policy (observation -> action in the task's own
+  bounds) as a policy_fn over a batch of observations, its actions mapped into [-1, 1]."""
+  module, _, name = spec.partition(':')
+  if not module or not name:
+    raise app.UsageError(f'--policy={spec!r}: give "module:function".')
+  fn = getattr(envs.import_module(module, f'--policy={spec!r}'), name, None)
+  if not callable(fn):
+    raise config.ConfigError(f'--policy={spec!r}: module {module!r} has no callable {name!r}.')
+  env = envs.make_env(task)
+  return lambda obs: np.stack([env.to_unit(np.asarray(fn(o), np.float64).reshape(
+      env.action_space.shape)) for o in obs])
+
+
 def make():
   """The command: demonstrations and scores from the source the flags name."""
-  sources = [bool(FLAGS.expert_workdir), bool(FLAGS.expert), bool(FLAGS.task)]
-  if sum(sources) != 1:
+  sources = [bool(FLAGS.expert_workdir), bool(FLAGS.expert), bool(FLAGS.policy),
+             bool(FLAGS.dataset or FLAGS.score_key) and not FLAGS.policy]
+  if sum(sources) != 1 or (FLAGS.policy or sources[3]) and not FLAGS.task:
     raise app.UsageError('Give one of --expert_workdir (an expert run), --expert (a shipped '
-                         'expert) and --task (with --dataset, or with --score_key alone for the '
-                         'random score).')
+                         'expert), --policy with --task (a callable "module:function") and '
+                         '--task with --dataset (or with --score_key alone for the random score).')
   if FLAGS.task:
     envs.check_task(FLAGS.task)
+  if sources[3]:
     score_dataset(FLAGS.dataset, FLAGS.task)
     return
   out = cli.require_out()
@@ -199,7 +225,11 @@ def make():
     if not FLAGS.expert_workdir:
       raise app.UsageError('--pick_snapshot picks among the snapshots of --expert_workdir.')
     expert = pick_snapshot(FLAGS.expert_workdir)
-  if expert:
+  if FLAGS.policy:
+    task, policy_fn = FLAGS.task, user_policy(FLAGS.policy, FLAGS.task)
+    provenance = {'expert_command': f'--policy={FLAGS.policy}', 'expert_env_steps': 0,
+                  'expert_policy': FLAGS.policy}
+  elif expert:
     task, policy_fn, params, stats = expert_policy.load(expert)
     provenance = {k: expert_policy.metadata(expert, k)
                   for k in ('expert_command', 'expert_env_steps')}
@@ -221,17 +251,19 @@ def make():
            for i in range(FLAGS.num_trajectories)]
   returns = [float(t['rewards'].sum()) for t in trajs]
   demos.save(out, trajs, {
-      'task': task, 'source': 'rl_expert', 'command': runio.command_line(sys.argv),
-      **provenance, 'seed': FLAGS.rollout_seed, 'returns': returns})
+      'task': task, 'source': 'rl_expert' if not FLAGS.policy else 'user_policy',
+      'command': runio.command_line(sys.argv), **provenance, 'seed': FLAGS.rollout_seed,
+      'returns': returns})
   print(f'wrote {len(trajs)} trajectories to {out}: returns {returns}')
   expert = score_episodes(task, policy_fn, evaluation.SCORE_STREAM)
   rand = evaluation.random_returns(task, FLAGS.score_episodes, FLAGS.rollout_seed)
-  record_scores(task, {
+  what = (f'the policy {FLAGS.policy}' if FLAGS.policy else
+          f'mode policy of `{expert_command}` after {expert_steps} env steps')
+  record_scores(envs.env_id(task), {
       'random': float(rand.mean()), 'expert': float(expert.mean()),
       'random_std': float(rand.std()), 'expert_std': float(expert.std()),
       'episodes': FLAGS.score_episodes, 'expert_env_steps': expert_steps,
-      'how': f'{runio.command_line(sys.argv)}; expert: mode policy of `{expert_command}` '
-             f'after {expert_steps} env steps; random: uniform actions in [-1, 1]'})
+      'how': f'{runio.command_line(sys.argv)}; expert: {what}; random: uniform actions in [-1, 1]'})
 
 
 def console_main():

@@ -21,6 +21,7 @@ finished: --portable_copy writes those runs without their checkpoints and leaves
 ones out (they start again, and end as uninterrupted runs would), so the sweep's command with
 --workdir=NEW goes on from the finished runs, on any machine.
 """
+import os
 import sys
 
 from absl import app
@@ -29,8 +30,9 @@ from absl import flags
 from ailgin import config
 from ailgin.commands import cli
 from ailgin.study import sweeps
-from ailgin.study.runner import (RayExecutor, driver_running, export, portable_copy, read_index,
-                                 run_lines, run_sweep, summary, unrecorded_finished)
+from ailgin.study.runner import (RayExecutor, driver_running, export, forward_import_paths,
+                                 portable_copy, read_index, run_lines, run_sweep, summary,
+                                 unrecorded_finished)
 
 flags.DEFINE_string('sweep', None, 'Sweep file (TOML, e.g. launch/sweeps/main.toml).')
 flags.DEFINE_integer('workers', 1, 'Runs at once (local backend).')
@@ -56,7 +58,8 @@ FLAGS = flags.FLAGS
 def main(argv):
   if len(argv) > 1:
     raise app.UsageError(f'Unexpected arguments: {argv[1:]}')
-  workdir = cli.require_workdir()
+  # Absolute once, here: runs start in other directories (and on other nodes).
+  workdir = os.path.abspath(cli.require_workdir())
   if cli.PORTABLE_COPY.value:
     try:
       finished, left_out = portable_copy(workdir, cli.PORTABLE_COPY.value)
@@ -92,6 +95,7 @@ def main(argv):
     sweep = sweeps.load(FLAGS.sweep)
   except (sweeps.SweepError, config.ConfigError) as e:
     sys.exit(f'ailgin-sweep: {e}')
+  forward_import_paths(FLAGS.sweep)
   executor = None
   if FLAGS.backend == 'ray':
     cpus = FLAGS.ray_cpus_per_run or max(1, FLAGS.cores_per_run)

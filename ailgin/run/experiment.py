@@ -52,7 +52,7 @@ class Experiment:
                progress=True):
     envs.check_task(task)  # A missing one is refused by config.check_runnable before this.
     self.workdir, self.seed, self.task = workdir, seed, task
-    self.score_key = score_key or task
+    self.score_key = score_key or envs.env_id(task)
     # The choices as passed (the parts built below hold them too).
     self.imitation, self.progress = imitation, progress
     self.direct_rl_algorithm, self.obs_normalization = direct_rl_algorithm, obs_normalization
@@ -121,8 +121,12 @@ class Experiment:
     if demonstrations is None:
       raise ValueError('Imitation needs demonstrations: bind demonstrations to a file path.')
     trajectories, _ = demos.load(config.find_data_file(demonstrations), self.obs_dim,
-                                 self.action_dim)
+                                 self.action_dim, (self.env.native_low, self.env.native_high))
     kept = demos.select(trajectories, self.rng)
+    for warning in demos.selection_warnings(trajectories, kept,
+                                            config.query('select.num_demonstrations'),
+                                            config.query('select.subsampling')):
+      print(f'ailgin: demonstrations: {warning}', file=sys.stderr)
     self.expert = absorbing.process(kept['obs'], kept['action'], kept['next_obs'],
                                     kept['terminal'], self.explicit_absorbing_state)
     self.expert['reward'] = np.zeros(len(self.expert['obs']), np.float32)

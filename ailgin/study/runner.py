@@ -174,11 +174,28 @@ def pinned(cores):
   return env, [sys.executable, '-c', code]
 
 
-def execute_run(args, log_path, cores_per_run=0):
+def forward_import_paths(sweep_path):
+  """Sets PYTHONPATH for the runs this driver starts: this ailgin's directory first (a run runs
+  the driver's code, a worktree's included), the entries it had (made absolute), and the sweep
+  file's directory (for the user modules its launch files name: a ``module:EnvId`` task, a gin
+  import)."""
+  entries = [p for p in os.environ.get('PYTHONPATH', '').split(os.pathsep) if p]
+  paths = []
+  own = [] if config.REPO_ROOT.endswith(('site-packages', 'dist-packages')) else [config.REPO_ROOT]
+  for p in own + [os.path.abspath(p) for p in entries] + [
+      os.path.dirname(os.path.abspath(sweep_path))]:
+    if p not in paths:
+      paths.append(p)
+  os.environ['PYTHONPATH'] = os.pathsep.join(paths)
+
+
+def execute_run(args, log_path, cores_per_run=0, cwd=None):
   """Runs ``python -m ailgin.commands.train args`` with this process's Python, appending its output to
   ``log_path``, on ``cores_per_run`` claimed cores (0: unpinned); raises RuntimeError with the
   run's own error line when it fails. Every executor calls this (the Ray one on a cluster node,
-  with that node's Python and checkout)."""
+  with that node's Python and checkout). The run starts in ``cwd`` (the driver's working
+  directory, so that relative paths in its gin files mean what they mean there) where this
+  machine has it, else in the repository."""
   python = [sys.executable]
   env = {**os.environ, PARENT_PID_ENV: str(os.getpid())}  # The run dies with this process.
   cores, locks = None, []
@@ -192,8 +209,8 @@ def execute_run(args, log_path, cores_per_run=0):
       if cores:
         log.write(f'[ailgin-sweep] pinned to cores {cores}\n')
         log.flush()
-      proc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=config.REPO_ROOT,
-                            env=env)
+      proc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, env=env,
+                            cwd=cwd if cwd and os.path.isdir(cwd) else config.REPO_ROOT)
   finally:
     for f in locks:
       f.close()
@@ -210,13 +227,13 @@ class LocalExecutor:
   """Up to ``workers`` runs at once, each a subprocess of this machine."""
 
   def __init__(self, index, workers, cores_per_run=1):
-    self.index, self.cores_per_run = index, cores_per_run
+    self.index, self.cores_per_run, self.cwd = index, cores_per_run, os.getcwd()
     self.pool = concurrent.futures.ThreadPoolExecutor(max_workers=workers)
 
   def submit(self, rid, args, log_path):
     def job():
       self.index.set(rid, status='running', started=time.time(), error=None)
-      execute_run(args, log_path, self.cores_per_run)
+      execute_run(args, log_path, self.cores_per_run, self.cwd)
     return self.pool.submit(job)
 
   def shutdown(self):
@@ -235,7 +252,7 @@ class RayExecutor:
       import ray  # pylint: disable=import-outside-toplevel
     except ImportError as e:
       raise RuntimeError('--backend=ray needs Ray: pip install -e .[ray]') from e
-    self.ray, self.index, self.cores_per_run = ray, index, cores_per_run
+    self.ray, self.index, self.cores_per_run, self.cwd = ray, index, cores_per_run, os.getcwd()
     if not ray.is_initialized():
       ray.init(address=address, num_cpus=num_cpus, include_dashboard=False,
                log_to_driver=False)
@@ -245,7 +262,7 @@ class RayExecutor:
 
   def submit(self, rid, args, log_path):
     self.index.set(rid, status='running', started=time.time(), error=None)  # Queued or running.
-    return self.task.remote(args, log_path, self.cores_per_run).future()
+    return self.task.remote(args, log_path, self.cores_per_run, self.cwd).future()
 
   def shutdown(self):
     self.ray.shutdown()

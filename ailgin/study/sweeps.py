@@ -3,11 +3,13 @@
 A sweep file (TOML, under ``launch/sweeps/``) holds:
 
   experiment = "main"      # the registry's value sets to sample (wide, main or tradeoffs)
-  tasks = ["hopper", ...]  # launch/<task>.gin of each env-dataset pair
+  tasks = ["hopper", ...]  # launch/<task>.gin of each env-dataset pair, or a launch file's path
+                           # ("mine.gin", "../tasks/mine.gin": beside the sweep file first);
+                           # a run's id and task column hold the file's name without .gin
   num_configs = 25334      # configurations, each trained on every task (paired comparisons)
   seeds = [0]              # training seeds per (configuration, task)
   sampler_seed = 0         # which configurations are drawn
-  gin_files = []           # gin files bound after each task's launch file
+  gin_files = []           # gin files bound after each task's launch file (beside it first)
   exclude = []             # choices of the experiment not to sample (they keep their defaults)
   grid = []                # if given: only these choices vary, over every combination
   [values]                 # value sets that replace the experiment's, e.g. expert_replay = [...]
@@ -26,6 +28,7 @@ of combinations); every other choice keeps its default or binding.
 import dataclasses
 import hashlib
 import math
+import os
 import tomllib
 
 from ailgin import config, registry
@@ -39,7 +42,7 @@ class SweepError(ValueError):
 class Sweep:
   path: str
   experiment: str
-  tasks: tuple
+  tasks: tuple  # Task labels: the launch file's name without .gin.
   num_configs: int
   seeds: tuple
   sampler_seed: int
@@ -47,6 +50,7 @@ class Sweep:
   value_sets: dict  # choice name -> list | {parent value: list}, the choices sampled.
   bindings: dict    # fixed overrides: name -> value.
   grid: tuple = ()  # choices enumerated in full factorial (then nothing is sampled).
+  task_files: dict = dataclasses.field(default_factory=dict)  # label -> launch file path.
 
 
 def _depth(choice):
@@ -71,8 +75,16 @@ def load(path):
   if experiment not in registry.EXPERIMENTS:
     raise SweepError(f'{path!r}: experiment must be one of {registry.EXPERIMENTS}, '
                      f'got {experiment!r}.')
+  here = os.path.dirname(os.path.abspath(path))
+  task_files = {}
   for task in data.get('tasks', []):
-    config.find_gin_file(f'{task}.gin')  # launch/<task>.gin must exist.
+    file = task if task.endswith('.gin') else f'{task}.gin'
+    label = os.path.basename(file)[:-len('.gin')]
+    if label in task_files:
+      raise SweepError(f'{path!r}: two tasks are labelled {label!r} (tasks {data["tasks"]}); '
+                       'each task needs a launch file of its own name.')
+    task_files[label] = config.find_gin_file(file, beside=here)
+  gin_files = tuple(config.find_gin_file(f, beside=here) for f in data.get('gin_files', []))
   grid = tuple(data.get('grid', []))
   names = [n for n in list(data.get('exclude', [])) + list(data.get('values', {}))
            + list(data.get('bindings', {})) + list(grid)
@@ -97,10 +109,10 @@ def load(path):
     if num_configs != size:
       raise SweepError(f'{path!r}: the grid has {size} combinations, num_configs says '
                        f'{num_configs}.')
-  return Sweep(path, experiment, tuple(data.get('tasks', [])), int(num_configs),
-               tuple(data.get('seeds', [0])), int(data.get('sampler_seed', 0)),
-               tuple(data.get('gin_files', [])), value_sets,
-               {k: _from_toml(v) for k, v in data.get('bindings', {}).items()}, grid)
+  return Sweep(path, experiment, tuple(task_files), int(num_configs),
+               tuple(data.get('seeds', [0])), int(data.get('sampler_seed', 0)), gin_files,
+               value_sets, {k: _from_toml(v) for k, v in data.get('bindings', {}).items()}, grid,
+               task_files)
 
 
 def _from_toml(value):
@@ -161,5 +173,5 @@ def runs(sweep):
     bindings = gin_bindings(sweep, sample(sweep, k))
     for task in sweep.tasks:
       for seed in sweep.seeds:
-        yield k, task, seed, [f'{task}.gin', *sweep.gin_files], bindings
+        yield k, task, seed, [sweep.task_files[task], *sweep.gin_files], bindings
 

@@ -5,9 +5,16 @@
   * D4RL-style HDF5 files: flat ``observations``, ``actions``, ``rewards``, ``terminals`` and
     ``timeouts`` arrays (optionally ``next_observations``), split into trajectories after each
     terminal or timeout, as D4RL's ``door-human-v0`` or ``hammer-expert-v0`` files. Without
-    ``next_observations`` the next observation is the following row, and the last row of each
-    trajectory (which has none) is dropped;
-  * Minari datasets: a local dataset directory (the one holding ``data/``), read with ``minari``.
+    ``next_observations`` the next observation is the following row; the last row of a
+    trajectory cut by a timeout (which has none) is dropped, while a terminal last row is kept,
+    its next observation set to its own (unknown; under C32 the absorbing state replaces it);
+  * Minari datasets: a dataset id (``mypkg/pointmass-expert-v0``: a local dataset of minari's
+    dataset directory, else downloaded by minari) or a dataset directory (the one holding
+    ``data/``).
+
+Actions: the ailgin format holds the policy's actions, in [-1, 1] (``envs.RescaleAction``);
+D4RL and Minari files hold the environment's, which ``load`` maps into [-1, 1] with the task's
+action bounds, refusing actions outside them.
 
 File layout (HDF5, written by ``save``):
 
@@ -64,18 +71,23 @@ def _attr(value):
 D4RL_KEYS = ('observations', 'actions', 'rewards', 'terminals', 'timeouts')
 
 
-def load(path, obs_dim=None, action_dim=None):
-  """Reads all trajectories of an ailgin file, a D4RL file or a Minari dataset directory.
+def load(path, obs_dim=None, action_dim=None, action_bounds=None):
+  """Reads all trajectories of an ailgin file, a D4RL file or a Minari dataset (id or directory).
 
-  Checks every trajectory (lengths, finite values, the task's observation and action sizes) and
-  returns (trajectories, metadata).
+  Checks every trajectory (lengths, finite values, the task's observation and action sizes);
+  with ``action_bounds`` (the task's (low, high)), maps the actions of D4RL and Minari data into
+  [-1, 1] and checks that every action lies within the bounds. Returns (trajectories, metadata).
   """
   if os.path.isdir(path):
     trajectories, metadata = _load_minari(path)
   elif not os.path.isfile(path):
-    raise DemonstrationError(
-        f'Demonstration file {path!r} does not exist. Bind `demonstrations` to an ailgin, D4RL or '
-        'Minari dataset, or make one with ailgin-expert and ailgin-demos (see the README).')
+    if _is_minari_id(path):
+      trajectories, metadata = _load_minari(path, dataset_id=path)
+    else:
+      raise DemonstrationError(
+          f'Demonstration file {path!r} does not exist. Bind `demonstrations` to an ailgin or '
+          'D4RL file, a Minari dataset id or directory, or make one with ailgin-demos (see the '
+          'README).')
   else:
     try:
       f = h5py.File(path, 'r')
@@ -91,11 +103,61 @@ def load(path, obs_dim=None, action_dim=None):
             f'{path!r} is neither an ailgin demonstration file (attribute format='
             f'{f.attrs.get("format")!r}) nor a D4RL file (it lacks '
             f'{[k for k in D4RL_KEYS if k not in f]}).')
-  for i, traj in enumerate(trajectories):
-    _check(path, str(i), traj, obs_dim, action_dim)
   if not trajectories:
     raise DemonstrationError(f'{path!r} holds no trajectories.')
+  for i, traj in enumerate(trajectories):
+    _check(path, str(i), traj, obs_dim, action_dim)
+  if action_bounds is not None:
+    _to_unit_actions(path, trajectories, metadata.get('source_format', FORMAT), *action_bounds)
   return trajectories, metadata
+
+
+def _is_minari_id(path):
+  """A Minari dataset id: "[namespace/]name-vN", no file extension."""
+  base = path.rsplit('/', 1)[-1]
+  return not os.path.splitext(base)[1] and '-v' in base and base.rsplit('-v', 1)[1].isdigit()
+
+
+def _to_unit_actions(path, trajectories, source, low, high):
+  """Maps D4RL and Minari actions (the environment's) into [-1, 1]; checks every action lies
+  within the bounds (a float tolerance of 1e-5 of the range), whichever the source."""
+  low, high = np.asarray(low, np.float64), np.asarray(high, np.float64)
+  unit = source == FORMAT  # The ailgin format holds the policy's actions already.
+  lo, hi = (-1.0, 1.0) if unit else (low, high)
+  tol = 1e-5 * (np.asarray(hi) - np.asarray(lo))
+  actions = np.concatenate([t['actions'] for t in trajectories]).astype(np.float64)
+  outside = (actions < lo - tol) | (actions > hi + tol)
+  if outside.any():
+    bounds = '[-1, 1] (the policy\'s actions)' if unit else f'the task\'s bounds [{low}, {high}]'
+    raise DemonstrationError(
+        f'{path!r}: {int(outside.sum())} of {outside.size} action values ({int(outside.any(1).sum())}'
+        f' of {len(actions)} transitions) lie outside {bounds}; the agent acts in [-1, 1] '
+        'mapped onto the task\'s bounds and could not take them.')
+  if not unit:
+    for t in trajectories:
+      t['actions'] = np.clip(2.0 * (t['actions'] - low) / (high - low) - 1.0, -1.0, 1.0
+                             ).astype(np.float32)
+
+
+MIN_TRANSITIONS = 200  # Fewer kept expert transitions than this get a warning.
+
+
+def selection_warnings(trajectories, kept, num_demonstrations, subsampling):
+  """What ``select`` left that a user should know: few transitions, or no terminal one of the
+  trajectories that have some (their ends then never reach the discriminator)."""
+  used = trajectories[:num_demonstrations]
+  steps = sum(len(t['actions']) for t in used)
+  terminals = int(sum(np.sum(t['terminations']) for t in used))
+  out = []
+  if len(kept['obs']) < MIN_TRANSITIONS:
+    out.append(f'{len(kept["obs"])} expert transitions kept ({len(used)} trajectories of '
+               f'{steps} steps in all, every {subsampling}th): fewer than {MIN_TRANSITIONS}; '
+               'bind num_demonstrations or subsampling (e.g. subsampling = 1) to keep more')
+  if terminals and not np.any(kept['terminal']):
+    out.append(f'none of the {terminals} terminal transitions of the {len(used)} trajectories is '
+               f'kept by subsampling every {subsampling}th (each is kept only on its '
+               "trajectory's grid): the demonstrations show no episode end")
+  return out
 
 
 def _load_ailgin(path, f):
@@ -122,9 +184,12 @@ def _load_d4rl(f):
   for end in ends:
     idx = np.arange(start, end + 1)
     start = end + 1
+    terminal_end = bool(data['terminals'][end])
     if has_next:
       next_obs = nxt[idx]
-    else:
+    elif terminal_end:  # Its next observation is unknown; C32 puts the absorbing state there.
+      next_obs = data['observations'][np.append(idx[1:], end)]
+    else:  # Cut by a timeout (or the data's end): the last row has no next observation.
       idx = idx[:-1]
       next_obs = data['observations'][idx + 1]
     if len(idx) == 0:
@@ -133,22 +198,31 @@ def _load_d4rl(f):
         'observations': data['observations'][idx], 'actions': data['actions'][idx],
         'rewards': data['rewards'][idx], 'terminations': data['terminals'][idx].astype(bool),
         'truncations': data['timeouts'][idx].astype(bool), 'next_observations': next_obs})
-    if not has_next:  # The dropped last row carried the trajectory's end.
+    if not has_next and not terminal_end:  # The dropped last row carried the trajectory's end.
       trajectories[-1]['truncations'][-1] = True
   return trajectories
 
 
-def _load_minari(path):
+def _load_minari(path, dataset_id=None):
+  """A Minari dataset directory, or the dataset ``dataset_id`` (local, else downloaded)."""
+  what = f'Minari dataset id {path!r}' if dataset_id else f'{path!r} is a directory (a Minari dataset?)'
   try:
     import minari  # pylint: disable=import-outside-toplevel
   except ImportError as e:
-    raise DemonstrationError(f'{path!r} is a directory (a Minari dataset?); reading it needs '
-                             "the minari package: pip install -e '.[minari]'") from e
-  data_path = os.path.join(path, 'data') if os.path.isdir(os.path.join(path, 'data')) else path
+    raise DemonstrationError(f'{what}; reading it needs the minari package: '
+                             "pip install -e '.[minari]'") from e
   try:
-    dataset = minari.MinariDataset(data_path)
-  except Exception as e:  # minari raises several types for a bad directory.
-    raise DemonstrationError(f'{path!r} is not a readable Minari dataset: {e}') from e
+    if dataset_id:
+      local = dataset_id in minari.list_local_datasets()
+      dataset = minari.load_dataset(dataset_id, download=not local)
+    else:
+      data = os.path.join(path, 'data')
+      dataset = minari.MinariDataset(data if os.path.isdir(data) else path)
+  except Exception as e:  # minari raises several types for a bad directory or a failed download.
+    where = (f'neither a local dataset (in {minari.storage.get_dataset_path("")}) nor one minari '
+             'could download') if dataset_id else 'not a readable Minari dataset'
+    raise DemonstrationError(f'{path!r}: {where}: {type(e).__name__}: '
+                             f'{str(e).splitlines()[0] if str(e) else ""}') from e
   trajectories = []
   for ep in dataset.iterate_episodes():
     obs = np.asarray(ep.observations)

@@ -32,19 +32,20 @@ class RescaleAction(gym.ActionWrapper):
 
   def __init__(self, env):
     super().__init__(env)
-    self._low = env.action_space.low.astype(np.float64)
-    self._high = env.action_space.high.astype(np.float64)
+    self.native_low = env.action_space.low.astype(np.float64)  # The task's own bounds.
+    self.native_high = env.action_space.high.astype(np.float64)
     self.action_space = gym.spaces.Box(-1.0, 1.0, env.action_space.shape, np.float32)
 
   def action(self, action):
     action = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
-    return (self._low + (action + 1.0) * 0.5 * (self._high - self._low)).astype(np.float32)
+    return (self.native_low + (action + 1.0) * 0.5 * (self.native_high - self.native_low)
+            ).astype(np.float32)
 
-
-def to_unit(actions, low, high):
-  """Actions within [low, high] mapped to [-1, 1]: the inverse of RescaleAction's map."""
-  low, high = np.asarray(low, np.float64), np.asarray(high, np.float64)
-  return (2.0 * (np.asarray(actions, np.float64) - low) / (high - low) - 1.0).astype(np.float32)
+  def to_unit(self, native_action):
+    """The inverse map: an action within the task's bounds -> [-1, 1] (clipped first)."""
+    a = np.clip(np.asarray(native_action, np.float64), self.native_low, self.native_high)
+    return (2.0 * (a - self.native_low) / (self.native_high - self.native_low) - 1.0
+            ).astype(np.float32)
 
 
 def import_module(name, what):
@@ -98,6 +99,11 @@ def add_recorded_paths(workdir):
   for path in paths:
     if isinstance(path, str) and path not in sys.path:
       sys.path.append(path)
+
+
+def env_id(task):
+  """The gymnasium id of ``task`` without its module part: the score table's key for it."""
+  return task.rpartition(':')[2]
 
 
 def check_task(task):
