@@ -148,10 +148,17 @@ def expand(path, stack=()):
   return ''.join(lines)
 
 
+# The modules the gin files and bindings of the last ``parse`` import (a run records them).
+GIN_IMPORTS = []
+
+
 def _check_macro_names(text, filename):
-  """Rejects macros that are neither choices nor run settings (gin accepts any macro name)."""
+  """Rejects macros that are neither choices nor run settings (gin accepts any macro name), and
+  notes the modules the text imports (GIN_IMPORTS)."""
   known = set(registry.BY_NAME) | set(RUN_SETTINGS)
   for st in _statements(text, filename):
+    if isinstance(st, config_parser.ImportStatement) and st.module not in GIN_IMPORTS:
+      GIN_IMPORTS.append(st.module)
     if isinstance(st, config_parser.BindingStatement) and not st.arg_name and not st.scope:
       if st.selector not in known:
         close = difflib.get_close_matches(st.selector, known, n=1)
@@ -169,6 +176,7 @@ def parse(gin_files=(), gin_bindings=(), finalize=True):
   """
   import_configurables()
   gin.clear_config()
+  GIN_IMPORTS.clear()
   gin.parse_config(defaults_str())
   gin.parse_config(wiring_str())
   texts = [expand(find_gin_file(f)) for f in gin_files]

@@ -401,3 +401,26 @@ def test_cell_figure_tells_the_values_of_a_single_choice_apart_by_colour(tmp_pat
   two = colours(figures[-1])
   assert len(two) == 6 and len(set(two.values())) == 3
   assert two['none, airl'] == two['none, log_d'] != two['fixed, airl']
+
+
+def test_raw_scores_analyse_runs_of_a_task_without_an_expert_score(tmp_path):
+  """raw_avg / raw_final: the mean and the last of a run's eval_* returns; the curves are the
+  raw returns; failed runs cannot be scored as the random policy; the normalized score counts
+  every run unscored, and the command says what to do."""
+  df = pd.DataFrame({'run_id': ['a', 'b', 'c'], 'config_id': [0, 1, 2], 'task': 'mine',
+                     'seed': 0, 'regularizer': ['gp', 'none', 'gp'],
+                     'eval_0': [10.0, 20.0, 30.0], 'eval_1': [30.0, 40.0, np.nan],
+                     'norm_eval_0': np.nan, 'norm_eval_1': np.nan, 'avg': np.nan,
+                     'final': np.nan, 'status': ['done', 'done', 'failed']})
+  df.to_csv(tmp_path / 'r.csv', index=False)
+  runs, counts = analysis.select_runs(analysis.read_results(str(tmp_path / 'r.csv')), 'raw_avg')
+  assert list(runs['raw_avg']) == [20.0, 30.0] and list(runs['raw_final']) == [30.0, 40.0]
+  assert list(runs['norm_eval_1']) == [30.0, 40.0] and counts['analysed'] == 2
+  with pytest.raises(analysis.ResultsError, match='failed=zero scores a failed run as the random'):
+    analysis.select_runs(analysis.clean(df), 'raw_final', 'zero')
+  assert analysis.select_runs(analysis.clean(df), 'avg')[1]['unscored'] == 2
+  with pytest.raises(analysis.ResultsError, match=r'--score=raw_avg analyses raw returns'):
+    analyze.analyze(str(tmp_path / 'r.csv'), str(tmp_path / 'out'), figures=False)
+  _, summary = analyze.analyze(str(tmp_path / 'r.csv'), str(tmp_path / 'out'), 'raw_avg',
+                               figures=False, min_runs=1)
+  assert summary['counts']['analysed'] == 2 and summary['score'] == 'raw_avg'

@@ -243,3 +243,27 @@ def test_all_entry_points_import_together():
   # absl flags are process-global: two modules defining one flag would fail here.
   import ailgin.commands.analyze, ailgin.commands.choices, ailgin.commands.demos  # pylint: disable=import-outside-toplevel,unused-import,multiple-imports
   import ailgin.commands.sweep, ailgin.commands.train  # pylint: disable=import-outside-toplevel,unused-import,multiple-imports
+
+
+def test_an_include_resolves_beside_the_including_file_first_and_a_cycle_is_refused(
+    tmp_path, monkeypatch):
+  """A user's launch file anywhere includes its own fragment by a relative name (found beside
+  it, before gin/ and launch/, whose rl/sac.gin it shadows here) and the shipped ones."""
+  (tmp_path / 'rl').mkdir()
+  (tmp_path / 'rl' / 'sac.gin').write_text('sac_learning_rate = 0.001\n')
+  (tmp_path / 'mine.gin').write_text("include 'quickstart.gin'\ninclude 'rl/sac.gin'\n")
+  monkeypatch.chdir('/')
+  choices = config.parse([str(tmp_path / 'mine.gin')], finalize=False)
+  assert choices['sac_learning_rate'] == 0.001 and choices['regularizer'] == 'spectral_norm'
+  gin.clear_config()
+  (tmp_path / 'a.gin').write_text("include 'b.gin'\n")
+  (tmp_path / 'b.gin').write_text("discount = 0.99\ninclude 'a.gin'\n")
+  with pytest.raises(config.ConfigError, match=r'Gin include cycle: a.gin -> b.gin -> a.gin\.'):
+    config.parse([str(tmp_path / 'a.gin')], finalize=False)
+
+
+def test_a_gin_import_that_fails_is_one_line(tmp_path):
+  (tmp_path / 'imp.gin').write_text('import not_a_module_anywhere_x\n')
+  with pytest.raises(config.ConfigError, match="A gin import failed: No module named "
+                     "'not_a_module_anywhere_x'"):
+    config.parse([str(tmp_path / 'imp.gin')], finalize=False)

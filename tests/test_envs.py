@@ -49,8 +49,9 @@ def test_a_module_env_id_imports_its_module_and_registers_the_env(tmp_path, monk
   monkeypatch.syspath_prepend(str(tmp_path))
   env = envs.make_env('my_tiny_env:mine/Tiny-v0', seed=0)
   assert env.action_space.low[0] == -1.0 and env.unwrapped.max_torque == 2.0
-  assert 'my_tiny_env' in envs.user_modules()
-  assert envs.import_record()['paths'] == [str(tmp_path)]
+  record = envs.import_record('my_tiny_env:mine/Tiny-v0', ['numpy', 'my_tiny_env'])
+  assert record['modules'] == {'my_tiny_env': str(tmp_path / 'my_tiny_env.py')}  # Not numpy.
+  assert record['paths'] == [str(tmp_path)]
   with pytest.raises(ValueError, match="cannot import module 'not_a_module_x'"):
     envs.check_task('not_a_module_x:Foo-v0')
   with pytest.raises(ValueError, match=r"Unknown task 'my_tiny_env:mine/Tny-v0' \(module "

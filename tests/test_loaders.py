@@ -59,6 +59,53 @@ def test_d4rl_file_without_next_observations_drops_each_last_row(tmp_path):
     assert got['truncations'][-1] and not got['terminations'].any()
 
 
+def test_d4rl_file_without_next_observations_keeps_its_terminal_transitions(tmp_path):
+  """A terminal last row stays, its next observation its own (C32 replaces it with the absorbing
+  state); a row cut by a timeout has no next observation and goes."""
+  trajs = _trajectories(np.random.default_rng(2), [7, 5], terminal_last=(True, False))
+  _write_d4rl(tmp_path / 'goal.hdf5', trajs, with_next=False)
+  loaded, _ = demos.load(str(tmp_path / 'goal.hdf5'))
+  assert [len(t['actions']) for t in loaded] == [7, 4]
+  terminal = loaded[0]
+  np.testing.assert_array_equal(terminal['actions'], trajs[0]['actions'])
+  np.testing.assert_array_equal(terminal['next_observations'][:-1], trajs[0]['observations'][1:])
+  np.testing.assert_array_equal(terminal['next_observations'][-1], trajs[0]['observations'][-1])
+  assert terminal['terminations'][-1] and not terminal['truncations'].any()
+  assert loaded[1]['truncations'][-1] and not loaded[1]['terminations'].any()
+
+
+def test_actions_of_d4rl_and_minari_data_are_mapped_into_the_unit_box(tmp_path):
+  """The env's bounds [-2, 4] -> [-1, 1] with RescaleAction's inverse; an action outside the
+  bounds is refused with the count; the ailgin format holds unit actions and is checked alone."""
+  trajs = _trajectories(np.random.default_rng(3), [4, 3])
+  trajs[0]['actions'][:, 0] = [-2.0, 1.0, 4.0, 0.0]
+  trajs[1]['actions'][:, 0] = [2.5, -0.5, 3.0]
+  _write_d4rl(tmp_path / 'd.hdf5', trajs, with_next=True)
+  loaded, _ = demos.load(str(tmp_path / 'd.hdf5'), 4, 1, ([-2.0], [4.0]))
+  np.testing.assert_allclose(loaded[0]['actions'][:, 0], [-1.0, 0.0, 1.0, -1 / 3], rtol=1e-6)
+  np.testing.assert_allclose(loaded[1]['actions'][:, 0], [0.5, -0.5, 2 / 3], rtol=1e-6)
+  with pytest.raises(demos.DemonstrationError, match=r"3 of 7 action values \(3 of 7 transitions"
+                     r"\) lie outside the task's bounds \(low \[-1.0\], high \[2.5\]\)"):
+    demos.load(str(tmp_path / 'd.hdf5'), 4, 1, ([-1.0], [2.5]))
+  demos.save(str(tmp_path / 'a.h5'), trajs, {'task': 'X'})
+  with pytest.raises(demos.DemonstrationError, match=r"4 of 7 action values .* lie outside "
+                     r"\[-1, 1\] \(the policy's actions\)"):
+    demos.load(str(tmp_path / 'a.h5'), 4, 1, ([-2.0], [4.0]))
+
+
+def test_selection_warns_of_few_transitions_and_of_no_terminal_kept():
+  trajs = _trajectories(np.random.default_rng(4), [30, 30])
+  kept = demos.select(trajs, np.random.default_rng(0), 2, 20)
+  assert len(kept['obs']) in (2, 3, 4) and not kept['terminal'].any()
+  warnings = demos.selection_warnings(trajs, kept, 2, 20)
+  assert warnings[0].startswith(f'{len(kept["obs"])} expert transitions kept (2 trajectories of 60 '
+                                'steps in all, every 20th): fewer than 200')
+  assert warnings[1].startswith('none of the 1 terminal transitions of the 2 trajectories is kept')
+  every = demos.select(trajs, np.random.default_rng(0), 2, 1)
+  assert demos.selection_warnings(trajs, every, 2, 1) == [warnings[0].replace(
+      f'{len(kept["obs"])} expert', '60 expert').replace('every 20th', 'every 1th')]
+
+
 def test_minari_dataset_matches_its_episodes(tmp_path, monkeypatch):
   minari = pytest.importorskip('minari')
   monkeypatch.setenv('MINARI_DATASETS_PATH', str(tmp_path))
@@ -78,6 +125,12 @@ def test_minari_dataset_matches_its_episodes(tmp_path, monkeypatch):
   path = os.path.join(str(tmp_path), 'ailgin', 'pendulum-test-v0')
   loaded, meta = demos.load(path, obs_dim=4, action_dim=1)
   assert meta['dataset_id'] == 'ailgin/pendulum-test-v0' and len(loaded) == 3
+  by_id, _ = demos.load('ailgin/pendulum-test-v0', 4, 1, ([-3.0], [3.0]))  # A local dataset's id.
+  for got, want in zip(by_id, loaded):
+    np.testing.assert_allclose(got['actions'], want['actions'] / 3.0, rtol=1e-6)
+  with pytest.raises(demos.DemonstrationError, match="'ailgin/nothing-v0': neither a local "
+                     'dataset'):
+    demos.load('ailgin/nothing-v0')
   for got, want in zip(loaded, recorded):
     for k in ('observations', 'next_observations', 'rewards', 'terminations', 'truncations'):
       np.testing.assert_allclose(got[k], want[k], rtol=1e-6, err_msg=k)

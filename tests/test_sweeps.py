@@ -6,7 +6,7 @@ import gin
 import pytest
 
 from ailgin import config, registry
-from ailgin.study import sweeps
+from ailgin.study import runner, sweeps
 
 SWEEPS = sorted(glob.glob(os.path.join(config.REPO_ROOT, 'launch', 'sweeps', '*.toml')))
 
@@ -126,3 +126,24 @@ def test_bad_sweep_files(tmp_path):
     sweeps.load(str(bad))
   with pytest.raises(sweeps.SweepError, match='does not exist'):
     sweeps.load(str(tmp_path / 'none.toml'))
+
+
+def test_a_task_may_be_a_launch_file_beside_the_sweep_file(tmp_path):
+  """Its label (run id, task column) is the file's name; two files of one name are refused."""
+  (tmp_path / 'tasks').mkdir()
+  (tmp_path / 'tasks' / 'mine.gin').write_text("include 'quickstart.gin'\n")
+  (tmp_path / 'extra.gin').write_text('discount = 0.99\n')
+  path = tmp_path / 's.toml'
+  path.write_text('experiment = "main"\ntasks = ["tasks/mine.gin", "hopper"]\n'
+                  'gin_files = ["extra.gin"]\ngrid = ["discount"]\n')
+  sweep = sweeps.load(str(path))
+  assert sweep.tasks == ('mine', 'hopper')
+  (k, task, seed, files, _), (_, task2, _, files2, _) = list(sweeps.runs(sweep))[:2]
+  assert (task, task2) == ('mine', 'hopper')
+  assert files == [str(tmp_path / 'tasks' / 'mine.gin'), str(tmp_path / 'extra.gin')]
+  assert files2[0] == os.path.join(config.REPO_ROOT, 'launch', 'hopper.gin')
+  assert runner.run_id(k, task, seed) == 'c000000-mine-s0'
+  (tmp_path / 'hopper.gin').write_text("include 'quickstart.gin'\n")
+  path.write_text('experiment = "main"\ntasks = ["hopper.gin", "hopper"]\n')
+  with pytest.raises(sweeps.SweepError, match="two tasks are labelled 'hopper'"):
+    sweeps.load(str(path))

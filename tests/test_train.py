@@ -185,6 +185,49 @@ def test_ppo_run_resumes_with_the_same_metrics(tmp_path, monkeypatch):
   assert rows[-1]['rl_updates'] == rows[-1]['step'] // 64 * 8 == rows[-1]['discriminator_updates']
 
 
+POINTMASS = 'pointmass:pointmass/PointMass-v0'  # examples/pointmass/pointmass.py
+
+
+def _pointmass_demonstrations(path, num=12):
+  """The example's scripted expert, rolled out into an ailgin file (unit actions)."""
+  from ailgin.commands import demos as demos_command  # pylint: disable=import-outside-toplevel
+  from ailgin.tasks import demos, envs  # pylint: disable=import-outside-toplevel
+  import pointmass  # pylint: disable=import-outside-toplevel
+  env = envs.make_env(POINTMASS)
+  policy = lambda obs: np.stack([env.to_unit(pointmass.expert(o)) for o in obs])
+  trajs = [demos_command.rollout(env, policy, seed) for seed in range(num)]
+  demos.save(str(path), trajs, {'task': POINTMASS})
+  return [float(t['rewards'].sum()) for t in trajs]
+
+
+def test_a_users_env_without_a_simulator_state_trains_checkpoints_resumes_and_is_scored(
+    tmp_path, monkeypatch, capfd):
+  """PPO on the example's point mass, whose state no checkpoint can read: a run killed mid-way
+  resumes (each env's interrupted episode starts again, said in the log) and ends; the task's
+  first run scored it into the user's table: the random policy's return and the mean return of
+  the demonstration file."""
+  from ailgin.run import evaluation, onpolicy  # pylint: disable=import-outside-toplevel
+  monkeypatch.syspath_prepend(os.path.join(config.REPO_ROOT, 'examples', 'pointmass'))
+  monkeypatch.setenv('AILGIN_SCORES', str(tmp_path / 'scores.json'))
+  returns = _pointmass_demonstrations(tmp_path / 'pm.h5')
+  bindings = PPO_TINY + [f"task = '{POINTMASS}'", f"demonstrations = '{tmp_path / 'pm.h5'}'",
+                         "obs_normalization = 'none'", 'subsampling = 1']
+  run = tmp_path / 'run'
+  _killed_run(run, monkeypatch, onpolicy, 'iteration', 7, bindings)
+  assert runio.load_checkpoint(str(run))['state']['envs']['sims'] == [None] * 8
+  row = json.loads((tmp_path / 'scores.json').read_text())['pointmass/PointMass-v0']
+  assert row['expert'] == pytest.approx(np.mean(returns)) and row['expert_trajectories'] == 12
+  assert row['random'] < row['expert'] and row['episodes'] == experiment.SCORE_EPISODES
+  capfd.readouterr()
+  scores = train.run(str(run), 0, FILES, bindings, progress=False)
+  err = capfd.readouterr().err
+  assert err.count('has no simulator state to restore') == 8 and 'ailgin: scored' not in err
+  assert scores['normalized_final'] == pytest.approx(evaluation.normalize(
+      'pointmass/PointMass-v0', scores['final']))
+  assert json.loads((run / 'imports.json').read_text())['modules']['pointmass'].endswith(
+      os.path.join('examples', 'pointmass', 'pointmass.py'))
+
+
 @pytest.mark.parametrize('algo', ['td3', 'd4pg'])
 def test_deterministic_learners_run_end_to_end(tmp_path, algo):
   scores = train.run(str(tmp_path), 0, FILES, TINY + [f"direct_rl_algorithm = '{algo}'",

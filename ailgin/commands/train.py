@@ -42,7 +42,8 @@ def write_run_record(workdir, choices):
   runio.atomic_write(os.path.join(workdir, 'command.txt'), runio.command_line(sys.argv) + '\n')
   runio.atomic_write(os.path.join(workdir, 'config.gin'), gin.config_str())
   runio.write_json(os.path.join(workdir, 'choices.json'), config.record(choices))
-  runio.write_json(os.path.join(workdir, envs.IMPORTS), envs.import_record())
+  runio.write_json(os.path.join(workdir, envs.IMPORTS),
+                   envs.import_record(config.query('%task'), config.GIN_IMPORTS))
 
 
 def run(workdir, seed, gin_files=(), gin_bindings=(), progress=True, refill_per_snapshot=0):

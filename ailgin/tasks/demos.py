@@ -128,12 +128,13 @@ def _to_unit_actions(path, trajectories, source, low, high):
   actions = np.concatenate([t['actions'] for t in trajectories]).astype(np.float64)
   outside = (actions < lo - tol) | (actions > hi + tol)
   if outside.any():
-    bounds = '[-1, 1] (the policy\'s actions)' if unit else f'the task\'s bounds [{low}, {high}]'
+    bounds = ('[-1, 1] (the policy\'s actions)' if unit else
+              f'the task\'s bounds (low {low.tolist()}, high {high.tolist()})')
     raise DemonstrationError(
         f'{path!r}: {int(outside.sum())} of {outside.size} action values ({int(outside.any(1).sum())}'
         f' of {len(actions)} transitions) lie outside {bounds}; the agent acts in [-1, 1] '
         'mapped onto the task\'s bounds and could not take them.')
-  if not unit:
+  if not unit and not (np.all(low == -1.0) and np.all(high == 1.0)):  # Else the identity.
     for t in trajectories:
       t['actions'] = np.clip(2.0 * (t['actions'] - low) / (high - low) - 1.0, -1.0, 1.0
                              ).astype(np.float32)

@@ -61,28 +61,21 @@ def import_module(name, what):
                              f'{type(e).__name__}: {e}') from e
 
 
-def user_modules():
-  """The imported modules that are not installed packages nor the standard library (a user's
-  env module, imported by a ``module:EnvId`` task or a gin ``import``): name -> file. A run
-  records them (imports.json) with the directories that hold them."""
-  site = tuple(p for p in sys.path if p.endswith(('site-packages', 'dist-packages')))
-  out = {}
-  for name, module in list(sys.modules.items()):
-    path = getattr(module, '__file__', None)
-    if (not path or '.' in name or path.startswith(site) or path.startswith(sys.base_prefix)
-        or path.startswith(sys.prefix) or path.startswith(config.REPO_ROOT + os.sep)):
-      continue
-    out[name] = os.path.abspath(path)
-  return dict(sorted(out.items()))
-
-
 IMPORTS = 'imports.json'  # In a run directory: the user modules the run imported.
 
 
-def import_record():
-  """What a run records of its imports (IMPORTS): each user module's file, and the directories
-  they were imported from, which a resume puts on sys.path (``add_recorded_paths``)."""
-  modules = user_modules()
+def import_record(task, gin_imports=()):
+  """What a run records of the modules its configuration imported (IMPORTS): the module of a
+  ``module:EnvId`` task and those of gin ``import`` statements, each with its file, and the
+  directories they were imported from, which a resume puts on sys.path (``add_recorded_paths``).
+  Installed packages and the standard library are left out."""
+  site = tuple(p for p in sys.path if p.endswith(('site-packages', 'dist-packages')))
+  names = [task.rpartition(':')[0]] + list(gin_imports)
+  modules = {}
+  for top in sorted({n.split('.')[0] for n in names if n}):
+    path = getattr(sys.modules.get(top), '__file__', None)
+    if path and not path.startswith(site + (sys.base_prefix, sys.prefix)):
+      modules[top] = os.path.abspath(path)
   roots = {os.path.dirname(os.path.dirname(path)) if os.path.basename(path) == '__init__.py'
            else os.path.dirname(path) for path in modules.values()}
   return {'cwd': os.getcwd(), 'modules': modules, 'paths': sorted(roots)}
