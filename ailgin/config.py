@@ -40,6 +40,25 @@ RUN_SETTINGS = {
     'subsampling': ('select.subsampling', 20, 'Keep every n-th demonstration transition.'),
 }
 
+# The smallest value of each integer run setting (a macro bound directly, e.g. num_env_steps).
+RUN_SETTING_MINIMUM = {'num_env_steps': 1, 'num_evaluations': 1, 'eval_episodes': 1,
+                       'min_replay_size': 0, 'bc_steps': 0, 'num_demonstrations': 1,
+                       'subsampling': 1}
+
+
+def check_run_settings():
+  """Each integer run setting an integer at or above its minimum, and no more evaluations than
+  env steps; a ConfigError naming the setting otherwise."""
+  values = {}
+  for name, minimum in RUN_SETTING_MINIMUM.items():
+    value = values[name] = query(RUN_SETTINGS[name][0])
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+      raise ConfigError(f'{name} must be an integer >= {minimum}, got {value!r}.')
+  if values['num_evaluations'] > values['num_env_steps']:
+    raise ConfigError(f'num_evaluations ({values["num_evaluations"]}) cannot exceed num_env_steps '
+                      f'({values["num_env_steps"]}).')
+
+
 # The modules whose gin configurables the wiring binds (ailgin.rl imports every learner).
 CONFIGURABLE_MODULES = ('ailgin.rl', 'ailgin.discriminator.learner', 'ailgin.discriminator.rewards',
                         'ailgin.run.experiment', 'ailgin.tasks.envs', 'ailgin.tasks.demos')
@@ -129,7 +148,7 @@ def _statements(text, filename):
     raise ConfigError(f'Cannot parse gin {filename}: {e}') from e
 
 
-def expand(path, stack=()):
+def expand(path, stack=(), allow_dynamic_registration=False):
   """The text of gin file ``path`` with each ``include`` replaced by the text of the file it
   names (found beside the including file first, see ``find_gin_file``), recursively; an include
   cycle is a ConfigError naming it. Macro names are checked on the way (``_check_macro_names``).
@@ -139,11 +158,11 @@ def expand(path, stack=()):
     raise ConfigError(f'Gin include cycle: {cycle}.')
   with open(path) as f:
     lines = f.read().splitlines(keepends=True)
-  _check_macro_names(''.join(lines), path)
+  _check_macro_names(''.join(lines), path, allow_dynamic_registration)
   for st in reversed(list(_statements(''.join(lines), path))):
     if isinstance(st, config_parser.IncludeStatement):
       nested = find_gin_file(st.filename, beside=os.path.dirname(path))
-      text = expand(nested, stack + (path,))
+      text = expand(nested, stack + (path,), allow_dynamic_registration)
       lines[st.location.line_num - 1] = text if text.endswith('\n') else text + '\n'
   return ''.join(lines)
 
@@ -152,13 +171,21 @@ def expand(path, stack=()):
 GIN_IMPORTS = []
 
 
-def _check_macro_names(text, filename):
-  """Rejects macros that are neither choices nor run settings (gin accepts any macro name), and
-  notes the modules the text imports (GIN_IMPORTS)."""
+def _check_macro_names(text, filename, allow_dynamic_registration=False):
+  """Rejects macros that are neither choices nor run settings (gin accepts any macro name) and,
+  unless allowed, gin's dynamic registration; notes the modules the text imports
+  (GIN_IMPORTS)."""
   known = set(registry.BY_NAME) | set(RUN_SETTINGS)
   for st in _statements(text, filename):
-    if isinstance(st, config_parser.ImportStatement) and st.module not in GIN_IMPORTS:
-      GIN_IMPORTS.append(st.module)
+    if isinstance(st, config_parser.ImportStatement):
+      if st.module.startswith('__gin__') and not allow_dynamic_registration:
+        raise ConfigError(
+            f'{filename}: `{st.location.line_content.strip()}` lets gin bindings call any Python '
+            'function (os.system included); ailgin refuses it unless the command is given '
+            '--gin_dynamic_registration. Import your module and bind its gin.configurable '
+            'functions instead.')
+      if st.module not in GIN_IMPORTS:
+        GIN_IMPORTS.append(st.module)
     if isinstance(st, config_parser.BindingStatement) and not st.arg_name and not st.scope:
       if st.selector not in known:
         close = difflib.get_close_matches(st.selector, known, n=1)
@@ -168,10 +195,12 @@ def _check_macro_names(text, filename):
                           f'{", ".join(sorted(RUN_SETTINGS))}.')
 
 
-def parse(gin_files=(), gin_bindings=(), finalize=True):
+def parse(gin_files=(), gin_bindings=(), finalize=True, allow_dynamic_registration=False):
   """Clears gin and parses defaults, wiring, ``gin_files`` and ``gin_bindings``, then validates.
 
-  With ``finalize`` (a run) it also checks the configuration can run and locks gin. Returns the
+  With ``finalize`` (a run) it also checks the configuration can run and locks gin. Gin files
+  are code: they may import modules (a user's env), but gin's dynamic registration, which lets
+  a binding call any function, is refused unless ``allow_dynamic_registration``. Returns the
   resolved choices (see ``resolve``).
   """
   import_configurables()
@@ -179,9 +208,10 @@ def parse(gin_files=(), gin_bindings=(), finalize=True):
   GIN_IMPORTS.clear()
   gin.parse_config(defaults_str())
   gin.parse_config(wiring_str())
-  texts = [expand(find_gin_file(f)) for f in gin_files]
+  texts = [expand(find_gin_file(f), allow_dynamic_registration=allow_dynamic_registration)
+           for f in gin_files]
   for i, binding in enumerate(gin_bindings):
-    _check_macro_names(binding, f'--gin_bindings[{i}] ({binding!r})')
+    _check_macro_names(binding, f'--gin_bindings[{i}] ({binding!r})', allow_dynamic_registration)
   try:
     for text in texts + ['\n'.join(gin_bindings)]:
       gin.parse_config(text, skip_unknown=False)
@@ -194,6 +224,7 @@ def parse(gin_files=(), gin_bindings=(), finalize=True):
   validate(choices)
   if finalize:
     check_runnable(choices)
+    check_run_settings()
     gin.finalize()
   return choices
 

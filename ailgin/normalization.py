@@ -84,9 +84,19 @@ class RunningStats:
     return {'count': self.count, 'mean': self.mean, 'm2': self.m2}
 
   def load_state_dict(self, state):
-    self.count = int(state['count'])
-    self.mean = np.asarray(state['mean'], np.float64)
-    self.m2 = np.asarray(state['m2'], np.float64)
+    """Restores ``state_dict``'s output; ValueError where it does not fit these statistics."""
+    count, mean, m2 = state.get('count'), state.get('mean'), state.get('m2')
+    if isinstance(count, bool) or not isinstance(count, (int, float)) or count < 0:
+      raise ValueError(f'the running statistics\' count {count!r} is not a count')
+    for name, v in (('mean', mean), ('m2', m2)):
+      if np.shape(v) != self.mean.shape:
+        raise ValueError(f'the running statistics\' {name} has shape {np.shape(v)}, this run\'s '
+                         f'observations {self.mean.shape}')
+    if np.any(np.asarray(m2) < 0):
+      raise ValueError('the running statistics\' m2 (a sum of squares) is negative')
+    self.count = int(count)
+    self.mean = np.asarray(mean, np.float64)
+    self.m2 = np.asarray(m2, np.float64)
 
 
 class Normalizer:

@@ -21,6 +21,8 @@ PORTABLE_COPY = flags.DEFINE_string(
     'the run (sweep) in --workdir to this new directory in a few MB and exit: a run without its '
     'replay (every other file and checkpoint array as they are), a sweep\'s finished runs without '
     'their checkpoints. Resuming from the copy, on any machine, refills the replay first.')
+VERBOSE = flags.DEFINE_boolean(
+    'verbose', False, 'On an error, show its Python traceback instead of one line.')
 GIN_FLAGS = ('gin_files', 'gin_bindings', 'workdir')
 def require_workdir():
   if not WORKDIR.value:
@@ -44,10 +46,33 @@ def run(main, doc, module, shared=GIN_FLAGS):
     sys.path.append(os.getcwd())
   sys.modules['__main__'].__doc__ = doc
   own = flags.FLAGS.get_flags_for_module(module)
-  common = [f for f in flags.FLAGS.get_flags_for_module(__name__) if f.name in shared]
+  common = [f for f in flags.FLAGS.get_flags_for_module(__name__)
+            if f.name in shared + ('verbose',)]
   for flag in own + common:
     flags.FLAGS.register_key_flag_for_module(sys.argv[0], flag)
-  app.run(main)
+  program = os.path.basename(sys.argv[0])
+  if not program.startswith('ailgin-'):  # python -m ailgin.commands.<name>
+    spec = getattr(sys.modules['__main__'], '__spec__', None)
+    program = 'ailgin-' + (spec.name if spec else module).rsplit('.', 1)[-1]
+  app.run(lambda argv: one_line_errors(main, argv, program))
+
+
+def one_line_errors(main, argv, program, verbose=None):
+  """Runs ``main(argv)``; an error it did not turn into a message itself ends the command with
+  one line naming it and a non-zero exit, its traceback only with --verbose."""
+  try:
+    return main(argv)
+  except (SystemExit, app.UsageError):
+    raise
+  except KeyboardInterrupt:
+    sys.exit(f'{program}: interrupted (a run keeps its last checkpoint and resumes from it).')
+  except Exception as e:  # pylint: disable=broad-except
+    if VERBOSE.value if verbose is None else verbose:
+      raise
+    where = f' ({e.filename})' if isinstance(e, OSError) and e.filename else ''
+    message = (e.strerror if isinstance(e, OSError) and e.strerror else one_line(e)) or ''
+    message = ' '.join(message.split())
+    sys.exit(f'{program}: {type(e).__name__}{where}: {message} (--verbose shows the traceback)')
 
 
 def one_line(error):

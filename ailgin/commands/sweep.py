@@ -69,7 +69,10 @@ def main(argv):
           f'start again) {left_out}')
     return
   if FLAGS.status or FLAGS.export:
-    rows = read_index(workdir)
+    try:
+      rows = read_index(workdir)
+    except RuntimeError as e:
+      sys.exit(f'ailgin-sweep: {e}')
     unrecorded = unrecorded_finished(workdir, rows)
     if unrecorded:
       note = (f'{len(unrecorded)} finished runs in {workdir}/runs are not recorded in its index '

@@ -34,6 +34,10 @@ flags.DEFINE_integer(
     'policy (<workdir>/policies/, up to the checkpoint\'s step) to the replay. A long run\'s '
     'critics are fit to a replay of all its policies, not to its last one\'s transitions.',
     lower_bound=0)
+flags.DEFINE_boolean(
+    'gin_dynamic_registration', False, "Allow gin's `from __gin__ import dynamic_registration` "
+    'in the gin files and bindings, which lets a binding call any Python function: only for '
+    'gin input you wrote or trust (refused by default).')
 FLAGS = flags.FLAGS
 
 
@@ -46,14 +50,20 @@ def write_run_record(workdir, choices):
                    envs.import_record(config.query('%task'), config.GIN_IMPORTS))
 
 
-def run(workdir, seed, gin_files=(), gin_bindings=(), progress=True, refill_per_snapshot=0):
+def run(workdir, seed, gin_files=(), gin_bindings=(), progress=True, refill_per_snapshot=0,
+        allow_dynamic_registration=False):
   """Parses the configuration, writes the run record, and trains; returns the scores. A workdir
   holding another run's checkpoint is refused before its record is overwritten."""
   envs.add_recorded_paths(workdir)
-  choices = config.parse(gin_files, gin_bindings)
+  choices = config.parse(gin_files, gin_bindings,
+                         allow_dynamic_registration=allow_dynamic_registration)
   from ailgin.run import experiment  # pylint: disable=import-outside-toplevel
   exp = experiment.Experiment(workdir=workdir, seed=seed, progress=progress)
   exp.check_checkpoint()
+  removed = runio.remove_stale_temporaries(workdir)
+  if removed and progress:
+    print(f'removed {removed} temporary files interrupted writes left in {workdir}',
+          file=sys.stderr)
   write_run_record(workdir, choices)
   scores = exp.run(refill_per_snapshot)
   runio.atomic_write(os.path.join(workdir, 'operative_config.gin'), gin.operative_config_str())
@@ -77,13 +87,16 @@ def main(argv, extra_files=()):
     return
   try:
     scores = run(cli.require_workdir(), FLAGS.seed, cli.GIN_FILES.value + list(extra_files),
-                 cli.GIN_BINDINGS.value, FLAGS.progress, FLAGS.refill_per_snapshot)
+                 cli.GIN_BINDINGS.value, FLAGS.progress, FLAGS.refill_per_snapshot,
+                 FLAGS.gin_dynamic_registration)
   except config.ConfigError as e:
     sys.exit(f'ailgin-train: configuration error: {cli.one_line(e)}')
   except demos.DemonstrationError as e:
     sys.exit(f'ailgin-train: demonstration error: {cli.one_line(e)}')
   except runio.CheckpointError as e:
     sys.exit(f'ailgin-train: checkpoint error: {cli.one_line(e)}')
+  except (envs.NonFiniteError, runio.NonFiniteLossError) as e:
+    sys.exit(f'ailgin-train: {cli.one_line(e)}')
   print(f'done: {scores}')
 
 

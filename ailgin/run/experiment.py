@@ -6,6 +6,7 @@ evaluator, the recorder and the checkpointer, restores or starts the run state (
 pretraining, C34), and hands them to the loop of its learner's kind: ailgin.run.offpolicy
 (SAC, TD3, D4PG) or ailgin.run.onpolicy (PPO). The loops take what they use as arguments.
 """
+import contextlib
 import hashlib
 import sys
 
@@ -220,13 +221,31 @@ class Experiment:
     ckpt = self.load_checkpoint()
     if ckpt is None:
       return None
-    self.replay.load_state_dict(ckpt['replay'])
-    self.normalizer.running.load_state_dict(ckpt['running_stats'])
-    self.rng.bit_generator.state = ckpt['rng']
     try:
-      return RunState.from_dict(ckpt['state'])
-    except ValueError as e:
-      raise runio.CheckpointError(f'{self.workdir}: {e}') from e
+      self.replay.load_state_dict(ckpt['replay'])
+      self.normalizer.running.load_state_dict(ckpt['running_stats'])
+      self.rng.bit_generator.state = ckpt['rng']
+      state = RunState.from_dict(ckpt['state'])
+      self._check_counters(state)
+    except (ValueError, TypeError, KeyError) as e:
+      raise runio.CheckpointError(f'{self.workdir}: the checkpoint does not fit this run: '
+                                  f'{type(e).__name__}: {e}') from e
+    return state
+
+  def _check_counters(self, state):
+    """ValueError where a restored state's counters are not those of a run of this schedule."""
+    num = self.schedule.num_env_steps
+    ints = {'step': state.step, 'episode': state.episode, 'rl_updates': state.rl_updates,
+            'discriminator_updates': state.discriminator_updates}
+    for name, value in ints.items():
+      if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise ValueError(f'{name} {value!r} is not a count')
+    if state.step > num:
+      raise ValueError(f'step {state.step} is past this run\'s num_env_steps {num}')
+    due = sum(1 for s in self.schedule.eval_steps if s <= state.step)
+    if len(state.evals) != due:
+      raise ValueError(f'{len(state.evals)} evaluations at step {state.step}, where this '
+                       f'schedule has {due}')
 
   def refill(self, state, steps_per_snapshot):
     """Refills the empty replay of a resumed run from its policy snapshots up to its step, then
@@ -284,6 +303,11 @@ class Experiment:
         self.refill(state, refill_per_snapshot)
     writer.tensorboard(purge_step=state.step + 1)
     loop = onpolicy.train if self.on_policy else offpolicy.train
-    loop(state, **self.loop_arguments(self.recorder(writer)))
+    try:
+      loop(state, **self.loop_arguments(self.recorder(writer)))
+    except BaseException:
+      with contextlib.suppress(Exception):  # Its own error (a full disk) must not hide the run's.
+        writer.close()
+      raise
     writer.close()
     return scores(self.task, self.score_key, state.evals)

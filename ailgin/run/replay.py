@@ -57,7 +57,24 @@ class FifoReplay:
     return {'next_index': self.next_index, 'data': {k: v[idx] for k, v in self.data.items()}}
 
   def load_state_dict(self, state):
-    n = len(next(iter(state['data'].values())))
+    """Restores ``state_dict``'s output; ValueError where it does not fit this replay."""
+    data, next_index = state.get('data'), state.get('next_index')
+    if not isinstance(data, dict) or set(data) != set(self.data):
+      raise ValueError(f'the replay has fields {sorted(data or ())}, this run {sorted(self.data)}')
+    n = len(next(iter(data.values())))
+    if isinstance(next_index, bool) or not isinstance(next_index, int) or not n <= next_index:
+      raise ValueError(f'the replay\'s next_index {next_index!r} is not an integer >= its '
+                       f'{n} transitions')
+    if n > self.capacity:
+      raise ValueError(f'the replay holds {n} transitions, more than its capacity {self.capacity}')
+    if n < self.capacity and next_index != n:  # It keeps every transition until it is full.
+      raise ValueError(f'the replay\'s next_index {next_index} is not its {n} transitions (it '
+                       f'is not full: {self.capacity})')
+    for k, v in data.items():
+      want = (n,) + self.data[k].shape[1:]
+      if np.shape(v) != want or np.asarray(v).dtype != self.data[k].dtype:
+        raise ValueError(f'the replay\'s {k} is {np.asarray(v).dtype} of shape {np.shape(v)}, '
+                         f'this run stores {self.data[k].dtype} of shape {want}')
     start = state['next_index'] - n
     idx = (start + np.arange(n)) % self.capacity
     for k, v in state['data'].items():

@@ -1,5 +1,8 @@
 """Run directory I/O: atomic files, checkpoints and metric writers (JSONL, CSV, TensorBoard)."""
+import contextlib
 import csv
+import glob
+import hashlib
 import io
 import json
 import math
@@ -27,13 +30,35 @@ def atomic_write(path, data):
   """Writes ``data`` (str or bytes) to ``path`` through a temporary file and ``os.replace``."""
   directory = os.path.dirname(os.path.abspath(path))
   os.makedirs(directory, exist_ok=True)
-  fd, tmp = tempfile.mkstemp(dir=directory, suffix='.tmp')
-  os.chmod(tmp, 0o644)
-  with os.fdopen(fd, 'wb') as f:
-    f.write(data.encode() if isinstance(data, str) else data)
-    f.flush()
-    os.fsync(f.fileno())
-  os.replace(tmp, path)
+  fd, tmp = tempfile.mkstemp(dir=directory, prefix=TMP_PREFIX, suffix='.tmp')
+  try:
+    os.chmod(tmp, 0o644)
+    with os.fdopen(fd, 'wb') as f:
+      f.write(data.encode() if isinstance(data, str) else data)
+      f.flush()
+      os.fsync(f.fileno())
+    os.replace(tmp, path)
+  except BaseException as e:  # A full disk, a size limit: leave no partial file behind.
+    with contextlib.suppress(OSError):
+      os.unlink(tmp)
+    if isinstance(e, OSError) and not e.filename:  # Name the file it was writing.
+      raise OSError(e.errno, e.strerror, path) from e
+    raise
+
+
+TMP_PREFIX = '.ailgin-'  # Of atomic_write's temporary files.
+
+
+def remove_stale_temporaries(directory):
+  """Removes what interrupted atomic writes (a kill between write and rename) left in
+  ``directory`` and its subdirectories (policies/); returns how many. Only a run's own process
+  writes its directory, so at its start every such file is stale."""
+  stale = (glob.glob(os.path.join(glob.escape(directory), f'{TMP_PREFIX}*.tmp'))
+           + glob.glob(os.path.join(glob.escape(directory), '*', f'{TMP_PREFIX}*.tmp')))
+  for path in stale:
+    with contextlib.suppress(OSError):
+      os.unlink(path)
+  return len(stale)
 
 
 def command_line(argv):
@@ -49,8 +74,11 @@ def command_line(argv):
 
 
 def jsonable(value):
+  """``value`` as standard JSON: infinities as 'inf' / '-inf', NaN as null (JSON has neither)."""
   if isinstance(value, float) and math.isinf(value):
     return 'inf' if value > 0 else '-inf'
+  if isinstance(value, float) and math.isnan(value):
+    return None
   if isinstance(value, (np.floating, np.integer)):
     return jsonable(value.item())
   if isinstance(value, dict):
@@ -61,30 +89,38 @@ def jsonable(value):
 
 
 def write_json(path, obj):
-  atomic_write(path, json.dumps(jsonable(obj), indent=2, sort_keys=False) + '\n')
+  atomic_write(path, json.dumps(jsonable(obj), indent=2, sort_keys=False, allow_nan=False) + '\n')
 
 
-def _encode(value, arrays):
+def _encode(value, arrays, where=''):
   """JSON for ``value``; its arrays go to ``arrays`` (name -> array).
 
   Dicts (string keys), lists, tuples, numbers, strings, booleans and None are written as they
   are; any other pytree node (a learner's state dataclass, optax's states) as its leaves and the
   text of its tree structure, which loading checks against the structure this version builds.
+  A float array with a NaN or an infinity is refused (CheckpointError naming it): a checkpoint
+  holds a good state only.
   """
   if isinstance(value, (np.ndarray, np.generic, jax.Array)):
+    array = np.asarray(value)
+    if array.dtype.kind == 'f' and not np.all(np.isfinite(array)):
+      raise CheckpointError(f'{where or "the state"} holds non-finite values: the checkpoint is '
+                            'not written, the last one is kept.')
     name = f'a{len(arrays)}'
-    arrays[name] = np.asarray(value)
+    arrays[name] = array
     return {'__array__': name}
   if isinstance(value, float) and not math.isfinite(value):
     return {'__float__': repr(value)}
   if value is None or isinstance(value, (bool, int, float, str)):
     return value
   if isinstance(value, dict) and all(isinstance(k, str) for k in value) and type(value) is dict:
-    return {'__dict__': {k: _encode(v, arrays) for k, v in value.items()}}
+    return {'__dict__': {k: _encode(v, arrays, f'{where}/{k}') for k, v in value.items()}}
   if type(value) in (list, tuple):
-    return {'__list__' if type(value) is list else '__tuple__': [_encode(v, arrays) for v in value]}
+    return {'__list__' if type(value) is list else '__tuple__':
+            [_encode(v, arrays, f'{where}[{i}]') for i, v in enumerate(value)]}
   leaves, treedef = jax.tree_util.tree_flatten(value)
-  return {'__pytree__': str(treedef), 'leaves': [_encode(v, arrays) for v in leaves]}
+  return {'__pytree__': str(treedef),
+          'leaves': [_encode(v, arrays, f'{where}<leaf {i}>') for i, v in enumerate(leaves)]}
 
 
 def _decode(obj, arrays, structures, where):
@@ -110,6 +146,12 @@ def _decode(obj, arrays, structures, where):
             f'the checkpoint\'s {where} has another structure than this version of ailgin builds '
             f'(it was written by another version, or with other networks): {obj["__pytree__"]} '
             f'!= {treedef}')
+      for i, (leaf, want) in enumerate(zip(leaves, jax.tree_util.tree_leaves(template))):
+        got = (np.shape(leaf), np.asarray(leaf).dtype)
+        if got != (np.shape(want), np.asarray(want).dtype):
+          raise CheckpointError(f'the checkpoint\'s {where} leaf {i} is {got[1]} of shape '
+                                f'{got[0]}; this run builds {np.asarray(want).dtype} of shape '
+                                f'{np.shape(want)}.')
       return jax.tree_util.tree_unflatten(treedef, leaves)
   return obj
 
@@ -123,8 +165,21 @@ def save_checkpoint(workdir, tree):
   _write(workdir, meta, arrays)
 
 
+def _checksum(arrays):
+  """SHA-256 over every array's name, dtype, shape and bytes: a checkpoint whose arrays were
+  changed (a same-shape array swapped in) does not load."""
+  digest = hashlib.sha256()
+  for name in sorted(arrays):
+    a = np.ascontiguousarray(arrays[name])
+    digest.update(f'{name}:{a.dtype.str}:{a.shape};'.encode())
+    digest.update(a.tobytes())
+  return digest.hexdigest()
+
+
 def _write(workdir, meta, arrays):
-  """Writes a checkpoint's description and arrays; returns its size in bytes."""
+  """Writes a checkpoint's description (with the arrays' checksum) and arrays; returns its size
+  in bytes."""
+  meta = {**meta, 'checksum': _checksum(arrays)}
   buffer = io.BytesIO()
   np.savez(buffer, __meta__=np.frombuffer(json.dumps(meta).encode(), np.uint8), **arrays)
   atomic_write(os.path.join(workdir, CHECKPOINT), buffer.getvalue())
@@ -145,6 +200,10 @@ def _read(path, with_arrays=True):
     raise CheckpointError(f'{path} is a checkpoint of format {meta.get("format")!r} version '
                           f'{meta.get("version")!r}; this version of ailgin reads '
                           f'{CHECKPOINT_FORMAT!r} version {CHECKPOINT_VERSION}.')
+  # Checkpoints written before checksums (no field) load unchecked.
+  if with_arrays and 'checksum' in meta and meta['checksum'] != _checksum(arrays):
+    raise CheckpointError(f'{path}: its arrays do not match its checksum (changed after it was '
+                          'written); delete it to start the run afresh.')
   return meta, arrays
 
 
@@ -265,7 +324,8 @@ class MetricsWriter:
 
   def close(self):
     if self._tb is not None:
-      self._tb.close()
+      tb, self._tb = self._tb, None
+      tb.close()
 
 
 def _csv_text(rows):

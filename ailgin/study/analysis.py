@@ -42,6 +42,7 @@ NORMALIZED_SCORES = ('avg', 'final')
 RAW_SCORES = ('raw_avg', 'raw_final')
 SCORES = NORMALIZED_SCORES + RAW_SCORES
 FAILED = ('exclude', 'zero')
+MAX_SCORE = 1e12  # Beyond it a value is not a return (1e308 would overflow a mean).
 INTERACTION_COLUMNS = ['choice_a', 'value_a', 'choice_b', 'value_b', 'group', 'p95_all',
                        'p95_mean', 'p95_std', 'n_runs', 'few_runs']
 
@@ -62,13 +63,20 @@ def read_results(path, reruns=False):
     return read_results(paths[0]) if len(paths) == 1 else combine(paths, reruns)
   if not os.path.exists(path):
     raise ResultsError(f'Results file {path!r} does not exist.')
-  if path.endswith('.parquet'):
-    df = pd.read_parquet(path)
-  elif path.endswith('.csv'):
-    df = pd.read_csv(path, dtype={'run_id': str, 'task': str, 'status': str},
-                     keep_default_na=False, na_values={c: [''] for c in SCORES})
-  else:
+  if not path.endswith(('.csv', '.parquet')):
     raise ResultsError(f'Results file {path!r}: the extension must be .csv or .parquet.')
+  try:
+    if path.endswith('.parquet'):
+      df = pd.read_parquet(path)
+    else:
+      df = pd.read_csv(path, dtype={'run_id': str, 'task': str, 'status': str},
+                       keep_default_na=False, na_values={c: [''] for c in SCORES})
+  except ImportError as e:
+    raise ResultsError(f'Reading {path!r} needs pyarrow: pip install -e .[parquet]') from e
+  except Exception as e:  # pandas and pyarrow raise many types for a file that is not a table.
+    raise ResultsError(f'Results file {path!r} is not a readable '
+                       f'{"Parquet" if path.endswith(".parquet") else "CSV"} table: '
+                       f'{type(e).__name__}: {" ".join(str(e).split())}') from e
   return clean(df, path)
 
 
@@ -109,13 +117,27 @@ def clean(df, source='the results table'):
   missing = [c for c in ('task', 'status') + NORMALIZED_SCORES if c not in df.columns]
   if missing:
     raise ResultsError(f'{source} lacks the column(s) {missing}; an ailgin-sweep export has '
-                       f'{list(RESERVED)}, one column per choice and eval_*/norm_eval_*.')
+                       "['run_id', 'config_id', 'task', 'seed', 'avg', 'final', 'status'], one "
+                       'column per choice and eval_*/norm_eval_*.')
+  if 'run_id' in df and df['run_id'].duplicated().any():
+    dup = sorted(set(df.loc[df['run_id'].duplicated(), 'run_id'].astype(str)))
+    raise ResultsError(f'{source}: run ids {dup[:5]} appear more than once (each run is one row).')
   df = df.copy()
   for c in choice_columns(df):
     col = df[c].astype(object)
     df[c] = col.where(col.notna(), '').astype(str)
   for c in [c for c in SCORES if c in df] + [c for c in df.columns if _is_eval_column(c)]:
-    df[c] = pd.to_numeric(df[c], errors='coerce')
+    numbers = pd.to_numeric(df[c], errors='coerce')
+    bad = numbers.isna() & df[c].notna() & (df[c].astype(str).str.strip() != '')
+    if bad.any():
+      raise ResultsError(f'{source}: column {c!r} holds {df.loc[bad, c].iloc[0]!r} (row '
+                         f'{int(np.flatnonzero(bad)[0])}), not a number.')
+    wild = numbers.notna() & ~(numbers.abs() <= MAX_SCORE)
+    if wild.any():
+      raise ResultsError(f'{source}: column {c!r} holds {float(numbers[wild].iloc[0])!r} (row '
+                         f'{int(np.flatnonzero(wild)[0])}): a score must be finite and within '
+                         f'+-{MAX_SCORE:g}.')
+    df[c] = numbers
   df['task'] = df['task'].astype(str)
   df['status'] = df['status'].astype(str)
   raw = _eval_columns(df, 'eval_')

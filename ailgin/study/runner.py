@@ -54,23 +54,62 @@ CORE_LOCK_DIR = os.environ.get('AILGIN_CORE_LOCK_DIR',
 
 SCHEMA = """CREATE TABLE IF NOT EXISTS runs (
   run_id TEXT PRIMARY KEY, config_id INTEGER, task TEXT, seed INTEGER, config TEXT,
-  status TEXT, error TEXT, started REAL, ended REAL, result TEXT)"""
+  status TEXT, error TEXT, started REAL, ended REAL, result TEXT, spec TEXT)"""
+# spec: what else makes a run's configuration (the sweep's gin files and bindings, as JSON);
+# meta: the sweep file the directory belongs to.
+META = 'CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT)'
 
 
 class Index:
-  """The sweep index; only the driver process writes it (its threads through one lock)."""
+  """The sweep index; only the driver process writes it (its threads through one lock).
+  ``read_only``: opens an existing index without writing anything (--status, --dry_run)."""
 
-  def __init__(self, workdir):
-    os.makedirs(workdir, exist_ok=True)
-    self.db = sqlite3.connect(os.path.join(workdir, INDEX), check_same_thread=False)
+  def __init__(self, workdir, read_only=False):
+    self.path = os.path.join(workdir, INDEX)
     self.lock = threading.Lock()
-    self.db.execute(SCHEMA)
-    self.db.commit()
+    try:
+      if read_only:
+        self.db = sqlite3.connect(f'file:{self.path}?mode=ro', uri=True, check_same_thread=False)
+      else:
+        os.makedirs(workdir, exist_ok=True)
+        self.db = sqlite3.connect(self.path, check_same_thread=False)
+        self.db.execute(SCHEMA)
+        self.db.execute(META)
+        columns = [r[1] for r in self.db.execute('PRAGMA table_info(runs)')]
+        if 'spec' not in columns:  # An index of an earlier version: its runs' specs are taken.
+          self.db.execute('ALTER TABLE runs ADD COLUMN spec TEXT')
+        self.db.commit()
+      self.db.execute('SELECT count(*) FROM runs').fetchone()
+    except sqlite3.Error as e:
+      raise RuntimeError(f'{self.path} is not a readable sweep index ({e}); move it away to start '
+                         'the sweep\'s index afresh (finished runs are found again in runs/).') from e
 
-  def add(self, run_id, config_id, task, seed, sampled):
-    self.db.execute('INSERT OR IGNORE INTO runs (run_id, config_id, task, seed, config, status) '
-                    "VALUES (?, ?, ?, ?, ?, 'pending')",
-                    (run_id, config_id, task, seed, json.dumps(sampled)))
+  def claim(self, sweep_path):
+    """Records the sweep file this directory belongs to; RuntimeError naming both where it
+    belongs to another."""
+    name = os.path.basename(sweep_path)
+    row = self.db.execute("SELECT value FROM meta WHERE key = 'sweep'").fetchone()
+    if row is None:
+      self.db.execute("INSERT INTO meta VALUES ('sweep', ?)", (name,))
+    elif row[0] != name:
+      raise RuntimeError(f'{os.path.dirname(self.path)} belongs to the sweep file {row[0]!r}, not '
+                         f'{sweep_path!r}: use a new --workdir.')
+
+  def add(self, run_id, config_id, task, seed, sampled, spec):
+    """Adds a pending run, or checks that the one of this id has this configuration."""
+    config = json.dumps(sampled)
+    spec = json.dumps(spec)
+    old = self.db.execute('SELECT config, spec FROM runs WHERE run_id = ?', (run_id,)).fetchone()
+    if old is None:
+      self.db.execute('INSERT INTO runs (run_id, config_id, task, seed, config, status, spec) '
+                      "VALUES (?, ?, ?, ?, ?, 'pending', ?)",
+                      (run_id, config_id, task, seed, config, spec))
+    elif old[0] != config or old[1] not in (None, spec):
+      raise RuntimeError(f'{os.path.dirname(self.path)}: its run {run_id} was {old[0]} '
+                         f'{old[1] or ""}, this sweep\'s is {config} {spec}: the directory holds '
+                         'another sweep; use a new --workdir.')
+    elif old[1] is None:
+      self.db.execute('UPDATE runs SET spec = ? WHERE run_id = ?', (spec, run_id))
 
   def set(self, run_id, **fields):
     cols = ', '.join(f'{k} = ?' for k in fields)
@@ -80,8 +119,11 @@ class Index:
 
   def rows(self):
     with self.lock:
-      cur = self.db.execute('SELECT run_id, config_id, task, seed, config, status, error, started, '
-                            'ended, result FROM runs ORDER BY config_id, task, seed')
+      try:
+        cur = self.db.execute('SELECT run_id, config_id, task, seed, config, status, error, '
+                              'started, ended, result FROM runs ORDER BY config_id, task, seed')
+      except sqlite3.Error as e:
+        raise RuntimeError(f'{self.path} is not a readable sweep index ({e}).') from e
       keys = [d[0] for d in cur.description]
       return [dict(zip(keys, r)) for r in cur.fetchall()]
 
@@ -280,7 +322,9 @@ def unrecorded_finished(workdir, rows):
 
 def read_index(workdir):
   """The index rows of the sweep in ``workdir``, [] where it has no index yet (nothing written)."""
-  return Index(workdir).rows() if os.path.exists(os.path.join(workdir, INDEX)) else []
+  if not os.path.exists(os.path.join(workdir, INDEX)):
+    return []
+  return Index(workdir, read_only=True).rows()
 
 
 def summary(rows):
@@ -370,15 +414,25 @@ def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.s
   """Queues every unfinished run of ``sweep`` and runs them with ``executor`` (a function
   index -> executor; default: a LocalExecutor of ``workers``, each run on ``cores_per_run``
   cores of its own); returns the index rows."""
-  index = Index(workdir)
   todo = []
   for k, task, seed, files, bindings in sweeps.runs(sweep):
-    rid = run_id(k, task, seed)
-    index.add(rid, k, task, seed, sweeps.recorded(sweep, k))
-    todo.append((rid, seed, files, bindings))
+    todo.append((run_id(k, task, seed), k, task, seed, files, bindings))
     if max_runs is not None and len(todo) >= max_runs:
       break
+  if dry_run:  # Reads the index, if there is one, and writes nothing.
+    known = {r['run_id']: r['status'] for r in read_index(workdir)}
+    finished = lambda rid: os.path.exists(os.path.join(workdir, 'runs', rid, 'result.json'))
+    for rid, _, _, seed, files, bindings in todo:
+      if known.get(rid) != 'done' and not finished(rid):
+        print(shlex.join([sys.executable, '-m', 'ailgin.commands.train',
+                          *train_args(workdir, rid, seed, files, bindings)]))
+    return read_index(workdir)
+  index = Index(workdir)
+  index.claim(sweep.path)
+  for rid, k, task, seed, files, bindings in todo:
+    index.add(rid, k, task, seed, sweeps.recorded(sweep, k), sweeps.spec(sweep, bindings))
   index.commit()
+  todo = [(rid, seed, files, bindings) for rid, _, _, seed, files, bindings in todo]
   rows = index.rows()
   known = {r['run_id'] for r in rows}
   for rid in unrecorded_finished(workdir, rows):  # Copied in, or finished as the driver died.
@@ -393,11 +447,6 @@ def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.s
   started = lambda rid: os.path.exists(os.path.join(workdir, 'runs', rid, runio.CHECKPOINT))
   seed_rank = {seed: i for i, seed in enumerate(sweep.seeds)}
   todo.sort(key=lambda t: (not started(t[0]), seed_rank[t[1]]))  # Stable: sweep order within.
-  if dry_run:
-    for rid, seed, files, bindings in todo:
-      print(shlex.join([sys.executable, '-m', 'ailgin.commands.train',
-                        *train_args(workdir, rid, seed, files, bindings)]))
-    return index.rows()
   os.makedirs(os.path.join(workdir, 'runs'), exist_ok=True)
   with contextlib.closing(claim_driver(workdir)):  # Released however the driver ends.
     for r in index.rows():  # Left 'running' by a driver that died: queued again below.

@@ -97,6 +97,9 @@ def load(path):
     value_sets[name] = [_from_toml(v) for v in values]
   for name in data.get('bindings', {}):
     value_sets.pop(name, None)
+  seeds = list(data.get('seeds', [0]))
+  if len(set(seeds)) != len(seeds):
+    raise SweepError(f'{path!r}: seeds {seeds} repeat a seed (two runs would share a directory).')
   num_configs = data.get('num_configs', 1)
   if grid:
     bad = [n for n in grid if not isinstance(value_sets.get(n), list)]
@@ -165,6 +168,12 @@ def recorded(sweep, k):
 def gin_bindings(sweep, sampled):
   """The gin bindings of one configuration: fixed overrides, then the sampled choices."""
   return [f'{n} = {config.gin_literal(v)}' for n, v in {**sweep.bindings, **sampled}.items()]
+
+
+def spec(sweep, bindings):
+  """What a run's index row keeps of its configuration beyond its sampled choices: the names of
+  the gin files after its launch file and its gin bindings (fixed overrides included)."""
+  return {'gin_files': [os.path.basename(f) for f in sweep.gin_files], 'bindings': bindings}
 
 
 def runs(sweep):

@@ -243,8 +243,27 @@ def _check(path, name, traj, obs_dim, action_dim):
   for k in FIELDS:
     if len(traj[k]) != n:
       raise DemonstrationError(f'{path!r}: trajectory {name} has {len(traj[k])} {k} but {n} actions.')
-    if np.issubdtype(traj[k].dtype, np.floating) and not np.all(np.isfinite(traj[k])):
+    if traj[k].dtype.kind not in 'biuf':
+      raise DemonstrationError(f'{path!r}: trajectory {name}: {k} are of type {traj[k].dtype}, '
+                               'not numbers.')
+    if traj[k].dtype.kind == 'f' and not np.all(np.isfinite(traj[k])):
       raise DemonstrationError(f'{path!r}: trajectory {name} has non-finite {k}.')
+    if traj[k].dtype.kind == 'f' and np.any(np.abs(traj[k]) > np.finfo(np.float32).max):
+      raise DemonstrationError(f'{path!r}: trajectory {name} has {k} beyond float32\'s range '
+                               '(the agent computes in float32).')
+  for k in ('terminations', 'truncations'):
+    if not np.all((traj[k] == 0) | (traj[k] == 1)):
+      bad = traj[k][(traj[k] != 0) & (traj[k] != 1)][0].item()
+      raise DemonstrationError(f'{path!r}: trajectory {name}: {k} must be booleans (or 0 / 1), '
+                               f'got {bad!r}.')
+    traj[k] = traj[k].astype(bool)
+  if traj['next_observations'].shape != traj['observations'].shape:
+    raise DemonstrationError(f'{path!r}: trajectory {name}: next_observations have shape '
+                             f'{traj["next_observations"].shape}, observations '
+                             f'{traj["observations"].shape}.')
+  if traj['rewards'].ndim != 1:
+    raise DemonstrationError(f'{path!r}: trajectory {name}: rewards must be 1-D, got shape '
+                             f'{traj["rewards"].shape}.')
   if obs_dim is not None and traj['observations'].shape[-1] != obs_dim:
     raise DemonstrationError(f'{path!r}: observations have size {traj["observations"].shape[-1]}, '
                              f'the task has {obs_dim}.')
@@ -271,10 +290,19 @@ def select(trajectories, rng, num_demonstrations=11, subsampling=20):
   if num_demonstrations > len(trajectories):
     raise DemonstrationError(f'{num_demonstrations} demonstrations requested, the file has '
                              f'{len(trajectories)}.')
+  if num_demonstrations < 1 or subsampling < 1:
+    raise DemonstrationError(f'num_demonstrations ({num_demonstrations}) and subsampling '
+                             f'({subsampling}) must be at least 1.')
   parts = []
   for traj in trajectories[:num_demonstrations]:
     idx = np.arange(int(rng.integers(0, subsampling)), len(traj['actions']), subsampling)
     parts.append({'obs': traj['observations'][idx], 'action': traj['actions'][idx],
                   'next_obs': traj['next_observations'][idx],
                   'terminal': traj['terminations'][idx], 'reward': traj['rewards'][idx]})
-  return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+  kept = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+  if not len(kept['obs']):
+    steps = sum(len(t['actions']) for t in trajectories[:num_demonstrations])
+    raise DemonstrationError(f'No expert transition kept: {num_demonstrations} trajectories of '
+                             f'{steps} steps in all, every {subsampling}th; bind subsampling '
+                             '(e.g. 1) or num_demonstrations to keep some.')
+  return kept

@@ -48,6 +48,45 @@ class RescaleAction(gym.ActionWrapper):
             ).astype(np.float32)
 
 
+class NonFiniteError(RuntimeError):
+  """An env returned a NaN or infinite observation or reward, or was given such an action."""
+
+
+class CheckFinite(gym.Wrapper):
+  """Stops a run where a non-finite value would enter it: an observation (of a reset or a step)
+  or a reward the env returns, or an action it is given; the error names the env step and the
+  coordinate. Nothing of that step reaches the replay, the statistics or a checkpoint."""
+
+  def __init__(self, env, task):
+    super().__init__(env)
+    self.task, self.steps, self.episode_steps = task, 0, 0
+
+  def _check(self, what, value):
+    value = np.asarray(value, np.float64)
+    if not np.all(np.isfinite(value)):
+      i = int(np.flatnonzero(~np.isfinite(value.reshape(-1)))[0])
+      coordinate = f'{what}[{i}]' if value.ndim else what
+      raise NonFiniteError(
+          f'Task {self.task!r}: {coordinate} = {value.reshape(-1)[i]} at env step {self.steps} of '
+          f'this env (step {self.episode_steps} of its episode); the run stops before it enters '
+          'the replay, and its last checkpoint is good.')
+
+  def reset(self, **kwargs):
+    obs, info = self.env.reset(**kwargs)
+    self.episode_steps = 0
+    self._check('the observation of a reset: observation', obs)
+    return obs, info
+
+  def step(self, action):
+    self._check('action', action)
+    obs, reward, terminated, truncated, info = self.env.step(action)
+    self.steps += 1
+    self.episode_steps += 1
+    self._check('observation', obs)
+    self._check('reward', reward)
+    return obs, reward, terminated, truncated, info
+
+
 def import_module(name, what):
   """Imports the user module ``name``; ConfigError in one line where it cannot be."""
   try:
@@ -146,7 +185,7 @@ def make_env(task=gin.REQUIRED, seed=None):
   """
   env = gym.make(check_task(task))
   check_spaces(task, env)
-  env = RescaleAction(env)
+  env = RescaleAction(CheckFinite(env, task))
   if seed is not None:
     env.action_space.seed(seed)
   return env
