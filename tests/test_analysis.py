@@ -424,3 +424,12 @@ def test_raw_scores_analyse_runs_of_a_task_without_an_expert_score(tmp_path):
   _, summary = analyze.analyze(str(tmp_path / 'r.csv'), str(tmp_path / 'out'), 'raw_avg',
                                figures=False, min_runs=1)
   assert summary['counts']['analysed'] == 2 and summary['score'] == 'raw_avg'
+
+
+def test_c29_is_a_choice_column_not_an_evaluation():
+  """eval_behavior_policy_type starts like the eval_<i> columns but is C29, a choice."""
+  df = analysis.clean(pd.DataFrame({'task': ['hopper'], 'status': ['done'], 'avg': [0.5],
+                                    'final': [0.6], 'eval_behavior_policy_type': ['mode'],
+                                    'eval_0': [3.0], 'norm_eval_0': [0.5]}))
+  assert analysis.choice_columns(df) == ['eval_behavior_policy_type']
+  assert df['eval_behavior_policy_type'][0] == 'mode' and df['raw_avg'][0] == 3.0

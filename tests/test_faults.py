@@ -105,9 +105,7 @@ def test_a_dry_run_writes_nothing(tmp_path, capsys):
   sweep = _sweep_file(tmp_path / 's.toml')
   runner.run_sweep(sweep, str(tmp_path / 'dir'), dry_run=True)
   assert len(capsys.readouterr().out.splitlines()) == 2 and not (tmp_path / 'dir').exists()
-  index = runner.Index(str(tmp_path / 'dir'))
-  index.claim(sweep.path)
-  index.commit()
+  runner.record(sweep, str(tmp_path / 'dir'))
   before = (tmp_path / 'dir' / runner.INDEX).read_bytes()
   runner.run_sweep(sweep, str(tmp_path / 'dir'), dry_run=True)
   assert (tmp_path / 'dir' / runner.INDEX).read_bytes() == before

@@ -231,7 +231,7 @@ class _Refuser:
 def test_one_driver_per_sweep_directory_and_a_dead_driver_s_runs_are_pending_again(tmp_path):
   sweep = sweeps.load(SMOKE)
   workdir = str(tmp_path)
-  sweep_runner.run_sweep(sweep, workdir, dry_run=True)
+  sweep_runner.record(sweep, workdir)
   stale = sweep_runner.run_id(1, 'quickstart', 0)
   sweep_runner.Index(workdir).set(stale, status='running')  # As a killed driver leaves it.
   status = subprocess.run([sys.executable, '-m', 'ailgin.commands.sweep', f'--workdir={workdir}',
@@ -257,7 +257,7 @@ def test_one_driver_per_sweep_directory_and_a_dead_driver_s_runs_are_pending_aga
 def test_status_tells_how_far_each_running_run_got_and_why_each_failed_run_failed(tmp_path):
   sweep = sweeps.load(SMOKE)
   workdir = str(tmp_path)
-  sweep_runner.run_sweep(sweep, workdir, dry_run=True)
+  sweep_runner.record(sweep, workdir)
   running, failed, _ = [sweep_runner.run_id(k, 'quickstart', 0) for k in range(3)]
   index = sweep_runner.Index(workdir)
   index.set(running, status='running')
@@ -285,9 +285,10 @@ def test_a_run_whose_result_is_in_its_directory_is_done(tmp_path, capsys):
             'normalized_avg': 0.15, 'normalized_final': 0.2}
   with open(os.path.join(workdir, 'runs', copied, 'result.json'), 'w') as f:
     json.dump(result, f)
-  rows = sweep_runner.run_sweep(sweep, workdir, dry_run=True)
+  sweep_runner.run_sweep(sweep, workdir, dry_run=True)
   queued = _queued(capsys)
   assert queued == [sweep_runner.run_id(k, 'quickstart', 0) for k in (0, 2)]
+  rows = sweep_runner.record(sweep, workdir).rows()  # As the sweep's command records it.
   assert {r['run_id']: r['status'] for r in rows}[copied] == 'done'
   sweep_runner.export(rows, str(tmp_path / 'results.csv'))
   table = {r['run_id']: r for r in csv.DictReader(open(tmp_path / 'results.csv'))}
@@ -320,8 +321,9 @@ def test_a_portable_copy_of_a_sweep_goes_on_where_it_stopped(tmp_path, capsys):
   assert exported.returncode != 0 and f'not exported: {note}' in exported.stderr
   assert not os.path.exists(tmp_path / 'results.csv')
   assert not os.path.exists(os.path.join(copy, sweep_runner.INDEX))  # Read, not written.
-  rows = sweep_runner.run_sweep(sweep, copy, dry_run=True)
+  rows = sweep_runner.record(sweep, copy).rows()
   assert sweep_runner.unrecorded_finished(copy, rows) == []
+  sweep_runner.run_sweep(sweep, copy, dry_run=True)
   queued = _queued(capsys)
   assert queued == [started, sweep_runner.run_id(2, 'quickstart', 0)]
   assert {r['run_id']: r['status'] for r in rows}[done] == 'done'

@@ -23,6 +23,7 @@ figures over task groups (GROUPS). Everything random (halves, bootstrap) is seed
 """
 import math
 import os
+import re
 import warnings
 import zlib
 
@@ -52,7 +53,9 @@ class ResultsError(ValueError):
 
 
 def _is_eval_column(name):
-  return name.startswith(('eval_', 'norm_eval_', 'ep_len_', 'step_'))
+  """A per-evaluation column: eval_3, norm_eval_3, ep_len_3, step_3 (not C29's
+  eval_behavior_policy_type, a choice)."""
+  return re.fullmatch(r'(eval|norm_eval|ep_len|step)_\d+', name) is not None
 
 
 def read_results(path, reruns=False):

@@ -409,44 +409,65 @@ def progress_line(rows, runs_done, runs_left, elapsed):
   return f'[sweep] {summary(rows)} | {rate:.1f} runs/h | {left}'
 
 
-def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.stderr,
-              executor=None, progress_every=60.0, cores_per_run=1):
-  """Queues every unfinished run of ``sweep`` and runs them with ``executor`` (a function
-  index -> executor; default: a LocalExecutor of ``workers``, each run on ``cores_per_run``
-  cores of its own); returns the index rows."""
-  todo = []
+def _sweep_runs(sweep, max_runs=None):
+  """(run id, config id, task, seed, gin files, gin bindings) of the sweep's first ``max_runs``
+  runs (all by default), config-major."""
+  out = []
   for k, task, seed, files, bindings in sweeps.runs(sweep):
-    todo.append((run_id(k, task, seed), k, task, seed, files, bindings))
-    if max_runs is not None and len(todo) >= max_runs:
+    out.append((run_id(k, task, seed), k, task, seed, files, bindings))
+    if max_runs is not None and len(out) >= max_runs:
       break
-  if dry_run:  # Reads the index, if there is one, and writes nothing.
-    known = {r['run_id']: r['status'] for r in read_index(workdir)}
-    finished = lambda rid: os.path.exists(os.path.join(workdir, 'runs', rid, 'result.json'))
-    for rid, _, _, seed, files, bindings in todo:
-      if known.get(rid) != 'done' and not finished(rid):
-        print(shlex.join([sys.executable, '-m', 'ailgin.commands.train',
-                          *train_args(workdir, rid, seed, files, bindings)]))
-    return read_index(workdir)
+  return out
+
+
+def record(sweep, workdir, max_runs=None):
+  """Records the sweep's runs in the index of ``workdir``: new ones pending, recorded ones
+  checked against their configuration (RuntimeError where the directory holds another sweep),
+  and as done the ones whose directory holds their result (copied in, or finished as their
+  driver died). Returns the index."""
   index = Index(workdir)
   index.claim(sweep.path)
-  for rid, k, task, seed, files, bindings in todo:
+  for rid, k, task, seed, _, bindings in _sweep_runs(sweep, max_runs):
     index.add(rid, k, task, seed, sweeps.recorded(sweep, k), sweeps.spec(sweep, bindings))
   index.commit()
-  todo = [(rid, seed, files, bindings) for rid, _, _, seed, files, bindings in todo]
   rows = index.rows()
   known = {r['run_id'] for r in rows}
-  for rid in unrecorded_finished(workdir, rows):  # Copied in, or finished as the driver died.
+  for rid in unrecorded_finished(workdir, rows):
     if rid in known:
       result = os.path.join(workdir, 'runs', rid, 'result.json')
       with open(result) as f:
         index.set(rid, status='done', ended=os.path.getmtime(result), result=f.read())
-  status = {r['run_id']: r['status'] for r in index.rows()}
-  todo = [t for t in todo if status[t[0]] != 'done']
-  # Started runs first (they resume from their checkpoints), then every configuration's first
-  # seed before any configuration's second, so that a sweep stopped early covers all its cells.
+  return index
+
+
+def pending_runs(sweep, workdir, rows, max_runs=None):
+  """The runs of the sweep that are not done, as (run id, seed, gin files, gin bindings), in the
+  order they run: started ones first (they resume from their checkpoints), then every
+  configuration's first seed before any configuration's second, so that a sweep stopped early
+  covers all its cells."""
+  status = {r['run_id']: r['status'] for r in rows}
+  finished = lambda rid: os.path.exists(os.path.join(workdir, 'runs', rid, 'result.json'))
+  todo = [(rid, seed, files, bindings) for rid, _, _, seed, files, bindings
+          in _sweep_runs(sweep, max_runs) if status.get(rid) != 'done' and not finished(rid)]
   started = lambda rid: os.path.exists(os.path.join(workdir, 'runs', rid, runio.CHECKPOINT))
   seed_rank = {seed: i for i, seed in enumerate(sweep.seeds)}
-  todo.sort(key=lambda t: (not started(t[0]), seed_rank[t[1]]))  # Stable: sweep order within.
+  return sorted(todo, key=lambda t: (not started(t[0]), seed_rank[t[1]]))  # Stable within.
+
+
+def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.stderr,
+              executor=None, progress_every=60.0, cores_per_run=1):
+  """Queues every unfinished run of ``sweep`` and runs them with ``executor`` (a function
+  index -> executor; default: a LocalExecutor of ``workers``, each run on ``cores_per_run``
+  cores of its own); returns the index rows. ``dry_run`` prints their commands instead,
+  writing nothing."""
+  if dry_run:
+    rows = read_index(workdir)
+    for rid, seed, files, bindings in pending_runs(sweep, workdir, rows, max_runs):
+      print(shlex.join([sys.executable, '-m', 'ailgin.commands.train',
+                        *train_args(workdir, rid, seed, files, bindings)]))
+    return rows
+  index = record(sweep, workdir, max_runs)
+  todo = pending_runs(sweep, workdir, index.rows(), max_runs)
   os.makedirs(os.path.join(workdir, 'runs'), exist_ok=True)
   with contextlib.closing(claim_driver(workdir)):  # Released however the driver ends.
     for r in index.rows():  # Left 'running' by a driver that died: queued again below.
