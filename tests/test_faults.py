@@ -21,13 +21,8 @@ from ailgin.commands import cli, train
 from ailgin.run import runio
 from ailgin.study import analysis, runner, sweeps
 from ailgin.tasks import demos, envs
+from test_train import FILES, TINY
 
-FILES = ['launch/quickstart.gin']
-TINY = ['num_env_steps = 600', 'min_replay_size = 200', 'bc_steps = 10', 'eval_episodes = 2',
-        'num_evaluations = 2', 'policy_layer_size = 16', 'critic_layer_size = 16',
-        'gail_mlp_num_width = 16', 'batch_size = 32', 'samples_per_insert = 32',
-        'grad_updates_per_batch = 4', 'Experiment.checkpoint_interval = 100',
-        'Experiment.log_interval = 100']
 NAN_ENV = '''import gymnasium as gym
 import numpy as np
 from gymnasium.envs.mujoco.inverted_pendulum_v5 import InvertedPendulumEnv

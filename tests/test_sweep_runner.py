@@ -1,4 +1,5 @@
 import concurrent.futures
+import contextlib
 import csv
 import dataclasses
 import json
@@ -6,6 +7,7 @@ import os
 import shutil
 import subprocess
 import sys
+import threading
 import time
 
 import pandas as pd
@@ -239,7 +241,7 @@ def test_one_driver_per_sweep_directory_and_a_dead_driver_s_runs_are_pending_aga
                           check=True).stdout
   assert status.splitlines() == [
       'pending: 2, running: 1',
-      f'running {stale}: 0 env steps',  # Not started: no files of its own yet.
+      f'queued {stale}: not started on any node yet',  # No attempt in its log.txt.
       "no driver is running: the runs marked running were interrupted; the sweep's command "
       'resumes them']
   lock = sweep_runner.claim_driver(workdir)  # A live driver: a second one is refused.
@@ -265,6 +267,8 @@ def test_status_tells_how_far_each_running_run_got_and_why_each_failed_run_faile
   index.commit()
   rundir = os.path.join(workdir, 'runs', running)
   _log_steps(rundir, (1000, 2000, 3000))
+  with open(os.path.join(rundir, 'log.txt'), 'w') as f:
+    f.write(f'{sweep_runner.ATTEMPT} host h (pid 1) at 2026-12-18 10:00:00\n')
   runio.MetricsWriter(rundir).write('eval', {'step': 2000, 'eval_index': 0, 'return': 250.4, 'normalized_return': 0.123})
   with open(os.path.join(rundir, 'train.jsonl'), 'a') as f:
     f.write('{"step": 4000, "episode_ret')  # The run is writing its next row.
@@ -329,3 +333,47 @@ def test_a_portable_copy_of_a_sweep_goes_on_where_it_stopped(tmp_path, capsys):
   assert {r['run_id']: r['status'] for r in rows}[done] == 'done'
   with pytest.raises(FileExistsError, match='not empty'):
     sweep_runner.portable_copy(workdir, copy)
+
+
+def test_a_run_waiting_for_a_core_says_so_and_each_attempt_names_its_host(tmp_path):
+  """The wait goes to the run's log, which --status reads: queued (no attempt yet), waiting
+  (an attempt, no core yet) and running runs are told apart."""
+  import socket  # pylint: disable=import-outside-toplevel
+  lock_dir = tmp_path / 'locks'
+  held = [sweep_runner.claim_cores(1, lock_dir=str(lock_dir))[1]
+          for _ in os.sched_getaffinity(0)]  # Every core claimed.
+  rundir = tmp_path / 'runs' / 'r'
+  rundir.mkdir(parents=True)
+  def run():  # A short command once a core is free: the help of ailgin-train.
+    with contextlib.suppress(RuntimeError):
+      sweep_runner.execute_run(['--helpshort'], str(rundir / 'log.txt'), 1,
+                               env={'AILGIN_CORE_LOCK_DIR': str(lock_dir)})
+  thread = threading.Thread(target=run)
+  thread.start()
+  rows = [{'run_id': 'r', 'status': 'running'}]
+  for _ in range(100):
+    if 'waiting' in sweep_runner.run_lines(str(tmp_path), rows)[0]:
+      break
+    time.sleep(0.1)
+  line = sweep_runner.run_lines(str(tmp_path), rows)[0]
+  assert line.startswith(f'waiting r: host {socket.gethostname()} (pid {os.getpid()}) at ')
+  assert 'waiting for 1 free core(s)' in line
+  for files in held:
+    files[0].close()
+  thread.join(60)
+  log = (rundir / 'log.txt').read_text()
+  assert log.count(sweep_runner.ATTEMPT) == 1 and '[ailgin-sweep] pinned to cores' in log
+
+
+def test_runs_start_with_the_drivers_environment_and_a_gpu_share(monkeypatch):
+  monkeypatch.setenv('AILGIN_SCORES', '/s/scores.json')
+  monkeypatch.setenv('XLA_FLAGS', '--xla_x')
+  monkeypatch.setenv('UNRELATED', '1')
+  env = sweep_runner.run_environment()
+  assert env['AILGIN_SCORES'] == '/s/scores.json' and env['XLA_FLAGS'] == '--xla_x'
+  assert env['AILGIN_CORE_LOCK_DIR'] == sweep_runner.CORE_LOCK_DIR and 'UNRELATED' not in env
+  assert 'XLA_PYTHON_CLIENT_PREALLOCATE' not in env
+  quarter = sweep_runner.run_environment(0.25)
+  assert quarter['XLA_PYTHON_CLIENT_PREALLOCATE'] == 'false'
+  assert quarter['XLA_PYTHON_CLIENT_MEM_FRACTION'] == '0.237'
+  assert 'XLA_PYTHON_CLIENT_MEM_FRACTION' not in sweep_runner.run_environment(1)

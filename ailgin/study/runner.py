@@ -19,6 +19,7 @@ import re
 import shlex
 import shutil
 import signal
+import socket
 import sqlite3
 import subprocess
 import sys
@@ -169,24 +170,25 @@ def driver_running(workdir):
   return False
 
 
-def claim_cores(count, poll_seconds=1.0):
+def claim_cores(count, poll_seconds=1.0, lock_dir=None, log=sys.stderr):
   """Claims ``count`` of this process's CPUs for one run; returns (cores, lock files).
 
-  A core is claimed by an exclusive flock on ``CORE_LOCK_DIR/cpu<N>.lock``, held until the
-  files are closed or the process dies, so the runs of every sweep on this machine, local
-  workers and Ray tasks alike, never share a core. Waits until ``count`` cores are free,
-  saying so once on stderr.
+  A core is claimed by an exclusive flock on ``<lock_dir>/cpu<N>.lock`` (default
+  CORE_LOCK_DIR), held until the files are closed or the process dies, so the runs of every
+  sweep on this machine, local workers and Ray tasks alike, never share a core. Waits until
+  ``count`` cores are free, saying so once in ``log`` (the run's log.txt, which --status reads).
   """
+  lock_dir = lock_dir or CORE_LOCK_DIR
   allowed = sorted(os.sched_getaffinity(0))
   if count > len(allowed):
     raise RuntimeError(f'--cores_per_run={count}, but this machine lets runs use '
                        f'{len(allowed)} cores.')
-  os.makedirs(CORE_LOCK_DIR, exist_ok=True)
+  os.makedirs(lock_dir, exist_ok=True)
   waiting = False
   while True:
     held = []
     for cpu in allowed:
-      f = open(os.path.join(CORE_LOCK_DIR, f'cpu{cpu}.lock'), 'w')  # pylint: disable=consider-using-with
+      f = open(os.path.join(lock_dir, f'cpu{cpu}.lock'), 'w')  # pylint: disable=consider-using-with
       try:
         fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
       except BlockingIOError:
@@ -198,8 +200,8 @@ def claim_cores(count, poll_seconds=1.0):
     for _, f in held:
       f.close()
     if not waiting:
-      print(f'[sweep] waiting for {count} free core(s) of {allowed}: the others are claimed by '
-            f'runs holding locks in {CORE_LOCK_DIR}', file=sys.stderr, flush=True)
+      print(f'{WAITING} {count} free core(s) of {allowed}: the others are claimed by runs '
+            f'holding locks in {lock_dir}', file=log, flush=True)
       waiting = True
     time.sleep(poll_seconds)
 
@@ -231,31 +233,59 @@ def forward_import_paths(sweep_path):
   os.environ['PYTHONPATH'] = os.pathsep.join(paths)
 
 
-def execute_run(args, log_path, cores_per_run=0, cwd=None):
+# What of the driver's environment its runs need, beside every AILGIN_* variable (the core lock
+# directory, the score table): passed to each Ray task, whose worker has its node's environment
+# (a local run inherits the driver's).
+FORWARDED_ENV = ('PYTHONPATH', 'MINARI_DATASETS_PATH', 'XLA_FLAGS', 'JAX_PLATFORMS',
+                 'JAX_ENABLE_X64', 'TF_CPP_MIN_LOG_LEVEL')
+ATTEMPT, WAITING = '[ailgin-sweep] attempt on', '[ailgin-sweep] waiting for'  # log.txt lines.
+
+
+def run_environment(gpus_per_run=0):
+  """The variables each run of this driver starts with on any node: FORWARDED_ENV and AILGIN_*
+  as the driver has them (its core lock directory always), and where runs share GPUs, JAX told
+  not to preallocate (its default takes 75% of a GPU) and, for a fraction of one, to keep to
+  it."""
+  env = {k: v for k, v in os.environ.items() if k in FORWARDED_ENV or k.startswith('AILGIN_')}
+  env.pop(PARENT_PID_ENV, None)
+  env['AILGIN_CORE_LOCK_DIR'] = CORE_LOCK_DIR
+  if gpus_per_run:
+    env['XLA_PYTHON_CLIENT_PREALLOCATE'] = 'false'
+    if gpus_per_run < 1:
+      env['XLA_PYTHON_CLIENT_MEM_FRACTION'] = f'{0.95 * gpus_per_run:.3f}'
+  return env
+
+
+def execute_run(args, log_path, cores_per_run=0, cwd=None, env=None):
   """Runs ``python -m ailgin.commands.train args`` with this process's Python, appending its output to
   ``log_path``, on ``cores_per_run`` claimed cores (0: unpinned); raises RuntimeError with the
   run's own error line when it fails. Every executor calls this (the Ray one on a cluster node,
   with that node's Python and checkout). The run starts in ``cwd`` (the driver's working
   directory, so that relative paths in its gin files mean what they mean there) where this
-  machine has it, else in the repository."""
+  machine has it, else in the repository, with ``env`` (``run_environment``) over this
+  process's environment. Each attempt is a line of the run's log: host, process, time; a wait
+  for free cores is another."""
   python = [sys.executable]
-  env = {**os.environ, PARENT_PID_ENV: str(os.getpid())}  # The run dies with this process.
+  env = {**os.environ, **(env or {}), PARENT_PID_ENV: str(os.getpid())}  # Dies with this process.
   cores, locks = None, []
-  if cores_per_run:
-    cores, locks = claim_cores(cores_per_run)
-    thread_env, python = pinned(cores)
-    env.update(thread_env)
-  cmd = python + ['-m', 'ailgin.commands.train', *args]
-  try:
-    with open(log_path, 'a') as log:
-      if cores:
+  with open(log_path, 'a') as log:
+    log.write(f'{ATTEMPT} host {socket.gethostname()} (pid {os.getpid()}) at '
+              f'{time.strftime("%Y-%m-%d %H:%M:%S")}\n')
+    log.flush()
+    try:
+      if cores_per_run:
+        cores, locks = claim_cores(cores_per_run, lock_dir=env.get('AILGIN_CORE_LOCK_DIR'),
+                                   log=log)
+        thread_env, python = pinned(cores)
+        env.update(thread_env)
         log.write(f'[ailgin-sweep] pinned to cores {cores}\n')
         log.flush()
+      cmd = python + ['-m', 'ailgin.commands.train', *args]
       proc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, env=env,
                             cwd=cwd if cwd and os.path.isdir(cwd) else config.REPO_ROOT)
-  finally:
-    for f in locks:
-      f.close()
+    finally:
+      for f in locks:
+        f.close()
   if proc.returncode != 0:
     with open(log_path) as f:
       tail = f.read()[-2000:]
@@ -295,8 +325,9 @@ class RayExecutor:
     except ImportError as e:
       raise RuntimeError('--backend=ray needs Ray: pip install -e .[ray]') from e
     self.ray, self.index, self.cores_per_run, self.cwd = ray, index, cores_per_run, os.getcwd()
-    if not ray.is_initialized():
-      ray.init(address=address, num_cpus=num_cpus, include_dashboard=False,
+    self.env = run_environment(gpus_per_run)
+    if not ray.is_initialized():  # No address: a Ray of this process, not a cluster found.
+      ray.init(address=address or 'local', num_cpus=num_cpus, include_dashboard=False,
                log_to_driver=False)
     self.task = ray.remote(execute_run).options(
         num_cpus=cpus_per_run, num_gpus=gpus_per_run, max_retries=max_retries,
@@ -304,7 +335,7 @@ class RayExecutor:
 
   def submit(self, rid, args, log_path):
     self.index.set(rid, status='running', started=time.time(), error=None)  # Queued or running.
-    return self.task.remote(args, log_path, self.cores_per_run, self.cwd).future()
+    return self.task.remote(args, log_path, self.cores_per_run, self.cwd, self.env).future()
 
   def shutdown(self):
     self.ray.shutdown()
@@ -346,6 +377,17 @@ def run_steps(rundir):
   return (train[-1]['step'] if train else 0), (int(total.group(1)) if total else None)
 
 
+def _log_marks(rundir):
+  """The driver's lines in a run's log.txt (ATTEMPT, WAITING, pinned) since its last attempt."""
+  try:
+    with open(os.path.join(rundir, 'log.txt'), errors='replace') as f:
+      marks = [l.strip() for l in f if l.startswith('[ailgin-sweep] ')]
+  except OSError:
+    return []
+  starts = [i for i, l in enumerate(marks) if l.startswith(ATTEMPT)]
+  return marks[starts[-1]:] if starts else []
+
+
 def run_lines(workdir, rows):
   """One line per running or failed run: how far it got (env steps of its total, its last
   evaluation) or its error."""
@@ -355,6 +397,14 @@ def run_lines(workdir, rows):
       lines.append(f"failed {r['run_id']}: {r['error']}")
     elif r['status'] == 'running':
       rundir = os.path.join(workdir, 'runs', r['run_id'])
+      marks = _log_marks(rundir)
+      if not marks:  # Submitted, not started: Ray has not given it a worker yet.
+        lines.append(f"queued {r['run_id']}: not started on any node yet")
+        continue
+      if marks[-1].startswith(WAITING):
+        lines.append(f"waiting {r['run_id']}: {marks[-2][len(ATTEMPT):].strip()}; "
+                     f"{marks[-1][len('[ailgin-sweep] '):]}")
+        continue
       step, total = run_steps(rundir)
       line = f"running {r['run_id']}: {step:,}{f' of {total:,}' if total else ''} env steps"
       evals = runio.MetricsWriter(rundir).read('eval')

@@ -144,8 +144,9 @@ MIN_TRANSITIONS = 200  # Fewer kept expert transitions than this get a warning.
 
 
 def selection_warnings(trajectories, kept, num_demonstrations, subsampling):
-  """What ``select`` left that a user should know: few transitions, or no terminal one of the
-  trajectories that have some (their ends then never reach the discriminator)."""
+  """What ``select`` left that a user should know: few transitions, or, where at least half the
+  trajectories end in a termination (a task of reaching a goal), none of those terminal
+  transitions (the discriminator then never sees an episode end)."""
   used = trajectories[:num_demonstrations]
   steps = sum(len(t['actions']) for t in used)
   terminals = int(sum(np.sum(t['terminations']) for t in used))
@@ -154,7 +155,8 @@ def selection_warnings(trajectories, kept, num_demonstrations, subsampling):
     out.append(f'{len(kept["obs"])} expert transitions kept ({len(used)} trajectories of '
                f'{steps} steps in all, every {subsampling}th): fewer than {MIN_TRANSITIONS}; '
                'bind num_demonstrations or subsampling (e.g. subsampling = 1) to keep more')
-  if terminals and not np.any(kept['terminal']):
+  ending = sum(bool(np.any(t['terminations'])) for t in used)
+  if 2 * ending >= len(used) and not np.any(kept['terminal']):  # Episodes that end in a goal.
     out.append(f'none of the {terminals} terminal transitions of the {len(used)} trajectories is '
                f'kept by subsampling every {subsampling}th (each is kept only on its '
                "trajectory's grid): the demonstrations show no episode end")
