@@ -50,7 +50,8 @@ flags.DEFINE_string('policy', None, 'With --task: roll out a Python callable "mo
                     "(one observation -> one action within the task's own bounds, e.g. a "
                     "scripted controller or a function calling an SB3 model's predict) as the "
                     'expert; its module is found on sys.path or in the working directory.')
-flags.DEFINE_string('dataset', None, 'A D4RL HDF5 file, or a Minari dataset id or directory, to score.')
+flags.DEFINE_string('dataset', None, 'A D4RL HDF5 file, or a Minari dataset id or directory, '
+                    'to score.')
 flags.DEFINE_string('task', None, 'With --dataset: the task the dataset was recorded on.')
 flags.DEFINE_string('score_key', None, 'With --dataset: the scores.json row to write '
                     '(default: "<task>/<dataset file name>").')

@@ -82,8 +82,9 @@ class Index:
         self.db.commit()
       self.db.execute('SELECT count(*) FROM runs').fetchone()
     except sqlite3.Error as e:
-      raise RuntimeError(f'{self.path} is not a readable sweep index ({e}); move it away to start '
-                         'the sweep\'s index afresh (finished runs are found again in runs/).') from e
+      raise RuntimeError(f'{self.path} is not a readable sweep index ({e}); move it away to '
+                         'start the sweep\'s index afresh (finished runs are found again in '
+                         'runs/).') from e
 
   def claim(self, sweep_path):
     """Records the sweep file this directory belongs to; RuntimeError naming both where it

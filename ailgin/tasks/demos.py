@@ -131,9 +131,9 @@ def _to_unit_actions(path, trajectories, source, low, high):
     bounds = ('[-1, 1] (the policy\'s actions)' if unit else
               f'the task\'s bounds (low {low.tolist()}, high {high.tolist()})')
     raise DemonstrationError(
-        f'{path!r}: {int(outside.sum())} of {outside.size} action values ({int(outside.any(1).sum())}'
-        f' of {len(actions)} transitions) lie outside {bounds}; the agent acts in [-1, 1] '
-        'mapped onto the task\'s bounds and could not take them.')
+        f'{path!r}: {int(outside.sum())} of {outside.size} action values '
+        f'({int(outside.any(1).sum())} of {len(actions)} transitions) lie outside {bounds}; the '
+        'agent acts in [-1, 1] mapped onto the task\'s bounds and could not take them.')
   if not unit and not (np.all(low == -1.0) and np.all(high == 1.0)):  # Else the identity.
     for t in trajectories:
       t['actions'] = np.clip(2.0 * (t['actions'] - low) / (high - low) - 1.0, -1.0, 1.0
@@ -208,7 +208,8 @@ def _load_d4rl(f):
 
 def _load_minari(path, dataset_id=None):
   """A Minari dataset directory, or the dataset ``dataset_id`` (local, else downloaded)."""
-  what = f'Minari dataset id {path!r}' if dataset_id else f'{path!r} is a directory (a Minari dataset?)'
+  what = (f'Minari dataset id {path!r}' if dataset_id
+          else f'{path!r} is a directory (a Minari dataset?)')
   try:
     import minari  # pylint: disable=import-outside-toplevel
   except ImportError as e:
