@@ -399,14 +399,14 @@ def run_lines(workdir, rows):
     elif r['status'] == 'running':
       rundir = os.path.join(workdir, 'runs', r['run_id'])
       marks = _log_marks(rundir)
-      if not marks:  # Submitted, not started: Ray has not given it a worker yet.
+      step, total = run_steps(rundir)
+      if not marks and not step:  # Submitted, not started: Ray has not given it a worker yet.
         lines.append(f"queued {r['run_id']}: not started on any node yet")
         continue
-      if marks[-1].startswith(WAITING):
+      if marks and marks[-1].startswith(WAITING):
         lines.append(f"waiting {r['run_id']}: {marks[-2][len(ATTEMPT):].strip()}; "
                      f"{marks[-1][len('[ailgin-sweep] '):]}")
         continue
-      step, total = run_steps(rundir)
       line = f"running {r['run_id']}: {step:,}{f' of {total:,}' if total else ''} env steps"
       evals = runio.MetricsWriter(rundir).read('eval')
       if evals:
