@@ -5,6 +5,7 @@ import dataclasses
 import json
 import os
 import shutil
+import socket
 import subprocess
 import sys
 import threading
@@ -43,6 +44,10 @@ def test_interrupted_sweep_finishes_every_run_exactly_once_and_exports(tmp_path)
       assert '[ailgin-sweep] pinned to cores [' in f.read()
   rows = sweep_runner.run_sweep(sweep, workdir, workers=2)  # Nothing left to run.
   assert _done_lines(workdir) == {sweep_runner.run_id(k, 'quickstart', 0): 1 for k in range(3)}
+  attempts = sweep_runner.Index(workdir).attempt_rows()  # One each, where and how it ran.
+  assert sorted(a['run_id'] for a in attempts) == sorted(_done_lines(workdir))
+  assert {(a['host'], a['outcome']) for a in attempts} == {(socket.gethostname(), 'done')}
+  assert all(a['started'] <= a['ended'] for a in attempts)
 
   out = tmp_path / 'study' / 'results.csv'  # A directory that does not exist yet.
   sweep_runner.export(rows, str(out))
@@ -377,3 +382,22 @@ def test_runs_start_with_the_drivers_environment_and_a_gpu_share(monkeypatch):
   assert quarter['XLA_PYTHON_CLIENT_PREALLOCATE'] == 'false'
   assert quarter['XLA_PYTHON_CLIENT_MEM_FRACTION'] == '0.237'
   assert 'XLA_PYTHON_CLIENT_MEM_FRACTION' not in sweep_runner.run_environment(1)
+
+
+def test_an_attempt_whose_node_died_is_recorded_lost_and_the_retry_with_its_outcome(tmp_path):
+  rundir = tmp_path / 'runs' / 'r'
+  rundir.mkdir(parents=True)
+  (rundir / 'log.txt').write_text(
+      f'{sweep_runner.ATTEMPT} host old (pid 1) at 2020-01-01 00:00:00\n'  # An earlier driver's.
+      f'{sweep_runner.ENDED} at 2020-01-01 00:10:00: exit code 1\n'
+      f'{sweep_runner.ATTEMPT} host a (pid 7) at 2030-01-01 10:00:00\nailgin-train output\n'
+      f'{sweep_runner.ATTEMPT} host b (pid 9) at 2030-01-01 10:05:00\n'
+      f'{sweep_runner.ENDED} at 2030-01-01 10:30:00: exit code 0\n')
+  index = sweep_runner.Index(str(tmp_path))
+  since = time.mktime(time.strptime('2029-12-31', '%Y-%m-%d'))
+  index.add_attempts('r', str(rundir), since, 'done')
+  rows = index.attempt_rows()
+  assert [(a['host'], a['pid'], a['outcome']) for a in rows] == [('a', 7, 'lost'), ('b', 9, 'done')]
+  assert rows[0]['ended'] is None and rows[1]['ended'] - rows[1]['started'] == 25 * 60
+  assert sweep_runner.attempt_lines(str(tmp_path)) == [
+      'r: attempt on host a (pid 7) at 2030-01-01 10:00:00 lost (its worker or node died), retried']

@@ -30,9 +30,9 @@ from absl import flags
 from ailgin import config
 from ailgin.commands import cli
 from ailgin.study import sweeps
-from ailgin.study.runner import (RayExecutor, driver_running, export, forward_import_paths,
-                                 portable_copy, read_index, run_lines, run_sweep, summary,
-                                 unrecorded_finished)
+from ailgin.study.runner import (RayExecutor, attempt_lines, driver_running, export,
+                                 forward_import_paths, portable_copy, read_index, run_lines,
+                                 run_sweep, summary, unrecorded_finished)
 
 flags.DEFINE_string('sweep', None, 'Sweep file (TOML, e.g. launch/sweeps/main.toml).')
 flags.DEFINE_integer('workers', 1, 'Runs at once (local backend).')
@@ -84,7 +84,7 @@ def main(argv):
       print(f'wrote {len(rows)} runs to {FLAGS.export}')
     else:
       print(summary(rows))
-      for line in run_lines(workdir, rows):
+      for line in run_lines(workdir, rows) + attempt_lines(workdir):
         print(line)
       if unrecorded:
         print(note)

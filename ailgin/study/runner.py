@@ -59,6 +59,9 @@ SCHEMA = """CREATE TABLE IF NOT EXISTS runs (
 # spec: what else makes a run's configuration (the sweep's gin files and bindings, as JSON);
 # meta: the sweep file the directory belongs to.
 META = 'CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT)'
+# One row per attempt of a run (a Ray retry after its node died is another): where, when, how.
+ATTEMPTS = """CREATE TABLE IF NOT EXISTS attempts (
+  run_id TEXT, host TEXT, pid INTEGER, started REAL, ended REAL, outcome TEXT)"""
 
 
 class Index:
@@ -76,6 +79,7 @@ class Index:
         self.db = sqlite3.connect(self.path, check_same_thread=False)
         self.db.execute(SCHEMA)
         self.db.execute(META)
+        self.db.execute(ATTEMPTS)
         columns = [r[1] for r in self.db.execute('PRAGMA table_info(runs)')]
         if 'spec' not in columns:  # An index of an earlier version: its runs' specs are taken.
           self.db.execute('ALTER TABLE runs ADD COLUMN spec TEXT')
@@ -112,6 +116,25 @@ class Index:
                          'another sweep; use a new --workdir.')
     elif old[1] is None:
       self.db.execute('UPDATE runs SET spec = ? WHERE run_id = ?', (spec, run_id))
+
+  def add_attempts(self, run_id, rundir, since, outcome):
+    """Records the attempts of a run that ended with ``outcome`` ('done' or 'failed'), as its
+    log.txt has them from ``since`` (this driver's submission) on: the last with ``outcome``,
+    each earlier one 'lost' (its worker or node died; Ray retried the run)."""
+    found = attempts(rundir, since)
+    with self.lock:
+      for i, (host, pid, started, ended, _) in enumerate(found):
+        self.db.execute('INSERT INTO attempts VALUES (?, ?, ?, ?, ?, ?)',
+                        (run_id, host, pid, started, ended if ended else None,
+                         outcome if i == len(found) - 1 else 'lost'))
+      self.db.commit()
+
+  def attempt_rows(self):
+    with self.lock:
+      cur = self.db.execute('SELECT run_id, host, pid, started, ended, outcome FROM attempts '
+                            'ORDER BY run_id, started')
+      keys = [d[0] for d in cur.description]
+      return [dict(zip(keys, r)) for r in cur.fetchall()]
 
   def set(self, run_id, **fields):
     cols = ', '.join(f'{k} = ?' for k in fields)
@@ -239,7 +262,32 @@ def forward_import_paths(sweep_path):
 # (a local run inherits the driver's).
 FORWARDED_ENV = ('PYTHONPATH', 'MINARI_DATASETS_PATH', 'XLA_FLAGS', 'JAX_PLATFORMS',
                  'JAX_ENABLE_X64', 'TF_CPP_MIN_LOG_LEVEL')
-ATTEMPT, WAITING = '[ailgin-sweep] attempt on', '[ailgin-sweep] waiting for'  # log.txt lines.
+# The lines execute_run writes in a run's log.txt (--status and the index read them).
+ATTEMPT, WAITING = '[ailgin-sweep] attempt on', '[ailgin-sweep] waiting for'
+ENDED, TIME_FORMAT = '[ailgin-sweep] attempt ended', '%Y-%m-%d %H:%M:%S'
+_ATTEMPT_LINE = re.compile(r'\[ailgin-sweep\] attempt on host (\S+) \(pid (\d+)\) at (.+)$')
+
+
+def attempts(rundir, since=0.0):
+  """The attempts a run's log.txt records from time ``since`` on: (host, pid, started, ended,
+  exit code) each, ended and exit code None for one whose worker or node died before it ended."""
+  out = []
+  try:
+    with open(os.path.join(rundir, 'log.txt'), errors='replace') as f:
+      lines = [l.rstrip('\n') for l in f if l.startswith('[ailgin-sweep] attempt')]
+  except OSError:
+    return out
+  for line in lines:
+    m = _ATTEMPT_LINE.match(line)
+    if m:
+      started = time.mktime(time.strptime(m.group(3), TIME_FORMAT))
+      if started >= int(since):
+        out.append([m.group(1), int(m.group(2)), started, None, None])
+    elif line.startswith(ENDED) and out and out[-1][3] is None:
+      stamp, _, code = line[len(ENDED) + len(' at '):].partition(': exit code ')
+      out[-1][3] = time.mktime(time.strptime(stamp, TIME_FORMAT))
+      out[-1][4] = int(code)
+  return [tuple(a) for a in out]
 
 
 def run_environment(gpus_per_run=0):
@@ -271,7 +319,7 @@ def execute_run(args, log_path, cores_per_run=0, cwd=None, env=None):
   cores, locks = None, []
   with open(log_path, 'a') as log:
     log.write(f'{ATTEMPT} host {socket.gethostname()} (pid {os.getpid()}) at '
-              f'{time.strftime("%Y-%m-%d %H:%M:%S")}\n')
+              f'{time.strftime(TIME_FORMAT)}\n')
     log.flush()
     try:
       if cores_per_run:
@@ -287,10 +335,11 @@ def execute_run(args, log_path, cores_per_run=0, cwd=None, env=None):
     finally:
       for f in locks:
         f.close()
+    log.write(f'{ENDED} at {time.strftime(TIME_FORMAT)}: exit code {proc.returncode}\n')
   if proc.returncode != 0:
     with open(log_path) as f:
       tail = f.read()[-2000:]
-    lines = tail.strip().splitlines() or ['']
+    lines = [l for l in tail.strip().splitlines() if not l.startswith(ENDED)] or ['']
     # The entry point's own one-line error if it printed one, else the last line.
     message = next((l for l in reversed(lines) if l.startswith('ailgin-train:')), lines[-1])
     raise RuntimeError(f'exit code {proc.returncode}: {message}')
@@ -387,6 +436,20 @@ def _log_marks(rundir):
     return []
   starts = [i for i, l in enumerate(marks) if l.startswith(ATTEMPT)]
   return marks[starts[-1]:] if starts else []
+
+
+def attempt_lines(workdir):
+  """A line per lost attempt the index records (a run retried after its worker or node died)."""
+  path = os.path.join(workdir, INDEX)
+  if not os.path.exists(path):
+    return []
+  try:
+    rows = Index(workdir, read_only=True).attempt_rows()
+  except sqlite3.Error:  # An index of an earlier version: no attempts table.
+    return []
+  return [f"{a['run_id']}: attempt on host {a['host']} (pid {a['pid']}) at "
+          f"{time.strftime(TIME_FORMAT, time.localtime(a['started']))} lost (its worker or node "
+          'died), retried' for a in rows if a['outcome'] == 'lost']
 
 
 def run_lines(workdir, rows):
@@ -528,6 +591,7 @@ def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.s
     runner = executor(index) if executor else LocalExecutor(index, workers, cores_per_run)
     try:
       futures = {}
+      submitted = time.time()
       for rid, seed, files, bindings in todo:
         os.makedirs(os.path.join(workdir, 'runs', rid), exist_ok=True)
         log = os.path.join(workdir, 'runs', rid, 'log.txt')
@@ -542,8 +606,11 @@ def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.s
             future.result()
             with open(os.path.join(workdir, 'runs', rid, 'result.json')) as f:
               index.set(rid, status='done', ended=time.time(), result=f.read())
+            outcome = 'done'
           except Exception as e:  # A failed run is recorded and does not stop the sweep.
-            index.set(rid, status='failed', ended=time.time(), error=str(e))
+            index.set(rid, status='failed', ended=time.time(), error=' '.join(str(e).split()))
+            outcome = 'failed'
+          index.add_attempts(rid, os.path.join(workdir, 'runs', rid), submitted, outcome)
           progress.finished.append(rid)
         print(progress.line(index.rows(), time.time() - start), file=out, flush=True)
     finally:
