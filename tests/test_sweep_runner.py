@@ -245,8 +245,8 @@ def test_one_driver_per_sweep_directory_and_a_dead_driver_s_runs_are_pending_aga
                            '--status'], cwd=config.REPO_ROOT, capture_output=True, text=True,
                           check=True).stdout
   assert status.splitlines() == [
-      'pending: 2, running: 1',
-      f'queued {stale}: not started on any node yet',  # No attempt in its log.txt.
+      'pending: 2, queued: 1',  # Marked running in the index, no attempt in its log.txt.
+      f'queued {stale}: not started on any node yet',
       "no driver is running: the runs marked running were interrupted; the sweep's command "
       'resumes them']
   lock = sweep_runner.claim_driver(workdir)  # A live driver: a second one is refused.
@@ -363,6 +363,8 @@ def test_a_run_waiting_for_a_core_says_so_and_each_attempt_names_its_host(tmp_pa
   line = sweep_runner.run_lines(str(tmp_path), rows)[0]
   assert line.startswith(f'waiting r: host {socket.gethostname()} (pid {os.getpid()}) at ')
   assert 'waiting for 1 free core(s)' in line
+  assert sweep_runner.summary(rows, str(tmp_path)) == 'waiting for a core: 1'
+  assert sweep_runner.summary(rows) == 'running: 1'  # The index's own statuses.
   for files in held:
     files[0].close()
   thread.join(60)

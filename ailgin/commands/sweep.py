@@ -83,7 +83,7 @@ def main(argv):
       export(rows, FLAGS.export)
       print(f'wrote {len(rows)} runs to {FLAGS.export}')
     else:
-      print(summary(rows))
+      print(summary(rows, workdir))
       for line in run_lines(workdir, rows) + attempt_lines(workdir):
         print(line)
       if unrecorded:

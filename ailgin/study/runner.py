@@ -408,11 +408,26 @@ def read_index(workdir):
   return Index(workdir, read_only=True).rows()
 
 
-def summary(rows):
+def summary(rows, workdir=None):
+  """'done: 3, pending: 12, running: 2': the runs per status in the index; with ``workdir``,
+  the running ones split by what their logs say (``run_state``): queued, waiting for a core,
+  running."""
   counts = {}
   for r in rows:
-    counts[r['status']] = counts.get(r['status'], 0) + 1
+    status = r['status']
+    if status == 'running' and workdir is not None:
+      status = run_state(os.path.join(workdir, 'runs', r['run_id']))
+    counts[status] = counts.get(status, 0) + 1
   return ', '.join(f'{k}: {v}' for k, v in sorted(counts.items())) or 'no runs'
+
+
+def run_state(rundir):
+  """What a run the index marks running is doing, from its log.txt and metrics: 'queued' (no
+  attempt yet: Ray has not given it a worker), 'waiting for a core' or 'running'."""
+  marks = _log_marks(rundir)
+  if not marks and not run_steps(rundir)[0]:
+    return 'queued'
+  return 'waiting for a core' if marks and marks[-1].startswith(WAITING) else 'running'
 
 
 def run_steps(rundir):
@@ -461,15 +476,16 @@ def run_lines(workdir, rows):
       lines.append(f"failed {r['run_id']}: {r['error']}")
     elif r['status'] == 'running':
       rundir = os.path.join(workdir, 'runs', r['run_id'])
-      marks = _log_marks(rundir)
-      step, total = run_steps(rundir)
-      if not marks and not step:  # Submitted, not started: Ray has not given it a worker yet.
+      state = run_state(rundir)
+      if state == 'queued':
         lines.append(f"queued {r['run_id']}: not started on any node yet")
         continue
-      if marks and marks[-1].startswith(WAITING):
+      if state == 'waiting for a core':
+        marks = _log_marks(rundir)
         lines.append(f"waiting {r['run_id']}: {marks[-2][len(ATTEMPT):].strip()}; "
                      f"{marks[-1][len('[ailgin-sweep] '):]}")
         continue
+      step, total = run_steps(rundir)
       line = f"running {r['run_id']}: {step:,}{f' of {total:,}' if total else ''} env steps"
       evals = runio.MetricsWriter(rundir).read('eval')
       if evals:
@@ -512,15 +528,16 @@ class DriverProgress:
     return done, left
 
   def line(self, rows, elapsed):
-    return progress_line(rows, *self.done_and_left(rows), elapsed)
+    return progress_line(rows, *self.done_and_left(rows), elapsed, self.workdir)
 
 
-def progress_line(rows, runs_done, runs_left, elapsed):
-  """'[sweep] done: 3, running: 2, ... | 1.5 runs/h | ~80 min left': the index's summary, this
-  driver's rate (``runs_done`` in ``elapsed`` seconds) and the time ``runs_left`` take at it."""
+def progress_line(rows, runs_done, runs_left, elapsed, workdir=None):
+  """'[sweep] done: 3, running: 2, ... | 1.5 runs/h | ~80 min left': the index's summary (its
+  running runs told apart where ``workdir`` is given), this driver's rate (``runs_done`` in
+  ``elapsed`` seconds) and the time ``runs_left`` take at it."""
   rate = runs_done / elapsed * 3600 if elapsed > 0 else 0.0
   left = f'~{runs_left / rate * 60:.0f} min left' if rate else 'time left unknown yet'
-  return f'[sweep] {summary(rows)} | {rate:.1f} runs/h | {left}'
+  return f'[sweep] {summary(rows, workdir)} | {rate:.1f} runs/h | {left}'
 
 
 def _sweep_runs(sweep, max_runs=None):
