@@ -421,10 +421,11 @@ def summary(rows, workdir=None):
   return ', '.join(f'{k}: {v}' for k, v in sorted(counts.items())) or 'no runs'
 
 
-def run_state(rundir):
-  """What a run the index marks running is doing, from its log.txt and metrics: 'queued' (no
-  attempt yet: Ray has not given it a worker), 'waiting for a core' or 'running'."""
-  marks = _log_marks(rundir)
+def run_state(rundir, marks=None):
+  """What a run the index marks running is doing, from its log.txt's ``marks`` (``_log_marks``)
+  and metrics: 'queued' (no attempt yet: Ray has not given it a worker), 'waiting for a core'
+  or 'running'."""
+  marks = _log_marks(rundir) if marks is None else marks
   if not marks and not run_steps(rundir)[0]:
     return 'queued'
   return 'waiting for a core' if marks and marks[-1].startswith(WAITING) else 'running'
@@ -476,12 +477,12 @@ def run_lines(workdir, rows):
       lines.append(f"failed {r['run_id']}: {r['error']}")
     elif r['status'] == 'running':
       rundir = os.path.join(workdir, 'runs', r['run_id'])
-      state = run_state(rundir)
+      marks = _log_marks(rundir)
+      state = run_state(rundir, marks)
       if state == 'queued':
         lines.append(f"queued {r['run_id']}: not started on any node yet")
         continue
       if state == 'waiting for a core':
-        marks = _log_marks(rundir)
         lines.append(f"waiting {r['run_id']}: {marks[-2][len(ATTEMPT):].strip()}; "
                      f"{marks[-1][len('[ailgin-sweep] '):]}")
         continue

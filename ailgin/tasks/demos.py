@@ -293,9 +293,6 @@ def select(trajectories, rng, num_demonstrations=11, subsampling=20):
   if num_demonstrations > len(trajectories):
     raise DemonstrationError(f'{num_demonstrations} demonstrations requested, the file has '
                              f'{len(trajectories)}.')
-  if num_demonstrations < 1 or subsampling < 1:
-    raise DemonstrationError(f'num_demonstrations ({num_demonstrations}) and subsampling '
-                             f'({subsampling}) must be at least 1.')
   parts = []
   for traj in trajectories[:num_demonstrations]:
     idx = np.arange(int(rng.integers(0, subsampling)), len(traj['actions']), subsampling)
