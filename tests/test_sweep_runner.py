@@ -5,6 +5,7 @@ import dataclasses
 import json
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -122,7 +123,7 @@ def test_a_failing_run_is_recorded_and_does_not_stop_the_sweep(tmp_path):
   assert sweep_runner.summary(rows) == 'done: 1, failed: 1'
 
 
-def test_ray_backend_runs_the_smoke_sweep(tmp_path):
+def test_ray_backend_runs_the_smoke_sweep(tmp_path, capsys):
   ray = pytest.importorskip('ray')
   workdir = str(tmp_path / 'sweep')
   executor = lambda index: sweep_runner.RayExecutor(index, num_cpus=2)
@@ -130,6 +131,27 @@ def test_ray_backend_runs_the_smoke_sweep(tmp_path):
   assert not ray.is_initialized()  # The executor shuts Ray down.
   assert [r['status'] for r in rows] == ['done'] * 3
   assert _done_lines(workdir) == {sweep_runner.run_id(k, 'quickstart', 0): 1 for k in range(3)}
+  # A failed run's error is its own line, not Ray's traceback.
+  path = tmp_path / 'mixed.toml'
+  path.write_text(open(SMOKE).read().replace('num_configs = 3', 'num_configs = 1')
+                  .replace('[bindings]', '[values]\ngail_reward = ["no_such_reward"]\n[bindings]'))
+  rows = sweep_runner.run_sweep(sweeps.load(str(path)), str(tmp_path / 'mixed'), executor=executor)
+  assert rows[0]['error'].startswith('exit code 1: ailgin-train: ') and '\x1b' not in rows[0]['error']
+  assert 'no_such_reward' in rows[0]['error'] and 'Traceback' not in rows[0]['error']
+  # Where no node reads the driver's token in the sweep directory (another directory at its
+  # path), the run fails with one line saying so, and the node is reported once.
+  def blind(index):
+    runner = sweep_runner.RayExecutor(index, num_cpus=2)
+    runio.atomic_write(runner.check[0], 'a token of another sweep directory')
+    return runner
+  capsys.readouterr()
+  rows = sweep_runner.run_sweep(sweeps.load(SMOKE), str(tmp_path / 'blind'), max_runs=2,
+                                executor=blind)
+  assert [r['status'] for r in rows] == ['failed'] * 2
+  assert rows[0]['error'] == (f'no node of the Ray cluster that can take a run sees '
+                              f'{tmp_path / "blind"} (the sweep directory and launch files must '
+                              'be at the same paths on every node)')
+  assert capsys.readouterr().err.count('does not see') == 1
 
 
 def _log_steps(rundir, steps, total=200000):
@@ -403,3 +425,80 @@ def test_an_attempt_whose_node_died_is_recorded_lost_and_the_retry_with_its_outc
   assert rows[0]['ended'] is None and rows[1]['ended'] - rows[1]['started'] == 25 * 60
   assert sweep_runner.attempt_lines(str(tmp_path)) == [
       'r: attempt on host a (pid 7) at 2030-01-01 10:00:00 lost (its worker or node died), retried']
+
+
+def _ray_cli(*args):
+  return [sys.executable, '-c', 'import sys; from ray.scripts.scripts import main; sys.exit(main())',
+          *args]
+
+
+def _can_unshare_mounts():
+  return shutil.which('unshare') is not None and subprocess.run(
+      ['unshare', '-m', 'true'], capture_output=True, check=False).returncode == 0
+
+
+def _evals(workdir):
+  runs = os.path.join(workdir, 'runs')
+  return {rid: [{k: v for k, v in row.items() if k != 'time'}
+                for row in runio.MetricsWriter(os.path.join(runs, rid)).read('eval')]
+          for rid in sorted(os.listdir(runs))}
+
+
+@pytest.mark.skipif(not _can_unshare_mounts(), reason='needs mount namespaces (unshare -m)')
+def test_a_ray_cluster_loses_a_node_mid_run_and_skips_one_that_cannot_see_the_sweep(tmp_path):
+  """A real three-node cluster on this machine: one node (its own mount namespace, the test's
+  directory hidden under a tmpfs) cannot see the sweep, one is killed mid-run. Started from
+  another directory with a relative --workdir, every run ends done once, evaluations identical
+  to the local backend's; the blind node is reported once, the lost attempt recorded."""
+  pytest.importorskip('ray')
+  from ray import cluster_utils  # pylint: disable=import-outside-toplevel
+  shared = tmp_path / 'shared'
+  shared.mkdir()
+  (shared / 'often.gin').write_text('Experiment.checkpoint_interval = 100\n')
+  sweep_file = shared / 'sweep.toml'
+  sweep_file.write_text(open(SMOKE).read().replace('[bindings]', 'gin_files = ["often.gin"]\n'
+                                                   '[bindings]'))
+  local = str(tmp_path / 'local')
+  sweep_runner.run_sweep(sweeps.load(str(sweep_file)), local, workers=2)
+
+  cluster = cluster_utils.Cluster(initialize_head=True, head_node_args={'num_cpus': 0})
+  blind = None
+  try:
+    good = [cluster.add_node(num_cpus=1) for _ in range(2)]
+    blind = subprocess.Popen(
+        ['unshare', '-m', 'sh', '-c', f'mount -t tmpfs tmpfs {tmp_path} && exec "$@"', 'sh',
+         *_ray_cli('start', f'--address={cluster.address}', '--num-cpus=1', '--block')],
+        start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    cluster.wait_for_nodes()
+    elsewhere = tmp_path / 'elsewhere'
+    elsewhere.mkdir()
+    driver = subprocess.Popen(
+        [sys.executable, '-m', 'ailgin.commands.sweep', f'--sweep={sweep_file}',
+         '--workdir=rel/sweep', '--backend=ray', f'--ray_address={cluster.address}'],
+        cwd=elsewhere, stderr=subprocess.PIPE, text=True)
+    workdir = elsewhere / 'rel' / 'sweep'
+    victim, deadline = None, time.time() + 300
+    while victim is None and time.time() < deadline:  # A run past its first checkpoint.
+      for rundir in (workdir / 'runs').glob('*'):
+        lines = [a for a in sweep_runner.attempts(str(rundir)) if a[3] is None]
+        if lines and (rundir / 'checkpoint.npz').exists():
+          node = lines[-1][0].split('/')[1]
+          victim = next(n for n in good if n.node_id.startswith(node))
+      time.sleep(0.2)
+    assert victim is not None, 'no run reached a checkpoint'
+    cluster.remove_node(victim, allow_graceful=False)
+    _, err = driver.communicate(timeout=600)
+    assert driver.returncode == 0, err
+  finally:
+    if blind is not None:
+      os.killpg(blind.pid, signal.SIGKILL)
+    cluster.shutdown()
+  rows = sweep_runner.read_index(str(workdir))
+  assert [r['status'] for r in rows] == ['done'] * 3
+  assert _done_lines(str(workdir)) == _done_lines(local)
+  assert _evals(str(workdir)) == _evals(local)
+  blind_lines = [l for l in err.splitlines() if 'does not see' in l]
+  assert len(blind_lines) == 1 and str(tmp_path) in blind_lines[0], err
+  attempts = sweep_runner.Index(str(workdir), read_only=True).attempt_rows()
+  assert sorted(a['outcome'] for a in attempts) == ['done'] * 3 + ['lost']
+  assert {a['host'].split('/')[1] for a in attempts} <= {n.node_id[:8] for n in good}

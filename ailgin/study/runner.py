@@ -305,20 +305,20 @@ def run_environment(gpus_per_run=0):
   return env
 
 
-def execute_run(args, log_path, cores_per_run=0, cwd=None, env=None):
+def execute_run(args, log_path, cores_per_run=0, cwd=None, env=None, where=None):
   """Runs ``python -m ailgin.commands.train args`` with this process's Python, appending its output to
   ``log_path``, on ``cores_per_run`` claimed cores (0: unpinned); raises RuntimeError with the
   run's own error line when it fails. Every executor calls this (the Ray one on a cluster node,
   with that node's Python and checkout). The run starts in ``cwd`` (the driver's working
   directory, so that relative paths in its gin files mean what they mean there) where this
   machine has it, else in the repository, with ``env`` (``run_environment``) over this
-  process's environment. Each attempt is a line of the run's log: host, process, time; a wait
-  for free cores is another."""
+  process's environment. Each attempt is a line of the run's log: ``where`` (default: the
+  host), process, time; a wait for free cores is another."""
   python = [sys.executable]
   env = {**os.environ, **(env or {}), PARENT_PID_ENV: str(os.getpid())}  # Dies with this process.
   cores, locks = None, []
   with open(log_path, 'a') as log:
-    log.write(f'{ATTEMPT} host {socket.gethostname()} (pid {os.getpid()}) at '
+    log.write(f'{ATTEMPT} host {where or socket.gethostname()} (pid {os.getpid()}) at '
               f'{time.strftime(TIME_FORMAT)}\n')
     log.flush()
     try:
@@ -362,30 +362,114 @@ class LocalExecutor:
     self.pool.shutdown()
 
 
+# In the sweep directory: a token the Ray driver writes, which a node must read there, at the
+# same path, before it takes a run (``ray_run``).
+NODE_CHECK = 'ray-node-check'
+NODE_ID_LABEL = 'ray.io/node-id'  # Ray's label of every node: its node id.
+
+
+class SweepNotSeen(RuntimeError):
+  """A Ray node that does not see what a run needs at the driver's paths: the sweep directory
+  (its token) or a gin file."""
+
+  def __init__(self, node, host, path):
+    super().__init__(node, host, path)
+    self.node, self.host, self.path = node, host, path
+
+  def __str__(self):
+    return f'node {self.node[:8]} on host {self.host} does not see {self.path}'
+
+
+def ray_run(check, needed, args, log_path, cores_per_run, cwd, env):
+  """A run as a Ray task: ``execute_run`` once this node reads the driver's token at ``check``
+  (token path, token) and has every path of ``needed``; else SweepNotSeen, before anything is
+  written."""
+  import ray  # pylint: disable=import-outside-toplevel
+  node, host = ray.get_runtime_context().get_node_id(), socket.gethostname()
+  path, token = check
+  try:
+    with open(path) as f:
+      seen = f.read() == token
+  except OSError:
+    seen = False
+  if not seen:
+    raise SweepNotSeen(node, host, os.path.dirname(path))
+  for p in needed:
+    if not os.path.exists(p):
+      raise SweepNotSeen(node, host, p)
+  execute_run(args, log_path, cores_per_run, cwd, env, where=f'{host}/{node[:8]}')
+
+
 class RayExecutor:
-  """Each run a Ray task (``execute_run``) with its own CPU/GPU request, retried up to
+  """Each run a Ray task (``ray_run``) with its own CPU/GPU request, retried up to
   ``max_retries`` times when its worker or node dies (a run that fails is not retried: it
   is recorded as failed). The sweep directory must be on storage every node sees, at the same
-  path, and ailgin installed on every node."""
+  path, and ailgin installed on every node: a node that does not see the directory or a run's
+  gin files is reported once (a line to ``out``) and given no more runs; its run goes to
+  another."""
 
   def __init__(self, index, address=None, cpus_per_run=1, gpus_per_run=0, max_retries=3,
-               num_cpus=None, cores_per_run=0):
+               num_cpus=None, cores_per_run=0, out=None):
     try:
       import ray  # pylint: disable=import-outside-toplevel
     except ImportError as e:
       raise RuntimeError('--backend=ray needs Ray: pip install -e .[ray]') from e
     self.ray, self.index, self.cores_per_run, self.cwd = ray, index, cores_per_run, os.getcwd()
-    self.env = run_environment(gpus_per_run)
+    self.env, self.out = run_environment(gpus_per_run), out or sys.stderr
+    self.needs = {'CPU': cpus_per_run, 'GPU': gpus_per_run}
+    self.check = (os.path.join(os.path.dirname(index.path), NODE_CHECK), os.urandom(16).hex())
+    runio.atomic_write(*self.check)
+    self.unseen, self.lock = set(), threading.Lock()  # Nodes given no more runs.
     if not ray.is_initialized():  # No address: a Ray of this process, not a cluster found.
       ray.init(address=address or 'local', num_cpus=num_cpus, include_dashboard=False,
                log_to_driver=False)
-    self.task = ray.remote(execute_run).options(
+    self.task, self.options = ray.remote(ray_run), dict(
         num_cpus=cpus_per_run, num_gpus=gpus_per_run, max_retries=max_retries,
         retry_exceptions=False)
 
   def submit(self, rid, args, log_path):
     self.index.set(rid, status='running', started=time.time(), error=None)  # Queued or running.
-    return self.task.remote(args, log_path, self.cores_per_run, self.cwd, self.env).future()
+    outer = concurrent.futures.Future()
+    self._start(outer, args, log_path)
+    return outer
+
+  def _start(self, outer, args, log_path):
+    options = dict(self.options)
+    with self.lock:
+      if self.unseen:
+        options['label_selector'] = {NODE_ID_LABEL: f'!in({",".join(sorted(self.unseen))})'}
+    needed = [a.split('=', 1)[1] for a in args if a.startswith('--gin_files=')]
+    ref = self.task.options(**options).remote(self.check, needed, args, log_path,
+                                              self.cores_per_run, self.cwd, self.env)
+    ref.future().add_done_callback(lambda f: self._ended(f, outer, args, log_path))
+
+  def _ended(self, future, outer, args, log_path):
+    try:
+      self._settle(future, outer, args, log_path)
+    except Exception as e:  # pylint: disable=broad-except  # Never a future left unsettled.
+      outer.set_exception(e)
+
+  def _settle(self, future, outer, args, log_path):
+    error = future.exception()
+    error = getattr(error, 'cause', None) or error  # A task's own exception, not Ray's wrapper.
+    if not isinstance(error, SweepNotSeen):
+      if error is None:
+        outer.set_result(None)
+      else:
+        outer.set_exception(error)
+      return
+    with self.lock:
+      if error.node not in self.unseen:
+        self.unseen.add(error.node)
+        print(f'[sweep] {error}: it is given no more runs', file=self.out, flush=True)
+      able = {n['NodeID'] for n in self.ray.nodes() if n['Alive'] and all(
+          n['Resources'].get(k, 0) >= v for k, v in self.needs.items() if v)}
+      if not able - self.unseen:
+        outer.set_exception(RuntimeError(
+            f'no node of the Ray cluster that can take a run sees {error.path} (the sweep '
+            'directory and launch files must be at the same paths on every node)'))
+        return
+    self._start(outer, args, log_path)
 
   def shutdown(self):
     self.ray.shutdown()
@@ -626,7 +710,8 @@ def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.s
               index.set(rid, status='done', ended=time.time(), result=f.read())
             outcome = 'done'
           except Exception as e:  # A failed run is recorded and does not stop the sweep.
-            index.set(rid, status='failed', ended=time.time(), error=' '.join(str(e).split()))
+            error = ' '.join(re.sub(r'\x1b\[[0-9;]*m', '', str(e)).split())  # One plain line.
+            index.set(rid, status='failed', ended=time.time(), error=error)
             outcome = 'failed'
           index.add_attempts(rid, os.path.join(workdir, 'runs', rid), submitted, outcome)
           progress.finished.append(rid)
