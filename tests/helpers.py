@@ -1,5 +1,10 @@
-"""Shared test helpers: configurables built with registry defaults plus overrides."""
-from ailgin import registry
+"""Shared test helpers: configurables built with registry defaults plus overrides; the metric
+names the documentation defines."""
+import json
+import os
+import re
+
+from ailgin import config, registry
 from ailgin.discriminator import learner as discriminator
 from ailgin.rl import networks, sac
 
@@ -25,3 +30,22 @@ def sac_config(**overrides):
 
 def network_spec(**overrides):
   return networks.NetworkSpec(**{**registry_kwargs('NetworkSpec'), **overrides})
+
+
+def documented_metrics():
+  """The names docs/metrics.md defines: the first column of its tables."""
+  with open(os.path.join(config.REPO_ROOT, 'docs', 'metrics.md')) as f:
+    return set(re.findall(r'^\| `(\w+)` \|', f.read(), re.M))
+
+
+def undocumented_metrics(workdir):
+  """The names a run's train.jsonl, eval.jsonl and result.json use that docs/metrics.md does not
+  define."""
+  names = set()
+  for log in ('train.jsonl', 'eval.jsonl'):
+    with open(os.path.join(workdir, log)) as f:
+      for line in f:
+        names |= set(json.loads(line))
+  with open(os.path.join(workdir, 'result.json')) as f:
+    names |= set(json.load(f))
+  return names - documented_metrics()

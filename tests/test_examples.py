@@ -1,4 +1,4 @@
-"""The README's "Your own task" walk, command for command, on a copy of examples/pointmass/ sized
+"""docs/your-own-task.md's walk, command for command, on a copy of examples/pointmass/ sized
 down to seconds: a user's env module, a Minari dataset, a scripted expert, two runs, a sweep of two
 configurations, its export and analysis."""
 import json
@@ -16,9 +16,9 @@ TOY = {'num_env_steps': 600, 'min_replay_size': 200, 'bc_steps': 20, 'num_evalua
        'eval_episodes': 2}
 
 
-def readme_commands():
-  """The commands of the README block marked "your-own-task", without the copy-and-cd line."""
-  with open(os.path.join(config.REPO_ROOT, 'README.md')) as f:
+def walk_commands():
+  """The commands of the block marked "your-own-task", without the copy-and-cd line."""
+  with open(os.path.join(config.REPO_ROOT, 'docs', 'your-own-task.md')) as f:
     text = f.read()
   block = re.search(r'<!-- your-own-task:.*?-->\n```bash\n(.*?)```', text, re.S).group(1)
   lines = block.strip().replace('\\\n', ' ').splitlines()
@@ -44,7 +44,7 @@ def test_the_readme_walk_through_a_users_own_task(tmp_path):
   env = {**os.environ, 'MINARI_DATASETS_PATH': str(tmp_path / 'minari'),
          'AILGIN_SCORES': str(tmp_path / 'scores.json')}
   env.pop('PYTHONPATH', None)  # The module is found in the working directory alone.
-  for command in readme_commands():
+  for command in walk_commands():
     proc = subprocess.run(['bash', '-c', command], cwd=work, env=env, capture_output=True,
                           text=True, timeout=900)
     assert proc.returncode == 0, f'{command}\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}'

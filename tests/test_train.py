@@ -12,6 +12,7 @@ import pytest
 from ailgin import config
 from ailgin.commands import train
 from ailgin.run import experiment, expert_policy, offpolicy, runio
+from helpers import undocumented_metrics
 
 TINY = ['num_env_steps = 600', 'min_replay_size = 200', 'bc_steps = 10', 'eval_episodes = 2',
         'num_evaluations = 2', 'policy_layer_size = 16', 'critic_layer_size = 16',
@@ -50,6 +51,7 @@ def test_entry_point_writes_the_run_record(tmp_path):
   assert {'disc_loss', 'disc_accuracy', 'critic_loss', 'policy_loss', 'steps_per_sec'} <= set(train_rows[-1])
   assert FAILURE_SIGNS <= set(train_rows[-1])
   assert any(r['mean_episode_length'] for r in train_rows)
+  assert not undocumented_metrics(workdir)  # docs/metrics.md defines every name logged.
   # Re-launching from the saved operative config alone reproduces every choice.
   resolved = config.parse([str(workdir / 'operative_config.gin')], [], finalize=False)
   assert runio.jsonable(config.record(resolved)) == choices
@@ -237,6 +239,7 @@ def test_deterministic_learners_run_end_to_end(tmp_path, algo):
   choices = json.loads((tmp_path / 'choices.json').read_text())
   assert choices['C8']['value'] == algo and not choices['C17']['active']
   assert choices['C25']['active'] == (algo == 'd4pg') and choices['C33']['active']
+  assert not undocumented_metrics(tmp_path)
 
 
 def test_ppo_discriminator_takes_c44_steps_per_rl_gradient_step(tmp_path):
@@ -246,6 +249,7 @@ def test_ppo_discriminator_takes_c44_steps_per_rl_gradient_step(tmp_path):
   disc = runio.load_checkpoint(str(tmp_path))['state']['disc']  # Its leaves: the optimizer's
   counts = [int(x) for x in disc if np.ndim(x) == 0]  # step count is the only scalar.
   assert counts and set(counts) == {3 * 2 * 4}
+  assert not undocumented_metrics(tmp_path)
 
 
 def _task_launch_files_with_shipped_demonstrations():

@@ -128,7 +128,7 @@ def refill(replay, env, agent, policies, steps_per_policy, seed, explicit_absorb
 
   ``policies`` is a list of (params, normalization stats), e.g. an expert run's snapshots: a
   portable copy (no replay) of a long run resumes on a mixture of the policies it trained on
-  rather than on its last one's transitions alone (README, "What a run writes"). Episode j of
+  rather than on its last one's transitions alone (docs/runs.md). Episode j of
   policy i resets with the seed (``seed``, evaluation.REFILL_STREAM, i, j); the normalization
   statistics are not touched.
   """

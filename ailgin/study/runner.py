@@ -726,7 +726,7 @@ def portable_copy(workdir, dst):
   checkpoint (its result.json marks it finished); returns (finished, left out) counts. A started
   run is left out and starts again from the beginning, so that it ends as an uninterrupted run of
   its configuration and seed would: resumed without its replay it would not (it refills the
-  replay with its current policy first; README, "What a run writes"). The copy has no
+  replay with its current policy first; docs/runs.md). The copy has no
   index: the sweep's command with ``--workdir=dst`` writes one, skips the finished runs and runs
   the others."""
   runio.require_new_directory(dst)

@@ -86,8 +86,8 @@ def load(path, obs_dim=None, action_dim=None, action_bounds=None):
     else:
       raise DemonstrationError(
           f'Demonstration file {path!r} does not exist. Bind `demonstrations` to an ailgin or '
-          'D4RL file, a Minari dataset id or directory, or make one with ailgin-demos (see the '
-          'README).')
+          'D4RL file, a Minari dataset id or directory, or make one with ailgin-demos (see '
+          'docs/your-own-task.md).')
   else:
     try:
       f = h5py.File(path, 'r')

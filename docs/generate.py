@@ -1,0 +1,278 @@
+"""Writes the tables of README.md and docs/ from the committed result files.
+
+  python docs/generate.py           # rewrite every generated block in place
+  python docs/generate.py --check   # list the stale blocks and exit 1 (tests/test_docs.py)
+
+A block is the lines between ``<!-- generated: NAME -->`` and ``<!-- end generated -->``; NAME
+is a function of BLOCKS, which reads only committed files (``bench/results/``, the registry), so
+a figure in a table is the figure in its file. Prose around a table quotes the same files.
+"""
+import glob
+import json
+import os
+import re
+import sys
+
+import numpy as np
+import pandas as pd
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+from ailgin import registry  # pylint: disable=wrong-import-position
+from ailgin.commands import choices  # pylint: disable=wrong-import-position
+
+STUDY = os.path.join(ROOT, 'bench', 'results', 'study')
+PAGES = ['README.md'] + sorted(os.path.relpath(p, ROOT) for p in glob.glob(
+    os.path.join(ROOT, 'docs', '**', '*.md'), recursive=True))
+BLOCK = re.compile(r'(<!-- generated: (\w+) -->\n)(.*?)(<!-- end generated -->)', re.S)
+
+
+def num(x, digits=2):
+  """A figure as the pages write it: fixed decimals, a true minus sign."""
+  return f'{x:.{digits}f}'.replace('-', '−')
+
+
+def per_seed(values, fmt=num):
+  return ' / '.join(fmt(v) for v in values)
+
+
+def kilo(step):
+  return '1M' if int(step) == 1000000 else f'{int(step) // 1000}k'
+
+
+def table(headers, rows):
+  lines = ['| ' + ' | '.join(headers) + ' |', '|' + '---|' * len(headers)]
+  return '\n'.join(lines + ['| ' + ' | '.join(str(c) for c in r) + ' |' for r in rows])
+
+
+def study(name):
+  return pd.read_csv(os.path.join(STUDY, name, 'results.csv'))
+
+
+def curve(run, prefix='norm_eval'):
+  cols = sorted((c for c in run.index if c.startswith(prefix + '_')),
+                key=lambda c: int(c.rsplit('_', 1)[1]))
+  return np.array([run[c] for c in cols], dtype=float)
+
+
+def replaced(base, rerun, keys):
+  """``base`` with its rows of the same ``keys`` as a row of ``rerun`` replaced by it
+  (ailgin-analyze --reruns)."""
+  index = lambda t: t.set_index(keys).index
+  return pd.concat([base[~index(base).isin(index(rerun))], rerun], ignore_index=True)
+
+
+REWARDS = [('neg_log_one_minus_d', '−ln(1−D)'), ('airl', 'AIRL'), ('log_d', 'ln D'),
+           ('fairl', 'FAIRL')]
+
+
+def reward_absorbing_runs():
+  keys = ['task', 'seed', 'gail_reward', 'explicit_absorbing_state']
+  return replaced(study('reward_absorbing_hopper'), study('reward_absorbing_with_absorbing'),
+                  keys).sort_values('seed')
+
+
+def reward_absorbing():
+  runs, rows = reward_absorbing_runs(), []
+  for absorbing in (False, True):
+    for value, label in REWARDS:
+      cell = runs[(runs.gail_reward == value) & (runs.explicit_absorbing_state == absorbing)]
+      rows.append([label, absorbing, per_seed(cell['final']), per_seed(cell['avg']),
+                   per_seed(cell['ep_len_9'], lambda v: f'{v:.0f}')])
+  return table(['C30 reward', 'C32 absorbing', 'final normalized return (per seed)',
+                'area under the curve (per seed)', 'training-episode length at 100k'], rows)
+
+
+NORMALIZATIONS = ['none', 'fixed', 'online']
+
+
+def obs_normalization():
+  runs = study('obs_normalization_hopper').sort_values('seed')
+  out = os.path.join(STUDY, 'obs_normalization_hopper')
+  iqm = pd.read_csv(os.path.join(out, 'iqm.csv')).query("group == 'all'").set_index('value')
+  p95 = pd.read_csv(os.path.join(out, 'percentiles.csv')).query(
+      "group == 'hopper'").set_index('value')
+  rows = []
+  for mode in NORMALIZATIONS:
+    cell = runs[runs.obs_normalization == mode]
+    lowest = [curve(r)[curve(r, 'step') >= 60000].min() for _, r in cell.iterrows()]
+    i, p = iqm.loc[mode], p95.loc[mode]
+    rows.append([mode, per_seed(cell['avg']), num(cell['avg'].mean()),
+                 f'{num(i.iqm)} [{num(i.ci_low)}, {num(i.ci_high)}]',
+                 f'{num(p.p95_all)}; {num(p.p95_mean)} ± {num(p.p95_std)}',
+                 per_seed(cell['final']), per_seed(lowest)])
+  return table(['C55', 'area under the curve (per seed)', 'mean', 'IQM [95% CI]',
+                '95th percentile (all runs; mean ± std over halves)', 'final (per seed)',
+                'lowest evaluation from 60k (per seed)'], rows)
+
+
+REGULARIZERS = [('none', 1e-6), ('none', 3e-5), ('gp', 3e-5), ('spectral_norm', 3e-5),
+                ('mixup', 3e-5), ('pugail', 1e-6), ('pugail', 3e-5), ('dropout', 3e-5),
+                ('weight_decay', 3e-5), ('entropy', 1e-6), ('entropy', 3e-5)]
+REGULARIZER_LABELS = {'none': 'none', 'gp': 'GP', 'spectral_norm': 'spectral norm',
+                      'mixup': 'mixup', 'pugail': 'PUGAIL', 'dropout': 'dropout',
+                      'weight_decay': 'weight decay', 'entropy': 'entropy'}
+
+
+def regularizer_runs():
+  return pd.concat([study(n) for n in ('regularizers_hopper', 'regularizers_hopper_none_lr',
+                                       'regularizers_hopper_pugail_entropy_lr')],
+                   ignore_index=True).sort_values('seed')
+
+
+def regularizers():
+  runs, rows = regularizer_runs(), []
+  for reg, lr in REGULARIZERS:
+    cell = runs[(runs.regularizer == reg) & np.isclose(runs.gail_discriminator_learning_rate, lr)]
+    first, lowest = [], []
+    for _, r in cell.iterrows():
+      evals, steps = curve(r), curve(r, 'step')
+      hit = np.flatnonzero(evals >= 0.9)
+      first.append(kilo(steps[hit[0]]) if hit.size else '—')
+      lowest.append(num(evals[hit[0]:].min()) if hit.size else '—')
+    rows.append([REGULARIZER_LABELS[reg], f'{lr:.0e}'.replace('e-0', 'e-'), per_seed(cell['avg']),
+                 num(cell['avg'].mean()), per_seed(cell['final']), ' / '.join(first),
+                 ' / '.join(lowest), per_seed(cell['ep_len_9'], lambda v: f'{v:.0f}')])
+  return table(['C45', 'C42', 'area under the curve (per seed)', 'mean', 'final (per seed)',
+                'first ≥ 0.9 (per seed)', 'lowest evaluation from then on',
+                'training-episode length at 200k'], rows)
+
+
+LEARNING_CHECKS = ['hopper', 'hopper-td3', 'hopper-d4pg', 'walker2d', 'half_cheetah', 'ant']
+TASK_IDS = {'hopper': 'Hopper-v5', 'walker2d': 'Walker2d-v5', 'half_cheetah': 'HalfCheetah-v5',
+            'ant': 'Ant-v5', 'humanoid': 'Humanoid-v5'}
+
+
+def learning_check(name):
+  with open(os.path.join(ROOT, 'bench', 'results', f'learning-{name}.json')) as f:
+    return json.load(f)
+
+
+def learning_checks():
+  rows = []
+  for name in LEARNING_CHECKS:
+    check = learning_check(name)
+    for run in check['runs']:
+      evals, steps = np.array(run['normalized_evals']), np.array(run['env_steps'])
+      hit = np.flatnonzero(evals >= 0.8)
+      rows.append([f"{TASK_IDS[check['task']]}, {check['algorithm'].upper()}", run['seed'],
+                   f"≥ 0.8 by {kilo(check['num_env_steps'])}",
+                   ' '.join(num(e) for e in evals), f'{num(evals.max())} at {kilo(steps[evals.argmax()])}',
+                   kilo(steps[hit[0]]) if hit.size else '—', run.get('obs_normalization', '—'),
+                   'yes' if run['reached_target'] else 'no'])
+  return table(['check', 'seed', 'target', 'normalized evaluations (10 of 10 episodes, evenly '
+                'spaced)', 'best', 'first ≥ 0.8', 'C55', 'passed'], rows)
+
+
+def headline():
+  ra = reward_absorbing_runs()
+  area = lambda v, a: ra[(ra.gail_reward == v) & (ra.explicit_absorbing_state == a)]['avg'].mean()
+  on = ' / '.join(num(area(v, True)) for v, _ in REWARDS[:3])
+  off = ' / '.join(num(area(v, False)) for v, _ in REWARDS[:3])
+  on_runs = study('obs_normalization_hopper')
+  norm = ', '.join(f'{m} {num(on_runs[on_runs.obs_normalization == m]["avg"].mean())}'
+                   for m in ('fixed', 'online', 'none'))
+  rr = regularizer_runs()
+  reg = lambda r, lr: num(rr[(rr.regularizer == r) & np.isclose(
+      rr.gail_discriminator_learning_rate, lr)]['avg'].mean())
+  passed = [learning_check(n) for n in LEARNING_CHECKS]
+  rows = [
+      ['Reward function × absorbing state (Hopper-v5, 2 seeds, 100k)',
+       f'area under the curve, −ln(1−D) / AIRL / ln D: {on} with the absorbing state, {off} '
+       'without', 'without it, −ln(1−D) ≫ ln D (a reward bias); with it the gap closes, AIRL '
+       'best', '[page](docs/findings/reward-absorbing.md)'],
+      ['Observation normalization (Hopper-v5, 3 seeds, 200k)', f'area: {norm}',
+       'strong effect, best mode task dependent', '[page](docs/findings/obs-normalization.md)'],
+      ['Regularizers at their best C42 (Hopper-v5, 2 seeds, 200k)',
+       f"area: mixup {reg('mixup', 3e-5)}, spectral norm {reg('spectral_norm', 3e-5)}, none "
+       f"{reg('none', 3e-5)}, GP {reg('gp', 3e-5)}; none / PUGAIL / entropy at 1e-6: "
+       f"{reg('none', 1e-6)} / {reg('pugail', 1e-6)} / {reg('entropy', 1e-6)}",
+       'minor gains on the easy tasks; none / PUGAIL / entropy best at low C42',
+       '[page](docs/findings/regularizers.md)'],
+      ['Learning checks (best configuration)',
+       f"{sum(c['passed'] for c in passed)} of {len(passed)} passed: "
+       + ', '.join(f"{TASK_IDS[c['task']]} {c['algorithm'].upper()}" for c in passed),
+       'the best configuration imitates every Gym task', '[page](docs/learning-checks.md)'],
+  ]
+  return table(['finding', "ailgin's figure", "the paper's claim", 'details'], rows)
+
+
+def bench_results(name):
+  with open(os.path.join(ROOT, 'bench', 'results', f'{name}-cpu.json')) as f:
+    return json.load(f)
+
+
+def throughput():
+  data = bench_results('throughput')
+  rows = [[r['algorithm'].upper(), r['task'], f"`{r.get('command', data['command'])}`",
+           f"{r['env_steps_per_sec']:.1f}", f"{r['update_call_ms']:.1f}",
+           num(r['update_fraction_of_roofline']), num(r['loop_fraction_of_roofline'])]
+          for r in data['results']]
+  return table(['C8', 'task', 'command', 'env steps/s', 'one update call (ms)',
+                'update / roofline', 'loop / roofline'], rows) + (
+      f"\n\n{data['machine']}, {data['date']}; rows with their own command ran pinned to a core.")
+
+
+def analysis_bench():
+  data = bench_results('analysis')
+  rows = [[f"{r['runs']:,}", r['choices'], r['tasks'], f"{r['analysis_s']:.0f}",
+           f"{r['stages_s'].get('figures_and_report', 0):.0f}", f"`{r['command']}`"]
+          for r in data['results']]
+  return table(['runs', 'choices', 'tasks', 'analysis (s)', 'of which figures and report (s)',
+                'command'], rows) + f"\n\n{data['machine']}, {data['date']}."
+
+
+def choices_reference():
+  return choices.render(choices.rows(), 'markdown', None)
+
+
+def choices_main():
+  return choices.render(choices.rows(), 'markdown', 'main')
+
+
+BLOCKS = {f.__name__: f for f in (reward_absorbing, obs_normalization, regularizers,
+                                  learning_checks, headline, throughput, analysis_bench,
+                                  choices_reference, choices_main)}
+
+
+def render(text, path):
+  def fill(m):
+    if m.group(2) not in BLOCKS:
+      raise KeyError(f'{path}: no generator named {m.group(2)!r}; known: {sorted(BLOCKS)}')
+    return m.group(1) + BLOCKS[m.group(2)]() + '\n' + m.group(4)
+  return BLOCK.sub(fill, text)
+
+
+def stale():
+  """The (page, block) pairs whose text differs from what the files give now."""
+  out = []
+  for page in PAGES:
+    with open(os.path.join(ROOT, page)) as f:
+      text = f.read()
+    fresh = render(text, page)
+    if fresh != text:
+      out += [(page, m.group(2)) for m, n in zip(BLOCK.finditer(text), BLOCK.finditer(fresh))
+              if m.group(0) != n.group(0)]
+  return out
+
+
+def main(argv):
+  if '--check' in argv:
+    bad = stale()
+    for page, name in bad:
+      print(f'{page}: block {name} is stale: python docs/generate.py rewrites it')
+    return 1 if bad else 0
+  for page in PAGES:
+    path = os.path.join(ROOT, page)
+    with open(path) as f:
+      text = f.read()
+    fresh = render(text, page)
+    if fresh != text:
+      with open(path, 'w') as f:
+        f.write(fresh)
+      print(f'wrote {page}')
+  return 0
+
+
+if __name__ == '__main__':
+  sys.exit(main(sys.argv[1:]))
