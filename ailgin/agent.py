@@ -152,7 +152,8 @@ def pretrain_bc(rl, policy_params, expert, stats, rng, num_steps, chunk=1000):
   def run(params, opt_state, idx):
     def step(carry, i):
       params, opt_state = carry
-      loss, grads = jax.value_and_grad(lambda p: bc_loss(rl, p, {'obs': obs[i], 'action': actions[i]}))(params)
+      batch = {'obs': obs[i], 'action': actions[i]}
+      loss, grads = jax.value_and_grad(lambda p: bc_loss(rl, p, batch))(params)
       updates, opt_state = optimizer.update(grads, opt_state)
       return (optax.apply_updates(params, updates), opt_state), loss
     (params, opt_state), losses = jax.lax.scan(step, (params, opt_state), idx)

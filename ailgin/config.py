@@ -30,7 +30,8 @@ RUN_SETTINGS = {
                   'ailgin/data/scores.json and the user\'s, $AILGIN_SCORES) that normalizes '
                   'returns: the task\'s gymnasium id by default; "<task>/<dataset>" where '
                   'datasets of one task have different experts (Adroit).'),
-    'imitation': ('Experiment.imitation', True, 'False trains on the environment reward (experts).'),
+    'imitation': ('Experiment.imitation', True,
+                  'False trains on the environment reward (experts).'),
     'num_env_steps': ('Experiment.num_env_steps', 1000000, 'Environment steps of the run.'),
     'num_evaluations': ('Experiment.num_evaluations', 10, 'Evaluations spread over training.'),
     'eval_episodes': ('Experiment.eval_episodes', 50, 'Episodes per evaluation.'),

@@ -36,7 +36,8 @@ def main(argv):
   generation = time.time() - t0
   with tempfile.TemporaryDirectory() as out:
     start = time.time()
-    _, summary = analyze.analyze(df, out, pairs=[('regularizer', 'gail_discriminator_learning_rate')],
+    _, summary = analyze.analyze(df, out,
+                                 pairs=[('regularizer', 'gail_discriminator_learning_rate')],
                                  figures=FLAGS.figures, progress=analyze.Progress())
     total = time.time() - start
   print(json.dumps({'sweep': FLAGS.sweep, 'configs': FLAGS.num_configs, 'runs': len(df),

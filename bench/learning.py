@@ -10,9 +10,9 @@ command resumes every unfinished run from its checkpoint. After every run, and o
 end, it writes ``bench/results/learning-<name>.json`` (``<name>`` is the task, plus the algorithm
 when not SAC): the command, and per seed every evaluation (env steps, raw and normalized return),
 its C55 and the training curve (mean episode length and the rewards of ordinary transitions and
-of the absorbing self-loop, every ``--curve_every`` env steps), and redraws ``bench/results/learning.png``
-from every ``learning-*.json`` there. A check passes when some evaluation of every seed reaches
-``--target`` (normalized with ``ailgin/data/scores.json``).
+of the absorbing self-loop, every ``--curve_every`` env steps), and redraws
+``bench/results/learning.png`` from every ``learning-*.json`` there. A check passes when some
+evaluation of every seed reaches ``--target`` (normalized with ``ailgin/data/scores.json``).
 """
 import glob
 import json

@@ -168,7 +168,8 @@ def two_at_once():
   for condition in ('unpinned', 'pinned'):
     procs = []
     for core in cores:
-      env, python = ({}, [sys.executable]) if condition == 'unpinned' else sweep_runner.pinned([core])
+      env, python = (({}, [sys.executable]) if condition == 'unpinned'
+                     else sweep_runner.pinned([core]))
       procs.append(subprocess.Popen(python + args, stdout=subprocess.PIPE, text=True,
                                     env={**os.environ, **env}))
     outs = [json.loads('[' + p.communicate()[0].replace('}\n{', '},{') + ']') for p in procs]

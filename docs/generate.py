@@ -18,7 +18,6 @@ import pandas as pd
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
-from ailgin import registry  # pylint: disable=wrong-import-position
 from ailgin.commands import choices  # pylint: disable=wrong-import-position
 
 STUDY = os.path.join(ROOT, 'bench', 'results', 'study')
@@ -157,7 +156,8 @@ def learning_checks():
       hit = np.flatnonzero(evals >= 0.8)
       rows.append([f"{TASK_IDS[check['task']]}, {check['algorithm'].upper()}", run['seed'],
                    f"≥ 0.8 by {kilo(check['num_env_steps'])}",
-                   ' '.join(num(e) for e in evals), f'{num(evals.max())} at {kilo(steps[evals.argmax()])}',
+                   ' '.join(num(e) for e in evals),
+                   f'{num(evals.max())} at {kilo(steps[evals.argmax()])}',
                    kilo(steps[hit[0]]) if hit.size else '—', run.get('obs_normalization', '—'),
                    'yes' if run['reached_target'] else 'no'])
   return table(['check', 'seed', 'target', 'normalized evaluations (10 of 10 episodes, evenly '

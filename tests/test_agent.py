@@ -29,7 +29,8 @@ def _build():
 
 
 def _batches(rng, n=3, k=2, b=8):
-  return {'rl': _batch(rng, (n, b)), 'expert': _batch(rng, (n, k, b)), 'policy': _batch(rng, (n, k, b))}
+  return {'rl': _batch(rng, (n, b)), 'expert': _batch(rng, (n, k, b)),
+          'policy': _batch(rng, (n, k, b))}
 
 
 def test_update_traces_once_and_tracing_changes_no_gin_state():
@@ -57,7 +58,8 @@ def test_fused_update_equals_sequential_updates():
   keys = jax.random.split(jax.random.PRNGKey(7), 2)
   fused_rl, fused_d, _ = agent.update(rl, d, batches, stats, keys)
   for i in range(2):
-    rl, d, _ = agent.update(rl, d, jax.tree.map(lambda x: x[i:i + 1], batches), stats, keys[i:i + 1])
+    one = jax.tree.map(lambda x: x[i:i + 1], batches)
+    rl, d, _ = agent.update(rl, d, one, stats, keys[i:i + 1])
   close = lambda a, b: np.testing.assert_allclose(a, b, rtol=2e-4, atol=1e-6)
   jax.tree.map(close, fused_rl.policy_params, rl.policy_params)
   jax.tree.map(close, fused_d.params, d.params)

@@ -49,7 +49,8 @@ def test_conditional_percentile_uses_active_runs_and_averages_groups():
   # Groups average the per-task percentiles: (0.95 + 3.9) / 2.
   assert p.loc[('lr', '0.1', 'Gym'), 'p95_all'] == pytest.approx(2.425)
   assert p.loc[('lr', '0.1', 'all'), 'n_runs'] == 4
-  assert p.loc[('algo', 'ppo', 'ant'), 'few_runs'] and not p.loc[('algo', 'ppo', 'hopper'), 'few_runs']
+  assert p.loc[('algo', 'ppo', 'ant'), 'few_runs']
+  assert not p.loc[('algo', 'ppo', 'hopper'), 'few_runs']
   assert set(p.reset_index()['group']) == {'all', 'Gym', 'ant', 'hopper'}
 
 

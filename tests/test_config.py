@@ -1,4 +1,5 @@
 import glob
+import importlib
 import json
 import os
 import subprocess
@@ -17,15 +18,16 @@ from ailgin.rl import d4pg, networks, ppo, sac, td3
 REPO = config.REPO_ROOT
 NAMES = ('num_policy_layers policy_layer_size num_critic_layers critic_layer_size activation '
          'discount batch_size direct_rl_algorithm ppo_unroll_length ppo_num_epochs '
-         'ppo_num_minibatches ppo_clipping_epsilon ppo_entropy_cost ppo_learning_rate ppo_gae_lambda '
-         'sac_target_entropy_per_dimension sac_learning_rate sac_tau td3_policy_learning_rate '
-         'td3_critic_learning_rate rl_sigma td3_gradient_clipping num_atoms vmax n_step '
-         'd4pg_learning_rate samples_per_insert max_replay_size eval_behavior_policy_type gail_reward '
-         'gail_max_reward_magnitude explicit_absorbing_state expert_replay pretrain_with_bc gail_input '
-         'gail_mlp_num_layers gail_mlp_num_width gail_mlp_activation gail_discriminator_module '
-         'subtract_logp gail_mlp_last_layer_init_scale gail_discriminator_learning_rate '
-         'gail_max_replay_size discriminator_to_rl_updates_ratio regularizer gp_target gp_coef '
-         'mixup_alpha pugail_positive_class_prior pugail_beta dropout_hidden_rate dropout_input_rate '
+         'ppo_num_minibatches ppo_clipping_epsilon ppo_entropy_cost ppo_learning_rate '
+         'ppo_gae_lambda sac_target_entropy_per_dimension sac_learning_rate sac_tau '
+         'td3_policy_learning_rate td3_critic_learning_rate rl_sigma td3_gradient_clipping '
+         'num_atoms vmax n_step d4pg_learning_rate samples_per_insert max_replay_size '
+         'eval_behavior_policy_type gail_reward gail_max_reward_magnitude explicit_absorbing_state '
+         'expert_replay pretrain_with_bc gail_input gail_mlp_num_layers gail_mlp_num_width '
+         'gail_mlp_activation gail_discriminator_module subtract_logp '
+         'gail_mlp_last_layer_init_scale gail_discriminator_learning_rate gail_max_replay_size '
+         'discriminator_to_rl_updates_ratio regularizer gp_target gp_coef mixup_alpha '
+         'pugail_positive_class_prior pugail_beta dropout_hidden_rate dropout_input_rate '
          'reg_weight_decay reg_entropy_coef obs_normalization grad_updates_per_batch').split()
 
 
@@ -52,7 +54,8 @@ def test_the_registry_options_are_the_registered_parts():
   assert by['direct_rl_algorithm'].options == tuple(rl.LEARNERS)
   assert by['gail_reward'].options == tuple(rewards.REWARDS)
   assert by['regularizer'].options == tuple(regularizers.REGULARIZERS)
-  assert tuple(by['gail_discriminator_learning_rate'].default_by[1]) == tuple(regularizers.REGULARIZERS)
+  default_by = by['gail_discriminator_learning_rate'].default_by
+  assert tuple(default_by[1]) == tuple(regularizers.REGULARIZERS)
   stochastic = tuple(n for n, (_, cls) in rl.LEARNERS.items() if cls.stochastic)
   assert by['subtract_logp'].condition == ('direct_rl_algorithm', stochastic)
 
@@ -78,8 +81,9 @@ def test_sweep_values_follow_the_appendix():
 
 def test_best_values_are_the_defaults():
   d = {c.name: c.default for c in registry.CHOICES}
-  assert (d['discount'], d['sac_tau'], d['gail_reward'], d['regularizer'], d['grad_updates_per_batch'],
-          d['gail_mlp_num_width'], d['eval_behavior_policy_type']) == (
+  assert (d['discount'], d['sac_tau'], d['gail_reward'], d['regularizer'],
+          d['grad_updates_per_batch'], d['gail_mlp_num_width'],
+          d['eval_behavior_policy_type']) == (
               0.97, 0.01, 'airl', 'spectral_norm', 8, 64, 'mode')
   assert d['gail_discriminator_learning_rate'] is None  # Per regularizer (App. D).
 
@@ -133,7 +137,8 @@ def test_reward_bindings_reach_make_reward_fn():
 
 
 def test_underlying_gin_parameter_works_and_later_bindings_win():
-  resolved = config.parse([], ['sac_learning_rate = 1e-3', 'SAC.learning_rate = 1e-4'], finalize=False)
+  resolved = config.parse([], ['sac_learning_rate = 1e-3', 'SAC.learning_rate = 1e-4'],
+                          finalize=False)
   assert sac.SAC().learning_rate == 1e-4 and resolved['sac_learning_rate'] == 1e-4
 
 
@@ -197,7 +202,8 @@ def test_listing_json(capsys):
   data = choices_cli.rows()
   assert len(data) == 56
   row = next(r for r in data if r['name'] == 'pugail_beta')
-  assert set(row) >= {'cnum', 'name', 'gin', 'type', 'default', 'condition', 'values', 'description'}
+  assert set(row) >= {'cnum', 'name', 'gin', 'type', 'default', 'condition', 'values',
+                      'description'}
   assert row['default'] == 'inf' and row['values']['main'] == [0.0, 0.7, 'inf']
   assert json.loads(choices_cli.render(data, 'json', None))[0]['cnum'] == 1
   assert [r['cnum'] for r in choices_cli.rows(['C45', 'gp_'])] == [45, 46, 47]
@@ -216,7 +222,8 @@ def test_listing_command_runs():
     ('ailgin.commands.choices', ['--experiment', '--gin_files'], ['--workdir']),
     ('ailgin.commands.demos', ['--expert_workdir', '--out'], ['--gin_files']),
     ('ailgin.commands.sweep', ['--dry_run', '--backend', '--workdir'], ['--gin_files']),
-    ('ailgin.commands.analyze', ['--results', '--out', '--best_variant'], ['--gin_files', '--seed'])])
+    ('ailgin.commands.analyze', ['--results', '--out', '--best_variant'],
+     ['--gin_files', '--seed'])])
 def test_entry_points_import_and_document_their_flags(module, shown, hidden):
   out = subprocess.run([sys.executable, '-c', f'import sys; sys.argv = ["{module}", "--help"]; '
                         f'import {module} as m; m.console_main()'],
@@ -241,8 +248,8 @@ def test_console_commands_live_in_one_package_named_after_them():
 
 def test_all_entry_points_import_together():
   # absl flags are process-global: two modules defining one flag would fail here.
-  import ailgin.commands.analyze, ailgin.commands.choices, ailgin.commands.demos  # pylint: disable=import-outside-toplevel,unused-import,multiple-imports
-  import ailgin.commands.sweep, ailgin.commands.train  # pylint: disable=import-outside-toplevel,unused-import,multiple-imports
+  for name in ('analyze', 'choices', 'demos', 'sweep', 'train'):
+    importlib.import_module(f'ailgin.commands.{name}')
 
 
 def test_an_include_resolves_beside_the_including_file_first_and_a_cycle_is_refused(

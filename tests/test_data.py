@@ -84,7 +84,8 @@ def _traj(n, obs_dim=2, terminal=False):
 
 def test_demonstrations_round_trip_and_subsampling(tmp_path):
   path = str(tmp_path / 'd.h5')
-  demos.save(path, [_traj(45), _traj(30)], {'task': 'X', 'source': 'rl_expert', 'returns': [45, 30]})
+  demos.save(path, [_traj(45), _traj(30)],
+             {'task': 'X', 'source': 'rl_expert', 'returns': [45, 30]})
   trajs, meta = demos.load(path, obs_dim=2, action_dim=1)
   np.testing.assert_array_equal(trajs[0]['observations'], _traj(45)['observations'])
   assert meta['task'] == 'X'

@@ -39,18 +39,21 @@ def test_spectral_norm_divides_by_the_top_singular_value(sigma_scale):
 
 
 def test_spectral_state_is_updated_by_training_only():
-  learner = discriminator.DiscriminatorLearner(disc_config(regularizer='spectral_norm'), OBS, ACT, 0.9)
+  learner = discriminator.DiscriminatorLearner(disc_config(regularizer='spectral_norm'), OBS, ACT,
+                                               0.9)
   state = learner.init(jax.random.PRNGKey(0))
   new_state, _ = learner.update(state, batch(), batch(seed=1), jax.random.PRNGKey(2))
   hidden = lambda s: s['g']['SpectralDense_0']['u']  # (The output layer's u is a 1-vector.)
   assert not np.allclose(hidden(state.spectral), hidden(new_state.spectral))
   # Evaluation-mode logits are deterministic and leave the state alone.
-  np.testing.assert_array_equal(learner.logits(new_state, batch()), learner.logits(new_state, batch()))
+  np.testing.assert_array_equal(learner.logits(new_state, batch()),
+                                learner.logits(new_state, batch()))
 
 
 def test_dropout_is_active_in_training_only():
   learner = discriminator.DiscriminatorLearner(
-      disc_config(regularizer='dropout', dropout_input_rate=0.5, dropout_hidden_rate=0.5), OBS, ACT, 0.9)
+      disc_config(regularizer='dropout', dropout_input_rate=0.5, dropout_hidden_rate=0.5), OBS,
+      ACT, 0.9)
   state = learner.init(jax.random.PRNGKey(0))
   b = batch(32)
   train1, _ = learner._apply(state.params, state.spectral, b, True, jax.random.PRNGKey(1))
@@ -101,18 +104,20 @@ def test_subtract_logp_shifts_the_logit():
 @pytest.mark.parametrize('kind,width', [('s', OBS), ('sa', OBS + ACT), ('ss', 2 * OBS),
                                         ('sas', 2 * OBS + ACT)])
 def test_input_selection(kind, width):
-  learner = discriminator.DiscriminatorLearner(disc_config(regularizer='none', input=kind), OBS, ACT, 0.9)
+  learner = discriminator.DiscriminatorLearner(disc_config(regularizer='none', input=kind), OBS,
+                                               ACT, 0.9)
   state = learner.init(jax.random.PRNGKey(0))
   assert state.params['g']['SpectralDense_0']['kernel'].shape[0] == width
 
 
 def test_last_layer_init_is_scaled():
-  big = discriminator.DiscriminatorLearner(disc_config(regularizer='none', last_layer_init_scale=1.0), OBS, ACT, 0.9)
-  small = discriminator.DiscriminatorLearner(disc_config(regularizer='none', last_layer_init_scale=0.001), OBS, ACT, 0.9)
+  make = lambda scale: discriminator.DiscriminatorLearner(
+      disc_config(regularizer='none', last_layer_init_scale=scale), OBS, ACT, 0.9)
+  big, small = make(1.0), make(0.001)
   k = jax.random.PRNGKey(0)
-  last = lambda l: l.init(k).params['g']['SpectralDense_1']['kernel']
+  last = lambda learner: learner.init(k).params['g']['SpectralDense_1']['kernel']
   np.testing.assert_allclose(last(small), 0.001 * last(big), rtol=1e-5)
-  first = lambda l: l.init(k).params['g']['SpectralDense_0']['kernel']
+  first = lambda learner: learner.init(k).params['g']['SpectralDense_0']['kernel']
   np.testing.assert_allclose(first(small), first(big))
   # lecun_uniform: |w| <= sqrt(3 / fan_in).
   assert float(jnp.max(jnp.abs(last(big)))) <= np.sqrt(3 / 64) + 1e-6
@@ -134,7 +139,8 @@ def test_weight_decay_uses_adamw():
   zeros = jax.tree.map(jnp.zeros_like, state.params)
   updates, _ = learner.optimizer.update(zeros, state.opt_state, state.params)
   np.testing.assert_allclose(updates['g']['SpectralDense_0']['kernel'],
-                             -1e-3 * 10.0 * state.params['g']['SpectralDense_0']['kernel'], rtol=1e-5)
+                             -1e-3 * 10.0 * state.params['g']['SpectralDense_0']['kernel'],
+                             rtol=1e-5)
 
 
 def test_every_regularizer_trains():

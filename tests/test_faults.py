@@ -55,7 +55,7 @@ def _command(args, cwd=None, **kwargs):
 
 def _one_line_error(proc):
   """The process failed with exactly one line on stderr and no traceback."""
-  lines = [l for l in proc.stderr.splitlines() if l.strip()]
+  lines = [line for line in proc.stderr.splitlines() if line.strip()]
   assert proc.returncode != 0 and 'Traceback' not in proc.stderr, proc.stderr[-3000:]
   assert len(lines) == 1, proc.stderr[-3000:]
   return lines[0]
@@ -263,7 +263,8 @@ def test_a_file_size_limit_ends_the_run_in_one_line_naming_the_file(tmp_path):
              'os.execv(sys.executable, [sys.executable] + sys.argv[1:])')
   proc = subprocess.run(
       [sys.executable, '-c', limited, '-m', 'ailgin.commands.train', f'--workdir={tmp_path}',
-       '--noprogress', *[f'--gin_files={f}' for f in FILES], *[f'--gin_bindings={b}' for b in TINY]],
+       '--noprogress', *[f'--gin_files={f}' for f in FILES],
+       *[f'--gin_bindings={b}' for b in TINY]],
       cwd=config.REPO_ROOT, capture_output=True, text=True)
   line = _one_line_error(proc)
   assert line.startswith('ailgin-train: OSError') and 'File too large' in line
@@ -277,7 +278,8 @@ def _demo_file(path, **changes):
   n = 5
   traj = {'observations': np.zeros((n, 4), np.float32), 'actions': np.zeros((n, 1), np.float32),
           'rewards': np.ones(n, np.float32), 'terminations': np.zeros(n, bool),
-          'truncations': np.eye(n, dtype=bool)[-1], 'next_observations': np.zeros((n, 4), np.float32)}
+          'truncations': np.eye(n, dtype=bool)[-1],
+          'next_observations': np.zeros((n, 4), np.float32)}
   traj.update(changes)
   demos.save(str(path), [traj], {'task': 'InvertedPendulum-v5'})
   return str(path)
@@ -408,6 +410,6 @@ def _bad_inputs(tmp):
 def test_every_console_command_turns_bad_input_into_one_line(tmp_path):
   for case, (module, args) in _bad_inputs(tmp_path).items():
     proc = _command([module, *args])
-    lines = [l for l in proc.stderr.splitlines() if l.strip()]
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
     assert proc.returncode != 0 and 'Traceback' not in proc.stderr, (case, proc.stderr[-2000:])
     assert len(lines) == 1 and lines[0].startswith('ailgin-'), (case, proc.stderr[-2000:])

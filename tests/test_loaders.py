@@ -25,7 +25,8 @@ def _trajectories(rng, lengths, obs_dim=4, act_dim=1, terminal_last=(True, False
 def _write_d4rl(path, trajs, with_next):
   cat = lambda k: np.concatenate([t[k] for t in trajs])
   with h5py.File(path, 'w') as f:
-    f['observations'], f['actions'], f['rewards'] = cat('observations'), cat('actions'), cat('rewards')
+    for key in ('observations', 'actions', 'rewards'):
+      f[key] = cat(key)
     f['terminals'], f['timeouts'] = cat('terminations'), cat('truncations')
     if with_next:
       f['next_observations'] = cat('next_observations')
@@ -235,7 +236,8 @@ def test_normalization_reads_the_row_of_the_score_key(monkeypatch, tmp_path):
   written = evaluation.update_scores('T/human', {'expert': 50.0})
   assert written == str(tmp_path / 'mine' / 'scores.json') and path.read_text() == shipped
   assert evaluation.normalize('T/human', 200.0) == 4.0  # The shipped random 0, the user's 50.
-  assert json.loads((tmp_path / 'mine' / 'scores.json').read_text()) == {'T/human': {'expert': 50.0}}
+  mine = json.loads((tmp_path / 'mine' / 'scores.json').read_text())
+  assert mine == {'T/human': {'expert': 50.0}}
 
 
 def test_a_shipped_expert_rolls_out_the_demonstrations_of_its_run(tmp_path):

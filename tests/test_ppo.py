@@ -22,8 +22,10 @@ def test_gae_matches_a_plain_python_loop():
   rng = np.random.default_rng(0)
   T, B = 7, 3
   r, v, nv = (rng.normal(size=(T, B)) for _ in range(3))
-  terminals = np.zeros((T, B)); terminals[2, 0] = 1
-  ends = terminals.copy(); ends[4, 1] = 1  # A truncation: bootstraps, but stops the recursion.
+  terminals = np.zeros((T, B))
+  terminals[2, 0] = 1
+  ends = terminals.copy()
+  ends[4, 1] = 1  # A truncation: bootstraps, but stops the recursion.
   adv, ret = ppo.gae(jnp.asarray(r), jnp.asarray(v), jnp.asarray(nv), jnp.asarray(terminals),
                      jnp.asarray(ends), 0.9, 0.95)
   expected = _gae_loop(r, v, nv, terminals, ends, 0.9, 0.95)
@@ -41,7 +43,8 @@ def test_clipped_surrogate_by_hand():
 
 def test_ppo_update_improves_the_surrogate_on_its_batch():
   config = ppo.PPO(**{**registry_kwargs('PPO'), 'num_minibatches': 4, 'num_epochs': 5})
-  learner = ppo.PPOLearner(config, network_spec(policy_layer_size=16, critic_layer_size=16), 3, 1, 0.9)
+  spec = network_spec(policy_layer_size=16, critic_layer_size=16)
+  learner = ppo.PPOLearner(config, spec, 3, 1, 0.9)
   state = learner.init(jax.random.PRNGKey(0))
   obs = jax.random.normal(jax.random.PRNGKey(1), (64, 3))
   action, u, logp = learner.sample(state.policy_params, obs, jax.random.PRNGKey(2))

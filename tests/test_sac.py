@@ -34,7 +34,8 @@ def test_networks_follow_c1_to_c5():
   learner = sac.SACLearner(sac_config(), spec, 4, 2, 0.9)
   state = learner.init(jax.random.PRNGKey(0))
   policy = state.policy_params['params']['MLP_0']
-  assert [policy[f'Dense_{i}']['kernel'].shape for i in range(4)] == [(4, 32), (32, 32), (32, 32), (32, 4)]
+  assert ([policy[f'Dense_{i}']['kernel'].shape for i in range(4)]
+          == [(4, 32), (32, 32), (32, 32), (32, 4)])
   q0 = state.critic_params['params']['q0']
   assert [q0[f'Dense_{i}']['kernel'].shape for i in range(2)] == [(6, 16), (16, 1)]
 
@@ -64,7 +65,8 @@ def test_critic_layer_norm_normalizes_each_critic_hidden_layer_before_its_activa
 
 
 def test_target_critic_polyak_with_tau():
-  learner = sac.SACLearner(sac_config(tau=0.25), network_spec(policy_layer_size=8, critic_layer_size=8), 3, 1, 0.9)
+  spec = network_spec(policy_layer_size=8, critic_layer_size=8)
+  learner = sac.SACLearner(sac_config(tau=0.25), spec, 3, 1, 0.9)
   state = learner.init(jax.random.PRNGKey(0))
   state = state.replace(target_critic_params=jax.tree.map(jnp.zeros_like, state.critic_params))
   b = {'obs': jnp.ones((4, 3)), 'action': jnp.zeros((4, 1)), 'next_obs': jnp.ones((4, 3)),

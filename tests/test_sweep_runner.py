@@ -136,7 +136,8 @@ def test_ray_backend_runs_the_smoke_sweep(tmp_path, capsys):
   path.write_text(open(SMOKE).read().replace('num_configs = 3', 'num_configs = 1')
                   .replace('[bindings]', '[values]\ngail_reward = ["no_such_reward"]\n[bindings]'))
   rows = sweep_runner.run_sweep(sweeps.load(str(path)), str(tmp_path / 'mixed'), executor=executor)
-  assert rows[0]['error'].startswith('exit code 1: ailgin-train: ') and '\x1b' not in rows[0]['error']
+  assert rows[0]['error'].startswith('exit code 1: ailgin-train: ')
+  assert '\x1b' not in rows[0]['error']
   assert 'no_such_reward' in rows[0]['error'] and 'Traceback' not in rows[0]['error']
   # Where no node reads the driver's token in the sweep directory (another directory at its
   # path), the run fails with one line saying so, and the node is reported once.
@@ -296,7 +297,8 @@ def test_status_tells_how_far_each_running_run_got_and_why_each_failed_run_faile
   _log_steps(rundir, (1000, 2000, 3000))
   with open(os.path.join(rundir, 'log.txt'), 'w') as f:
     f.write(f'{sweep_runner.ATTEMPT} host h (pid 1) at 2026-12-18 10:00:00\n')
-  runio.MetricsWriter(rundir).write('eval', {'step': 2000, 'eval_index': 0, 'return': 250.4, 'normalized_return': 0.123})
+  runio.MetricsWriter(rundir).write('eval', {'step': 2000, 'eval_index': 0, 'return': 250.4,
+                                             'normalized_return': 0.123})
   with open(os.path.join(rundir, 'train.jsonl'), 'a') as f:
     f.write('{"step": 4000, "episode_ret')  # The run is writing its next row.
   assert sweep_runner.run_lines(workdir, index.rows()) == [
@@ -428,8 +430,8 @@ def test_an_attempt_whose_node_died_is_recorded_lost_and_the_retry_with_its_outc
 
 
 def _ray_cli(*args):
-  return [sys.executable, '-c', 'import sys; from ray.scripts.scripts import main; sys.exit(main())',
-          *args]
+  return [sys.executable, '-c',
+          'import sys; from ray.scripts.scripts import main; sys.exit(main())', *args]
 
 
 def _can_unshare_mounts():
@@ -497,7 +499,7 @@ def test_a_ray_cluster_loses_a_node_mid_run_and_skips_one_that_cannot_see_the_sw
   assert [r['status'] for r in rows] == ['done'] * 3
   assert _done_lines(str(workdir)) == _done_lines(local)
   assert _evals(str(workdir)) == _evals(local)
-  blind_lines = [l for l in err.splitlines() if 'does not see' in l]
+  blind_lines = [line for line in err.splitlines() if 'does not see' in line]
   assert len(blind_lines) == 1 and str(tmp_path) in blind_lines[0], err
   attempts = sweep_runner.Index(str(workdir), read_only=True).attempt_rows()
   assert sorted(a['outcome'] for a in attempts) == ['done'] * 3 + ['lost']

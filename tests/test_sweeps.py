@@ -77,7 +77,8 @@ def test_regularizer_grid_enumerates_every_combination_once():
 def test_the_index_records_the_defaults_that_depend_on_a_swept_choice():
   """Sweeping C45 alone, each configuration records the C42 learning rate App. D gives it, so
   ailgin-analyze --best_variant=regularizer:gail_discriminator_learning_rate has its column."""
-  sweep = sweeps.load(os.path.join(config.REPO_ROOT, 'launch', 'sweeps', 'regularizers_hopper.toml'))
+  sweep = sweeps.load(os.path.join(config.REPO_ROOT, 'launch', 'sweeps',
+                                  'regularizers_hopper.toml'))
   records = {sweeps.recorded(sweep, k)['regularizer']: sweeps.recorded(sweep, k)
              for k in range(sweep.num_configs)}
   assert len(records) == 8

@@ -32,8 +32,9 @@ def _drop_timing(rows):
 
 def test_entry_point_writes_the_run_record(tmp_path):
   workdir = tmp_path / 'run'
-  cmd = [sys.executable, '-m', 'ailgin.commands.train', f'--workdir={workdir}', '--seed=3', '--noprogress',
-         '--gin_files=launch/quickstart.gin'] + [f'--gin_bindings={b}' for b in TINY]
+  cmd = [sys.executable, '-m', 'ailgin.commands.train', f'--workdir={workdir}', '--seed=3',
+         '--noprogress', '--gin_files=launch/quickstart.gin'] + [
+             f'--gin_bindings={b}' for b in TINY]
   subprocess.run(cmd, check=True, cwd=config.REPO_ROOT, capture_output=True)
   names = set(os.listdir(workdir))
   assert {'command.txt', 'config.gin', 'operative_config.gin', 'choices.json', 'train.jsonl',
@@ -47,8 +48,9 @@ def test_entry_point_writes_the_run_record(tmp_path):
   assert len(result['evals']) == 2 and result['normalized_avg'] is not None
   evals = (workdir / 'eval.csv').read_text().splitlines()
   assert evals[0].startswith('step,eval_index,return') and len(evals) == 3
-  train_rows = [json.loads(l) for l in (workdir / 'train.jsonl').read_text().splitlines()]
-  assert {'disc_loss', 'disc_accuracy', 'critic_loss', 'policy_loss', 'steps_per_sec'} <= set(train_rows[-1])
+  train_rows = [json.loads(line) for line in (workdir / 'train.jsonl').read_text().splitlines()]
+  assert {'disc_loss', 'disc_accuracy', 'critic_loss', 'policy_loss',
+          'steps_per_sec'} <= set(train_rows[-1])
   assert FAILURE_SIGNS <= set(train_rows[-1])
   assert any(r['mean_episode_length'] for r in train_rows)
   assert not undocumented_metrics(workdir)  # docs/metrics.md defines every name logged.
@@ -58,8 +60,8 @@ def test_entry_point_writes_the_run_record(tmp_path):
 
 
 def test_bad_configuration_fails_before_training(tmp_path):
-  cmd = [sys.executable, '-m', 'ailgin.commands.train', f'--workdir={tmp_path}', '--gin_files=launch/quickstart.gin',
-         "--gin_bindings=regularizer='l2'"]
+  cmd = [sys.executable, '-m', 'ailgin.commands.train', f'--workdir={tmp_path}',
+         '--gin_files=launch/quickstart.gin', "--gin_bindings=regularizer='l2'"]
   out = subprocess.run(cmd, cwd=config.REPO_ROOT, capture_output=True, text=True)
   assert out.returncode != 0 and "C45 regularizer got 'l2'" in out.stderr
   assert not os.path.exists(tmp_path / 'train.jsonl')
@@ -111,7 +113,8 @@ def test_resumed_run_ends_with_the_same_metrics(tmp_path, monkeypatch):
   writer_full, writer_res = runio.MetricsWriter(str(full)), runio.MetricsWriter(str(resumed))
   for name in ('train', 'eval'):
     assert _drop_timing(writer_res.read(name)) == _drop_timing(writer_full.read(name)), name
-  assert json.loads((full / 'result.json').read_text()) == json.loads((resumed / 'result.json').read_text())
+  result = lambda run: json.loads((run / 'result.json').read_text())
+  assert result(full) == result(resumed)
 
 
 def test_same_seed_same_result(tmp_path):
@@ -166,7 +169,8 @@ def test_non_finite_loss_stops_the_run_and_keeps_the_checkpoint(tmp_path, monkey
 
 PPO_BINDINGS = ["direct_rl_algorithm = 'ppo'", 'batch_size = 8', 'ppo_unroll_length = 8',
                 'ppo_num_minibatches = 4', 'ppo_num_epochs = 2', 'subtract_logp = True']
-PPO_TINY = [b for b in TINY if not b.startswith(('batch_size', 'samples_per_insert'))] + PPO_BINDINGS
+PPO_TINY = ([b for b in TINY if not b.startswith(('batch_size', 'samples_per_insert'))]
+            + PPO_BINDINGS)
 
 
 def test_ppo_run_resumes_with_the_same_metrics(tmp_path, monkeypatch):
@@ -323,7 +327,8 @@ def test_bc_and_the_first_acting_steps_see_the_same_online_normalization(tmp_pat
   act = lambda: np.asarray(exp.agent.act(state.rl.policy_params, exp.stats(), obs,
                                          jax.random.PRNGKey(0), 'mode'))
   after_bc = act()
-  offpolicy.reset(exp.env, exp.seed, state, exp.normalizer)  # Training starts: the first observation joins the online statistics.
+  # Training starts: the first observation joins the online statistics.
+  offpolicy.reset(exp.env, exp.seed, state, exp.normalizer)
   np.testing.assert_allclose(act(), after_bc, atol=0.02)
 
 

@@ -162,7 +162,8 @@ def analyze(results, out, score='avg', failed='exclude', choices=None, pairs=(),
              'choices': prep.choices, 'pairs': [list(p) for p in chosen], 'set_by': set_by,
              'strongest_interactions': strongest.to_dict('records'),
              'num_halves': num_halves, 'bootstrap_reps': bootstrap_reps, 'min_runs': min_runs,
-             'seed': seed, 'best_variant': best_variant and [best_variant[0], list(best_variant[1])],
+             'seed': seed,
+             'best_variant': best_variant and [best_variant[0], list(best_variant[1])],
              'stage_seconds': seconds}
   if figures:
     from ailgin.study import report  # pylint: disable=import-outside-toplevel

@@ -78,4 +78,4 @@ def one_line_errors(main, argv, program, verbose=None):
 def one_line(error):
   """An error's message without the context lines gin appends ("In call to configurable ...")."""
   lines = str(error).splitlines()
-  return '\n'.join(l for l in lines if not l.strip().startswith('In call to configurable'))
+  return '\n'.join(line for line in lines if not line.strip().startswith('In call to configurable'))

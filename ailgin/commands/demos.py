@@ -173,7 +173,8 @@ def pick_snapshot(workdir):
   for prefix in candidates[:FLAGS.snapshot_candidates]:
     task, policy_fn, _, _ = expert_policy.load(prefix)
     returns = score_episodes(task, policy_fn, evaluation.SELECTION_STREAM)  # Not the scores'.
-    rows.append({'snapshot': prefix, 'env_steps': expert_policy.metadata(prefix, 'expert_env_steps'),
+    rows.append({'snapshot': prefix,
+                 'env_steps': expert_policy.metadata(prefix, 'expert_env_steps'),
                  'train_eval_return': expert_policy.metadata(prefix, 'eval_return'),
                  'mean': float(returns.mean()), 'std': float(returns.std()),
                  'episodes': FLAGS.score_episodes})

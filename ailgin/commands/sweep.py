@@ -51,7 +51,8 @@ flags.DEFINE_integer('max_runs', None, 'Stop after queueing this many runs (for 
 flags.DEFINE_boolean('dry_run', False, 'Print the commands of the pending runs and exit.')
 flags.DEFINE_boolean('status', False, "Print the index summary, each running run's progress and "
                      "each failed run's error, and exit.")
-flags.DEFINE_string('export', None, 'Write the results table to this file (.csv or .parquet) and exit.')
+flags.DEFINE_string('export', None,
+                    'Write the results table to this file (.csv or .parquet) and exit.')
 FLAGS = flags.FLAGS
 
 

@@ -61,7 +61,8 @@ def gradient_penalty(logit_fn, expert_inputs, policy_inputs, key, target, coef):
   eps = jax.random.uniform(key, (batch_size,))
   mixed = _mix(eps, expert_inputs, policy_inputs)
   grads = jax.grad(lambda x: jnp.sum(logit_fn(x)))(mixed)
-  sq_norm = sum(jnp.sum(jnp.reshape(g, (batch_size, -1)) ** 2, axis=1) for g in jax.tree.leaves(grads))
+  sq_norm = sum(jnp.sum(jnp.reshape(g, (batch_size, -1)) ** 2, axis=1)
+                for g in jax.tree.leaves(grads))
   norm = jnp.sqrt(sq_norm + 1e-12)
   return coef * jnp.mean((norm - target) ** 2)
 

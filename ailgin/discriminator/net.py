@@ -63,7 +63,8 @@ class DiscriminatorMLP(nn.Module):
     for _ in range(self.num_layers):
       x = self.activation(SpectralDense(self.width, **dense_kw)(x, update_stats=train))
       x = nn.Dropout(self.dropout_hidden_rate, deterministic=not train)(x)
-    last = SpectralDense(1, kernel_init=lecun_uniform_scaled(self.last_layer_init_scale), **dense_kw)
+    last = SpectralDense(1, kernel_init=lecun_uniform_scaled(self.last_layer_init_scale),
+                         **dense_kw)
     return last(x, update_stats=train)[..., 0]
 
 

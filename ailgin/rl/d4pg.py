@@ -104,7 +104,8 @@ class D4PGLearner:
     return loss, {'critic_loss': loss, 'q_mean': q.mean()}
 
   def policy_loss(self, policy_params, critic_params, obs):
-    probs = jax.nn.softmax(self.critic.apply(critic_params, obs, self.policy.apply(policy_params, obs)))
+    action = self.policy.apply(policy_params, obs)
+    probs = jax.nn.softmax(self.critic.apply(critic_params, obs, action))
     return -absorbing.ordinary_mean(jnp.sum(probs * self.support, axis=-1), obs)
 
   def update(self, state: td3.ActorCriticState, batch, key):

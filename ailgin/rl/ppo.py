@@ -94,7 +94,8 @@ class PPOLearner(networks.TanhGaussianPolicy):
     logp = dist.log_prob_pre_tanh(batch['pre_tanh'])
     adv = batch['advantage']
     adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-    policy_loss = clipped_surrogate(jnp.exp(logp - batch['logp']), adv, self.config.clipping_epsilon)
+    policy_loss = clipped_surrogate(jnp.exp(logp - batch['logp']), adv,
+                                    self.config.clipping_epsilon)
     value_loss = 0.5 * jnp.mean((self.values(value_params, batch['obs']) - batch['return']) ** 2)
     # Entropy of the Gaussian before the tanh (the squashed one has no closed form).
     entropy = jnp.mean(jnp.sum(0.5 * jnp.log(2 * jnp.pi * jnp.e * dist.std ** 2), axis=-1))

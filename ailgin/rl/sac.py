@@ -94,12 +94,14 @@ class SACLearner(networks.TanhGaussianPolicy):
   def update(self, state: SACState, batch, key):
     """One minibatch: critics, then policy, then temperature, then the target critics."""
     k_critic, k_policy = jax.random.split(key)
-    grads, info = jax.grad(self.critic_loss, has_aux=True)(state.critic_params, state, batch, k_critic)
+    grads, info = jax.grad(self.critic_loss, has_aux=True)(state.critic_params, state, batch,
+                                                           k_critic)
     updates, critic_opt = self.optimizer.update(grads, state.critic_opt)
     critic_params = optax.apply_updates(state.critic_params, updates)
     state = state.replace(critic_params=critic_params, critic_opt=critic_opt)
 
-    grads, p_info = jax.grad(self.policy_loss, has_aux=True)(state.policy_params, state, batch, k_policy)
+    grads, p_info = jax.grad(self.policy_loss, has_aux=True)(state.policy_params, state, batch,
+                                                             k_policy)
     updates, policy_opt = self.optimizer.update(grads, state.policy_opt)
     policy_params = optax.apply_updates(state.policy_params, updates)
 

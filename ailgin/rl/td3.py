@@ -98,7 +98,8 @@ class TD3Learner:
 
   def target_action(self, state, next_obs, key):
     cfg = self.config
-    noise = jnp.clip(cfg.target_noise * jax.random.normal(key, (next_obs.shape[0], self.action_dim)),
+    shape = (next_obs.shape[0], self.action_dim)
+    noise = jnp.clip(cfg.target_noise * jax.random.normal(key, shape),
                      -cfg.target_noise_clip, cfg.target_noise_clip)
     action = jnp.clip(self.policy.apply(state.target_policy_params, next_obs) + noise, -1.0, 1.0)
     return absorbing.zero_action_at_absorbing(action, next_obs)

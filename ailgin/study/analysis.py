@@ -498,7 +498,8 @@ def strongest_interactions(prep, top=5, q=0.95, group='all', candidates=None, pr
     if progress:
       progress('interactions', done + 1, len(pairs))
   out = pd.DataFrame(rows, columns=['choice_a', 'choice_b', 'strength'])
-  return out.sort_values('strength', ascending=False, kind='stable').head(top).reset_index(drop=True)
+  out = out.sort_values('strength', ascending=False, kind='stable')
+  return out.head(top).reset_index(drop=True)
 
 
 def weighted_trimmed_mean(values, counts, proportion=0.25):

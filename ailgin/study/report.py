@@ -229,7 +229,8 @@ def _md_table(df, columns, digits=3):
       return '' if math.isnan(v) else f'{v:.{digits}f}'
     return str(v)
   lines = ['| ' + ' | '.join(columns) + ' |', '|' + '---|' * len(columns)]
-  lines += ['| ' + ' | '.join(fmt(v) for v in row) + ' |' for row in df[columns].itertuples(index=False)]
+  lines += ['| ' + ' | '.join(fmt(v) for v in row) + ' |'
+            for row in df[columns].itertuples(index=False)]
   return '\n'.join(lines)
 
 
@@ -374,6 +375,7 @@ def markdown_to_html(text):
       body.append(f'<p>{html.escape(line).replace("`", "")}</p>')
   flush_table()
   style = ('body{font-family:sans-serif;max-width:1200px;margin:auto}img{max-width:100%}'
-           'table{border-collapse:collapse;font-size:12px}td,th{border:1px solid #ccc;padding:2px 6px}')
+           'table{border-collapse:collapse;font-size:12px}'
+           'td,th{border:1px solid #ccc;padding:2px 6px}')
   return ('<!DOCTYPE html><html><head><meta charset="utf-8"><title>ailgin analysis</title>'
           f'<style>{style}</style></head><body>\n' + '\n'.join(body) + '\n</body></html>\n')

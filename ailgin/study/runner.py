@@ -178,7 +178,8 @@ def claim_driver(workdir):
     pid = f.read().strip() or 'unknown'
     f.close()
     raise RuntimeError(f'{workdir} is driven by another ailgin-sweep (pid {pid}): one driver per '
-                       'sweep directory (--status, --export and --dry_run read it safely)') from None
+                       'sweep directory (--status, --export and --dry_run read it '
+                       'safely)') from None
   f.truncate(0)
   f.write(str(os.getpid()))
   f.flush()
@@ -274,7 +275,7 @@ def attempts(rundir, since=0.0):
   out = []
   try:
     with open(os.path.join(rundir, 'log.txt'), errors='replace') as f:
-      lines = [l.rstrip('\n') for l in f if l.startswith('[ailgin-sweep] attempt')]
+      lines = [line.rstrip('\n') for line in f if line.startswith('[ailgin-sweep] attempt')]
   except OSError:
     return out
   for line in lines:
@@ -306,12 +307,12 @@ def run_environment(gpus_per_run=0):
 
 
 def execute_run(args, log_path, cores_per_run=0, cwd=None, env=None, where=None):
-  """Runs ``python -m ailgin.commands.train args`` with this process's Python, appending its output to
-  ``log_path``, on ``cores_per_run`` claimed cores (0: unpinned); raises RuntimeError with the
-  run's own error line when it fails. Every executor calls this (the Ray one on a cluster node,
-  with that node's Python and checkout). The run starts in ``cwd`` (the driver's working
-  directory, so that relative paths in its gin files mean what they mean there) where this
-  machine has it, else in the repository, with ``env`` (``run_environment``) over this
+  """Runs ``python -m ailgin.commands.train args`` with this process's Python, appending its
+  output to ``log_path``, on ``cores_per_run`` claimed cores (0: unpinned); raises RuntimeError
+  with the run's own error line when it fails. Every executor calls this (the Ray one on a
+  cluster node, with that node's Python and checkout). The run starts in ``cwd`` (the driver's
+  working directory, so that relative paths in its gin files mean what they mean there) where
+  this machine has it, else in the repository, with ``env`` (``run_environment``) over this
   process's environment. Each attempt is a line of the run's log: ``where`` (default: the
   host), process, time; a wait for free cores is another."""
   python = [sys.executable]
@@ -339,9 +340,10 @@ def execute_run(args, log_path, cores_per_run=0, cwd=None, env=None, where=None)
   if proc.returncode != 0:
     with open(log_path) as f:
       tail = f.read()[-2000:]
-    lines = [l for l in tail.strip().splitlines() if not l.startswith(ENDED)] or ['']
+    lines = [line for line in tail.strip().splitlines() if not line.startswith(ENDED)] or ['']
     # The entry point's own one-line error if it printed one, else the last line.
-    message = next((l for l in reversed(lines) if l.startswith('ailgin-train:')), lines[-1])
+    message = next((line for line in reversed(lines) if line.startswith('ailgin-train:')),
+                   lines[-1])
     raise RuntimeError(f'exit code {proc.returncode}: {message}')
 
 
@@ -531,10 +533,10 @@ def _log_marks(rundir):
   """The driver's lines in a run's log.txt (ATTEMPT, WAITING, pinned) since its last attempt."""
   try:
     with open(os.path.join(rundir, 'log.txt'), errors='replace') as f:
-      marks = [l.strip() for l in f if l.startswith('[ailgin-sweep] ')]
+      marks = [line.strip() for line in f if line.startswith('[ailgin-sweep] ')]
   except OSError:
     return []
-  starts = [i for i, l in enumerate(marks) if l.startswith(ATTEMPT)]
+  starts = [i for i, line in enumerate(marks) if line.startswith(ATTEMPT)]
   return marks[starts[-1]:] if starts else []
 
 
@@ -577,7 +579,8 @@ def run_lines(workdir, rows):
         e = evals[-1]
         score = e.get('normalized_return')
         line += (f"; evaluation {e['eval_index'] + 1} at {e['step']:,}: "
-                 + (f'{score:.2f} normalized' if score is not None else f"return {e['return']:.0f}"))
+                 + (f'{score:.2f} normalized' if score is not None
+                    else f"return {e['return']:.0f}"))
       lines.append(line)
   return lines
 

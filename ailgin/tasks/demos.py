@@ -22,7 +22,8 @@ File layout (HDF5, written by ``save``):
                           ('rl_expert' or 'human'), command, expert_checkpoint, expert_command,
                           expert_env_steps, seed, returns
   /trajectories/000000/   observations [T, obs], actions [T, act], rewards [T],
-                          terminations [T] (bool), truncations [T] (bool), next_observations [T, obs]
+                          terminations [T] (bool), truncations [T] (bool),
+                          next_observations [T, obs]
   /trajectories/000001/   ...
 """
 import json
@@ -92,7 +93,8 @@ def load(path, obs_dim=None, action_dim=None, action_bounds=None):
     try:
       f = h5py.File(path, 'r')
     except OSError as e:
-      raise DemonstrationError(f'Demonstration file {path!r} is not a readable HDF5 file: {e}') from e
+      raise DemonstrationError(
+          f'Demonstration file {path!r} is not a readable HDF5 file: {e}') from e
     with f:
       if f.attrs.get('format') == FORMAT and 'trajectories' in f:
         trajectories, metadata = _load_ailgin(path, f)
@@ -245,7 +247,8 @@ def _check(path, name, traj, obs_dim, action_dim):
     raise DemonstrationError(f'{path!r}: trajectory {name} needs 2-D observations and actions.')
   for k in FIELDS:
     if len(traj[k]) != n:
-      raise DemonstrationError(f'{path!r}: trajectory {name} has {len(traj[k])} {k} but {n} actions.')
+      raise DemonstrationError(
+          f'{path!r}: trajectory {name} has {len(traj[k])} {k} but {n} actions.')
     if traj[k].dtype.kind not in 'biuf':
       raise DemonstrationError(f'{path!r}: trajectory {name}: {k} are of type {traj[k].dtype}, '
                                'not numbers.')
