@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from ailgin import absorbing, normalization
+from ailgin import absorbing, gradient, normalization
 
 BC_LEARNING_RATE = 1e-4
 BC_BATCH_SIZE = 256
@@ -153,9 +153,9 @@ def pretrain_bc(rl, policy_params, expert, stats, rng, num_steps, chunk=1000):
     def step(carry, i):
       params, opt_state = carry
       batch = {'obs': obs[i], 'action': actions[i]}
-      loss, grads = jax.value_and_grad(lambda p: bc_loss(rl, p, batch))(params)
-      updates, opt_state = optimizer.update(grads, opt_state)
-      return (optax.apply_updates(params, updates), opt_state), loss
+      params, opt_state, loss = gradient.step(lambda p: bc_loss(rl, p, batch), params, opt_state,
+                                              optimizer)
+      return (params, opt_state), loss
     (params, opt_state), losses = jax.lax.scan(step, (params, opt_state), idx)
     return params, opt_state, losses[-1]
 

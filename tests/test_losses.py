@@ -1,8 +1,11 @@
+import types
+
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
-from ailgin.discriminator import losses
+from ailgin.discriminator import losses, regularizers
 
 
 def test_cross_entropy_by_hand():
@@ -74,3 +77,21 @@ def test_soft_cross_entropy_matches_the_paper_mixup_loss():
   # -eps ln D - (1 - eps) ln(1 - D) at h = 2, eps = 0.25.
   value = losses.soft_cross_entropy(jnp.array([2.0]), jnp.array([0.25]))
   np.testing.assert_allclose(value, 0.25 * 0.12692801 + 0.75 * 2.12692801, rtol=1e-6)
+
+
+def test_a_loss_sees_logit_functions_and_batches_never_the_learner():
+  """The C45 loss contract: a loss gets the config, the logit functions, an opaque state, the
+  batches and a key. Here the "discriminator" is h(x) = sum(obs), its state a step count."""
+  h = lambda batch: batch['obs'].sum(-1)
+  logits_fn = regularizers.Logits(train=lambda state, batch, key: (h(batch), state + 1),
+                                  eval=lambda state, batch: h(batch))
+  expert = {'obs': jnp.array([[1.0], [2.0]])}
+  policy = {'obs': jnp.array([[-1.0], [0.0]])}
+  cfg = types.SimpleNamespace(entropy_coef=0.5)  # The one field this loss reads.
+  loss, (state, metrics) = regularizers.entropy_loss(cfg, logits_fn, 0, expert, policy,
+                                                     jax.random.PRNGKey(0))
+  d = 1 / (1 + np.exp(-np.array([1.0, 2.0, -1.0, 0.0])))  # D on expert then policy inputs.
+  cross_entropy = np.mean(np.concatenate([-np.log(d[:2]), -np.log(1 - d[2:])]))
+  neg_entropy = np.mean(d * np.log(d) + (1 - d) * np.log(1 - d))
+  assert loss == pytest.approx(cross_entropy + 0.5 * neg_entropy, rel=1e-6)
+  assert state == 1 and metrics['disc_accuracy'] == pytest.approx(0.75)  # h = 0 is not policy.

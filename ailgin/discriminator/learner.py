@@ -7,9 +7,8 @@ import flax
 import gin
 import jax
 import jax.numpy as jnp
-import optax
 
-from ailgin import registry
+from ailgin import gradient, registry
 from ailgin.discriminator import net as discriminator_net, regularizers
 from ailgin.rl import networks
 
@@ -89,7 +88,7 @@ class DiscriminatorLearner:
 
   def logits(self, state, batch, logp_fn=None):
     """Evaluation-mode logits h (no dropout, no state update), shifted by -log pi with C40."""
-    return self.eval_logits(state.params, state.spectral, batch, jax.random.PRNGKey(0), logp_fn)
+    return self.eval_logits(state.params, state.spectral, batch, logp_fn)
 
   def _shift(self, f, batch, logp_fn):
     """C40's shift -log pi(a|s), at ordinary states only: the policy does not act at the
@@ -104,19 +103,23 @@ class DiscriminatorLearner:
     f, spectral = self._apply(params, spectral, batch, True, key)
     return self._shift(f, batch, logp_fn), spectral
 
-  def eval_logits(self, params, spectral, batch, key, logp_fn=None):
+  def eval_logits(self, params, spectral, batch, logp_fn=None):
     """Evaluation-mode logits of ``params`` (no dropout, spectral state left as it is)."""
-    return self._shift(self._apply(params, spectral, batch, False, key)[0], batch, logp_fn)
+    unused = jax.random.PRNGKey(0)  # No dropout in evaluation mode.
+    return self._shift(self._apply(params, spectral, batch, False, unused)[0], batch, logp_fn)
 
   def loss(self, params, spectral, expert, policy, key, logp_fn=None):
     """The regularized training loss (C45) for one batch of expert and one of policy ones."""
-    return self.regularizer.loss(self, params, spectral, expert, policy, key, logp_fn)
+    logits_fn = regularizers.Logits(
+        train=lambda state, batch, k: self.train_logits(params, state, batch, k, logp_fn),
+        eval=lambda state, batch: self.eval_logits(params, state, batch, logp_fn))
+    return self.regularizer.loss(self.config, logits_fn, spectral, expert, policy, key)
 
   def update(self, state, expert, policy, key, logp_fn=None):
-    grads, (spectral, info) = jax.grad(self.loss, has_aux=True)(
-        state.params, state.spectral, expert, policy, key, logp_fn)
-    updates, opt_state = self.optimizer.update(grads, state.opt_state, state.params)
-    state = DiscriminatorState(optax.apply_updates(state.params, updates), spectral, opt_state)
+    params, opt_state, (spectral, info) = gradient.step(
+        self.loss, state.params, state.opt_state, self.optimizer, state.spectral, expert, policy,
+        key, logp_fn, has_aux=True)
+    state = DiscriminatorState(params, spectral, opt_state)
     info['disc_expert_logit'] = self.logits(state, expert, logp_fn).mean()
     info['disc_policy_logit'] = self.logits(state, policy, logp_fn).mean()
     return state, info

@@ -1,17 +1,19 @@
 """The discriminator regularizers (C45, App. C.5) as one table of factories.
 
-A regularizer is its training loss, a function ``loss(learner, params, spectral, expert, policy,
-key, logp_fn) -> (loss, (spectral, info))`` of one batch of expert and one of policy
-transitions, plus what it changes outside the loss: the network (spectral normalization,
-dropout) and the optimizer (weight decay); C42's default learning rate under it (App. D) is the
-registry's C42 row. Most losses are a classification risk on one pass over both batches, with or
-without a penalty term (Acme's ``add_gradient_penalty`` wraps a base loss the same way).
-A new regularizer is its loss function, its row in ``REGULARIZERS`` and, in the registry, its
-C45 option and C42 default (a test checks that all three name the same regularizers).
+A regularizer is its training loss plus what it changes outside the loss: the network (spectral
+normalization, dropout) and the optimizer (weight decay); C42's default learning rate under it
+(App. D) is the registry's C42 row. A loss never sees the learner (Acme's ``ail/losses.py``
+contract): ``loss(config, logits, state, expert, policy, key) -> (loss, (state, metrics))``, of
+the Discriminator config, the discriminator's logit functions (``Logits``), its mutable state
+(spectral normalization's power iteration, opaque to the loss), one batch of expert and one of
+policy transitions, and a key. Most losses are a classification risk on one pass over both
+batches, with or without a penalty term that reads the pass (``classification``), as Acme's
+``add_gradient_penalty`` wraps a base loss. A new regularizer is its loss function, its row in
+``REGULARIZERS`` and, in the registry, its C45 option and C42 default (a test checks that all
+three name the same regularizers).
 """
 import dataclasses
-import functools
-from typing import Callable
+from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -20,23 +22,41 @@ import optax
 from ailgin.discriminator import losses
 
 
-def _classify(learner, params, spectral, expert, policy, key, logp_fn, risk, penalty=None):
-  """``risk(config, expert_logits, policy_logits)`` (+ ``penalty``) on one pass over both."""
-  k_drop, k_reg = jax.random.split(key)
-  n = expert['obs'].shape[0]
-  both = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), expert, policy)
-  logits, spectral = learner.train_logits(params, spectral, both, k_drop, logp_fn)
-  expert_logits, policy_logits = logits[:n], logits[n:]
-  loss = risk(learner.config, expert_logits, policy_logits)
-  if penalty is not None:
-    loss = loss + penalty(learner, params, spectral, expert, policy, logits, k_drop, k_reg,
-                          logp_fn)
-  acc = 0.5 * (jnp.mean(expert_logits > 0) + jnp.mean(policy_logits < 0))
-  return loss, (spectral, {'disc_loss': loss, 'disc_accuracy': acc})
+class Logits(NamedTuple):
+  """What a loss sees of the discriminator: its logits h, shifted by -log pi(a|s) with C40."""
+  train: Callable  # (state, batch, key) -> (logits, state): dropout on, the state updated.
+  eval: Callable   # (state, batch) -> logits: dropout off, the state left as it is.
+
+
+class Pass(NamedTuple):
+  """One training pass over both batches, as a penalty term reads it."""
+  logits_fn: Logits
+  state: Any  # The discriminator state after the pass.
+  expert: dict
+  policy: dict
+  logits: jax.Array  # Of the expert batch, then of the policy batch.
+  key: jax.Array  # The penalty's own.
+
+
+def classification(risk, penalty=None):
+  """The loss ``risk(config, expert_logits, policy_logits)`` on one training pass over both
+  batches, plus ``penalty(config, pass)`` where given."""
+  def loss(cfg, logits_fn, state, expert, policy, key):
+    k_drop, k_reg = jax.random.split(key)
+    n = expert['obs'].shape[0]
+    both = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), expert, policy)
+    logits, state = logits_fn.train(state, both, k_drop)
+    expert_logits, policy_logits = logits[:n], logits[n:]
+    value = risk(cfg, expert_logits, policy_logits)
+    if penalty is not None:
+      value = value + penalty(cfg, Pass(logits_fn, state, expert, policy, logits, k_reg))
+    acc = 0.5 * (jnp.mean(expert_logits > 0) + jnp.mean(policy_logits < 0))
+    return value, (state, {'disc_loss': value, 'disc_accuracy': acc})
+  return loss
 
 
 def _cross_entropy(cfg, expert_logits, policy_logits):
-  del cfg
+  del cfg  # The plain risk has no parameters.
   return losses.cross_entropy(expert_logits, policy_logits)
 
 
@@ -45,35 +65,31 @@ def _pugail_risk(cfg, expert_logits, policy_logits):
                        cfg.pugail_beta)
 
 
-def _gradient_penalty(learner, params, spectral, expert, policy, logits, k_drop, k_reg, logp_fn):
+def _gradient_penalty(cfg, p):
   """C46, C47 on the gradient of the logit, C40's shift -log pi(a|s) included."""
-  del logits
-  logit_fn = lambda x: learner.eval_logits(params, spectral, x, k_drop, logp_fn)
-  cfg = learner.config
-  return losses.gradient_penalty(logit_fn, expert, policy, k_reg, cfg.gp_target, cfg.gp_coef)
+  logit_fn = lambda x: p.logits_fn.eval(p.state, x)
+  return losses.gradient_penalty(logit_fn, p.expert, p.policy, p.key, cfg.gp_target, cfg.gp_coef)
 
 
-def _entropy_bonus(learner, params, spectral, expert, policy, logits, k_drop, k_reg, logp_fn):
+def _entropy_bonus(cfg, p):
   """C54: the negative entropy of D over both batches, added to the loss."""
-  del params, spectral, expert, policy, k_drop, k_reg, logp_fn
-  return losses.entropy_bonus(logits, learner.config.entropy_coef)
+  return losses.entropy_bonus(p.logits, cfg.entropy_coef)
 
 
-def _mixup(learner, params, spectral, expert, policy, key, logp_fn):
+def mixup_loss(cfg, logits_fn, state, expert, policy, key):
   """C48: cross-entropy to soft labels on mixed expert / policy pairs."""
   k_drop, k_reg = jax.random.split(key)
-  mixed, labels = losses.mixup(expert, policy, k_reg, learner.config.mixup_alpha)
-  logits, spectral = learner.train_logits(params, spectral, mixed, k_drop, logp_fn)
+  mixed, labels = losses.mixup(expert, policy, k_reg, cfg.mixup_alpha)
+  logits, state = logits_fn.train(state, mixed, k_drop)
   loss = losses.soft_cross_entropy(logits, labels)
   acc = jnp.mean((logits > 0) == (labels > 0.5))
-  return loss, (spectral, {'disc_loss': loss, 'disc_accuracy': acc})
+  return loss, (state, {'disc_loss': loss, 'disc_accuracy': acc})
 
 
-cross_entropy_loss = functools.partial(_classify, risk=_cross_entropy)
-pugail_loss = functools.partial(_classify, risk=_pugail_risk)
-gradient_penalty_loss = functools.partial(_classify, risk=_cross_entropy,
-                                          penalty=_gradient_penalty)
-entropy_loss = functools.partial(_classify, risk=_cross_entropy, penalty=_entropy_bonus)
+cross_entropy_loss = classification(_cross_entropy)
+pugail_loss = classification(_pugail_risk)
+gradient_penalty_loss = classification(_cross_entropy, _gradient_penalty)
+entropy_loss = classification(_cross_entropy, _entropy_bonus)
 
 
 def adam(learning_rate, cfg):
@@ -99,7 +115,7 @@ REGULARIZERS = {
     'none': Regularizer(),
     'gp': Regularizer(loss=gradient_penalty_loss),
     'spectral_norm': Regularizer(spectral_norm=True),
-    'mixup': Regularizer(loss=_mixup),
+    'mixup': Regularizer(loss=mixup_loss),
     'pugail': Regularizer(loss=pugail_loss),
     'dropout': Regularizer(dropout=True),
     'weight_decay': Regularizer(optimizer=adamw),

@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from ailgin import absorbing
+from ailgin import absorbing, gradient
 from ailgin.rl import networks, td3
 from ailgin.rl.td3 import DeterministicPolicy, noisy_act
 
@@ -110,13 +110,12 @@ class D4PGLearner:
 
   def update(self, state: td3.ActorCriticState, batch, key):
     del key
-    grads, info = jax.grad(self.critic_loss, has_aux=True)(state.critic_params, state, batch)
-    updates, critic_opt = self.optimizer.update(grads, state.critic_opt)
-    critic_params = optax.apply_updates(state.critic_params, updates)
-    loss, g = jax.value_and_grad(self.policy_loss)(state.policy_params, critic_params,
-                                                   batch['obs'][:, 0])
-    upd, policy_opt = self.optimizer.update(g, state.policy_opt)
-    policy_params = optax.apply_updates(state.policy_params, upd)
+    critic_params, critic_opt, info = gradient.step(
+        self.critic_loss, state.critic_params, state.critic_opt, self.optimizer, state, batch,
+        has_aux=True)
+    policy_params, policy_opt, loss = gradient.step(
+        self.policy_loss, state.policy_params, state.policy_opt, self.optimizer, critic_params,
+        batch['obs'][:, 0])
     step = state.step + 1
     copy = step % self.config.target_period == 0
     pick = lambda new, old: jax.tree.map(lambda n, o: jnp.where(copy, n, o), new, old)

@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from ailgin import gradient
 from ailgin.rl import networks
 
 
@@ -114,9 +115,9 @@ class PPOLearner(networks.TanhGaussianPolicy):
       def minibatch(carry, idx):
         params, opt_state = carry
         mb = jax.tree.map(lambda x: x[idx], batch)
-        grads, info = jax.grad(self.loss, has_aux=True)(params, mb)
-        updates, opt_state = self.optimizer.update(grads, opt_state)
-        return (optax.apply_updates(params, updates), opt_state), info
+        params, opt_state, info = gradient.step(self.loss, params, opt_state, self.optimizer, mb,
+                                                has_aux=True)
+        return (params, opt_state), info
 
       return jax.lax.scan(minibatch, carry, perm)
 

@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from ailgin import absorbing
+from ailgin import absorbing, gradient
 from ailgin.rl import networks
 
 
@@ -94,21 +94,16 @@ class SACLearner(networks.TanhGaussianPolicy):
   def update(self, state: SACState, batch, key):
     """One minibatch: critics, then policy, then temperature, then the target critics."""
     k_critic, k_policy = jax.random.split(key)
-    grads, info = jax.grad(self.critic_loss, has_aux=True)(state.critic_params, state, batch,
-                                                           k_critic)
-    updates, critic_opt = self.optimizer.update(grads, state.critic_opt)
-    critic_params = optax.apply_updates(state.critic_params, updates)
+    critic_params, critic_opt, info = gradient.step(
+        self.critic_loss, state.critic_params, state.critic_opt, self.optimizer, state, batch,
+        k_critic, has_aux=True)
     state = state.replace(critic_params=critic_params, critic_opt=critic_opt)
-
-    grads, p_info = jax.grad(self.policy_loss, has_aux=True)(state.policy_params, state, batch,
-                                                             k_policy)
-    updates, policy_opt = self.optimizer.update(grads, state.policy_opt)
-    policy_params = optax.apply_updates(state.policy_params, updates)
-
+    policy_params, policy_opt, p_info = gradient.step(
+        self.policy_loss, state.policy_params, state.policy_opt, self.optimizer, state, batch,
+        k_policy, has_aux=True)
     entropy = jax.lax.stop_gradient(p_info['entropy'])
-    grad_alpha = jax.grad(self.alpha_loss)(state.log_alpha, entropy)
-    updates, alpha_opt = self.optimizer.update(grad_alpha, state.alpha_opt)
-    log_alpha = optax.apply_updates(state.log_alpha, updates)
+    log_alpha, alpha_opt, _ = gradient.step(self.alpha_loss, state.log_alpha, state.alpha_opt,
+                                            self.optimizer, entropy)
 
     target = optax.incremental_update(critic_params, state.target_critic_params, self.config.tau)
     state = state.replace(policy_params=policy_params, policy_opt=policy_opt, log_alpha=log_alpha,

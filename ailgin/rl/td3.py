@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from ailgin import absorbing
+from ailgin import absorbing, gradient
 from ailgin.rl import networks
 
 
@@ -118,15 +118,13 @@ class TD3Learner:
     return -absorbing.ordinary_mean(q1, obs)  # No actor update at absorbing states.
 
   def update(self, state: ActorCriticState, batch, key):
-    grads, info = jax.grad(self.critic_loss, has_aux=True)(state.critic_params, state, batch, key)
-    updates, critic_opt = self.critic_optimizer.update(grads, state.critic_opt)
-    critic_params = optax.apply_updates(state.critic_params, updates)
+    critic_params, critic_opt, info = gradient.step(
+        self.critic_loss, state.critic_params, state.critic_opt, self.critic_optimizer, state,
+        batch, key, has_aux=True)
 
     def actor_step(_):
-      loss, g = jax.value_and_grad(self.policy_loss)(state.policy_params, critic_params,
-                                                      batch['obs'])
-      upd, opt = self.policy_optimizer.update(g, state.policy_opt, state.policy_params)
-      return optax.apply_updates(state.policy_params, upd), opt, loss
+      return gradient.step(self.policy_loss, state.policy_params, state.policy_opt,
+                           self.policy_optimizer, critic_params, batch['obs'])
 
     def skip(_):  # The loss is still reported, so logged means cover every minibatch.
       return (state.policy_params, state.policy_opt,
