@@ -158,7 +158,7 @@ def measure(algorithm, demo_path, tmp):
 
 def two_at_once():
   """Loop env steps/s of two concurrent copies of this benchmark, unpinned and one per core."""
-  from ailgin.study import runner as sweep_runner  # pylint: disable=import-outside-toplevel
+  from ailgin.study import processes  # pylint: disable=import-outside-toplevel
   cores = sorted(os.sched_getaffinity(0))[:2]
   if len(cores) < 2:
     raise app.UsageError('--two_at_once needs two cores.')
@@ -169,7 +169,7 @@ def two_at_once():
     procs = []
     for core in cores:
       env, python = (({}, [sys.executable]) if condition == 'unpinned'
-                     else sweep_runner.pinned([core]))
+                     else processes.pinned([core]))
       procs.append(subprocess.Popen(python + args, stdout=subprocess.PIPE, text=True,
                                     env={**os.environ, **env}))
     outs = [json.loads('[' + p.communicate()[0].replace('}\n{', '},{') + ']') for p in procs]

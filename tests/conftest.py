@@ -7,12 +7,13 @@ import gin
 import pytest
 
 from ailgin import config
-from ailgin.study import runner
+from ailgin.study import processes
 
 # Sweeps run by the tests claim cores among themselves only, not from the sweeps that may be
 # running on the machine (which would keep them waiting for a free core); their subprocesses too.
-runner.CORE_LOCK_DIR = os.environ['AILGIN_CORE_LOCK_DIR'] = tempfile.mkdtemp(prefix='ailgin-cores-')
-atexit.register(shutil.rmtree, runner.CORE_LOCK_DIR, ignore_errors=True)
+processes.CORE_LOCK_DIR = tempfile.mkdtemp(prefix='ailgin-cores-')
+os.environ['AILGIN_CORE_LOCK_DIR'] = processes.CORE_LOCK_DIR
+atexit.register(shutil.rmtree, processes.CORE_LOCK_DIR, ignore_errors=True)
 # Rows the tests' runs score (unscored tasks) go to a table of their own, never the user's.
 _SCORES_DIR = tempfile.mkdtemp(prefix='ailgin-scores-')
 os.environ['AILGIN_SCORES'] = os.path.join(_SCORES_DIR, 'scores.json')

@@ -19,7 +19,7 @@ import pytest
 from ailgin import config
 from ailgin.commands import cli, train
 from ailgin.run import runio
-from ailgin.study import analysis, runner, sweeps
+from ailgin.study import analysis, runner, store, sweeps
 from ailgin.tasks import demos, envs
 from test_train import FILES, TINY
 
@@ -101,14 +101,14 @@ def test_a_dry_run_writes_nothing(tmp_path, capsys):
   runner.run_sweep(sweep, str(tmp_path / 'dir'), dry_run=True)
   assert len(capsys.readouterr().out.splitlines()) == 2 and not (tmp_path / 'dir').exists()
   runner.record(sweep, str(tmp_path / 'dir'))
-  before = (tmp_path / 'dir' / runner.INDEX).read_bytes()
+  before = (tmp_path / 'dir' / store.INDEX).read_bytes()
   runner.run_sweep(sweep, str(tmp_path / 'dir'), dry_run=True)
-  assert (tmp_path / 'dir' / runner.INDEX).read_bytes() == before
+  assert (tmp_path / 'dir' / store.INDEX).read_bytes() == before
 
 
 def test_a_sweep_directory_belongs_to_one_sweep_and_its_runs_to_one_configuration(tmp_path):
   first = _sweep_file(tmp_path / 'first.toml')
-  index = runner.Index(str(tmp_path / 'dir'))
+  index = store.Index(str(tmp_path / 'dir'))
   index.claim(first.path)
   index.add('c000000-quickstart-s0', 0, 'quickstart', 0, {'gail_reward': 'airl'},
             sweeps.spec(first, ['gail_reward = "airl"']))
@@ -133,10 +133,10 @@ def test_repeated_seeds_and_tasks_are_refused(tmp_path):
 
 @pytest.mark.parametrize('damage', ['garbage', 'truncated'])
 def test_a_corrupt_index_is_one_line_naming_it(tmp_path, damage):
-  index = runner.Index(str(tmp_path))
+  index = store.Index(str(tmp_path))
   index.add('r', 0, 't', 0, {}, {})
   index.commit()
-  path = tmp_path / runner.INDEX
+  path = tmp_path / store.INDEX
   data = path.read_bytes()
   path.write_bytes(b'not a database at all' * 100 if damage == 'garbage' else data[:1000])
   proc = _command(['ailgin.commands.sweep', f'--workdir={tmp_path}', '--status'])

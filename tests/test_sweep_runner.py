@@ -18,7 +18,8 @@ import pytest
 from ailgin import config
 from ailgin.commands import analyze
 from ailgin.run import runio
-from ailgin.study import analysis, runner as sweep_runner, sweeps
+from ailgin.study import (analysis, executors, exports, monitor, processes, runner as sweep_runner,
+                          store, sweeps)
 
 SMOKE = os.path.join(config.REPO_ROOT, 'launch', 'sweeps', 'smoke.toml')
 
@@ -45,13 +46,13 @@ def test_interrupted_sweep_finishes_every_run_exactly_once_and_exports(tmp_path)
       assert '[ailgin-sweep] pinned to cores [' in f.read()
   rows = sweep_runner.run_sweep(sweep, workdir, workers=2)  # Nothing left to run.
   assert _done_lines(workdir) == {sweep_runner.run_id(k, 'quickstart', 0): 1 for k in range(3)}
-  attempts = sweep_runner.Index(workdir).attempt_rows()  # One each, where and how it ran.
+  attempts = store.Index(workdir).attempt_rows()  # One each, where and how it ran.
   assert sorted(a['run_id'] for a in attempts) == sorted(_done_lines(workdir))
   assert {(a['host'], a['outcome']) for a in attempts} == {(socket.gethostname(), 'done')}
   assert all(a['started'] <= a['ended'] for a in attempts)
 
   out = tmp_path / 'study' / 'results.csv'  # A directory that does not exist yet.
-  sweep_runner.export(rows, str(out))
+  exports.export(rows, str(out))
   table = list(csv.DictReader(open(out)))
   assert len(table) == 3 and {'run_id', 'config_id', 'task', 'seed', 'eval_0', 'norm_eval_0',
                               'ep_len_0', 'step_0', 'avg', 'final', 'status'} <= set(table[0])
@@ -62,7 +63,7 @@ def test_interrupted_sweep_finishes_every_run_exactly_once_and_exports(tmp_path)
     assert (row['sac_learning_rate'] != '') == ('sac_learning_rate' in sampled)
     choices = json.load(open(os.path.join(workdir, 'runs', row['run_id'], 'choices.json')))
     assert choices['C8']['value'] == sampled['direct_rl_algorithm']
-  sweep_runner.export(rows, str(tmp_path / 'results.parquet'))
+  exports.export(rows, str(tmp_path / 'results.parquet'))
   parquet = analysis.read_results(str(tmp_path / 'results.parquet'))
   pd.testing.assert_frame_equal(parquet, analysis.read_results(str(out)))
   # The export is the analysis input: the tables come out of it without figures.
@@ -78,7 +79,7 @@ def _runs_started_by(pid):
   for entry in os.listdir('/proc'):
     try:
       with open(f'/proc/{entry}/environ', 'rb') as f:
-        if f'{sweep_runner.PARENT_PID_ENV}={pid}'.encode() in f.read().split(b'\0'):
+        if f'{processes.PARENT_PID_ENV}={pid}'.encode() in f.read().split(b'\0'):
           with open(f'/proc/{entry}/stat') as st:
             if st.read().split()[2] != 'Z':
               found.append(int(entry))
@@ -120,13 +121,13 @@ def test_a_failing_run_is_recorded_and_does_not_stop_the_sweep(tmp_path):
   rows = sweep_runner.run_sweep(sweep, str(tmp_path / 'sweep'), workers=2)
   assert [r['status'] for r in rows] == ['failed', 'done']
   assert 'no_such_reward' in rows[0]['error'] and 'ailgin-train' in rows[0]['error']
-  assert sweep_runner.summary(rows) == 'done: 1, failed: 1'
+  assert monitor.summary(rows) == 'done: 1, failed: 1'
 
 
 def test_ray_backend_runs_the_smoke_sweep(tmp_path, capsys):
   ray = pytest.importorskip('ray')
   workdir = str(tmp_path / 'sweep')
-  executor = lambda index: sweep_runner.RayExecutor(index, num_cpus=2)
+  executor = lambda index: executors.RayExecutor(index, num_cpus=2)
   rows = sweep_runner.run_sweep(sweeps.load(SMOKE), workdir, executor=executor)
   assert not ray.is_initialized()  # The executor shuts Ray down.
   assert [r['status'] for r in rows] == ['done'] * 3
@@ -142,7 +143,7 @@ def test_ray_backend_runs_the_smoke_sweep(tmp_path, capsys):
   # Where no node reads the driver's token in the sweep directory (another directory at its
   # path), the run fails with one line saying so, and the node is reported once.
   def blind(index):
-    runner = sweep_runner.RayExecutor(index, num_cpus=2)
+    runner = executors.RayExecutor(index, num_cpus=2)
     runio.atomic_write(runner.check[0], 'a token of another sweep directory')
     return runner
   capsys.readouterr()
@@ -166,16 +167,16 @@ def _log_steps(rundir, steps, total=200000):
 
 def test_progress_line():
   rows = [{'status': 'done'}, {'status': 'running'}, {'status': 'failed'}, {'status': 'pending'}]
-  assert sweep_runner.progress_line(rows, 2, 2, 3600.0) == (
+  assert monitor.progress_line(rows, 2, 2, 3600.0) == (
       '[sweep] done: 1, failed: 1, pending: 1, running: 1 | 2.0 runs/h | ~60 min left')
-  assert sweep_runner.progress_line(rows, 0, 4, 10.0).endswith('0.0 runs/h | time left unknown yet')
+  assert monitor.progress_line(rows, 0, 4, 10.0).endswith('0.0 runs/h | time left unknown yet')
 
 
 def test_driver_progress_counts_the_env_steps_of_started_runs(tmp_path):
   """A run resumed at 50k of 200k counts from there: 50k more env steps are a quarter run."""
   workdir = str(tmp_path)
   ids = ['a', 'b', 'c', 'd']
-  progress = sweep_runner.DriverProgress(workdir, ids)
+  progress = monitor.DriverProgress(workdir, ids)
   rows = lambda *statuses: [{'run_id': i, 'status': s} for i, s in zip(ids, statuses)]
   _log_steps(os.path.join(workdir, 'runs', 'a'), [50000])  # Resumed from its checkpoint.
   assert progress.done_and_left(rows('running', 'pending', 'pending', 'done')) == (0.0, 2.75)
@@ -194,25 +195,25 @@ def test_driver_progress_counts_the_env_steps_of_started_runs(tmp_path):
 def test_runs_claim_cores_of_their_own(tmp_path, monkeypatch):
   monkeypatch.setattr(sweep_runner, 'CORE_LOCK_DIR', str(tmp_path / 'cores'))
   allowed = sorted(os.sched_getaffinity(0))
-  first, locks_a = sweep_runner.claim_cores(1)
+  first, locks_a = processes.claim_cores(1)
   if len(allowed) > 1:
-    second, locks_b = sweep_runner.claim_cores(1)
+    second, locks_b = processes.claim_cores(1)
     assert second != first  # Two runs at once never share a core.
     for f in locks_b:
       f.close()
   for f in locks_a:
     f.close()
-  again, locks = sweep_runner.claim_cores(len(allowed))  # Released cores can be claimed again.
+  again, locks = processes.claim_cores(len(allowed))  # Released cores can be claimed again.
   assert again == allowed
   for f in locks:
     f.close()
   with pytest.raises(RuntimeError, match='cores_per_run'):
-    sweep_runner.claim_cores(len(allowed) + 1)
+    processes.claim_cores(len(allowed) + 1)
 
 
 def test_a_pinned_run_sees_only_its_cores():
   core = sorted(os.sched_getaffinity(0))[-1]
-  env, python = sweep_runner.pinned([core])
+  env, python = processes.pinned([core])
   out = subprocess.run(
       python + ['-c', 'import os; print(sorted(os.sched_getaffinity(0)), '
                 'os.environ["OMP_NUM_THREADS"])'],
@@ -263,7 +264,7 @@ def test_one_driver_per_sweep_directory_and_a_dead_driver_s_runs_are_pending_aga
   workdir = str(tmp_path)
   sweep_runner.record(sweep, workdir)
   stale = sweep_runner.run_id(1, 'quickstart', 0)
-  sweep_runner.Index(workdir).set(stale, status='running')  # As a killed driver leaves it.
+  store.Index(workdir).set(stale, status='running')  # As a killed driver leaves it.
   status = subprocess.run([sys.executable, '-m', 'ailgin.commands.sweep', f'--workdir={workdir}',
                            '--status'], cwd=config.REPO_ROOT, capture_output=True, text=True,
                           check=True).stdout
@@ -272,16 +273,16 @@ def test_one_driver_per_sweep_directory_and_a_dead_driver_s_runs_are_pending_aga
       f'queued {stale}: not started on any node yet',
       "no driver is running: the runs marked running were interrupted; the sweep's command "
       'resumes them']
-  lock = sweep_runner.claim_driver(workdir)  # A live driver: a second one is refused.
-  assert sweep_runner.driver_running(workdir)
+  lock = store.claim_driver(workdir)  # A live driver: a second one is refused.
+  assert store.driver_running(workdir)
   with pytest.raises(RuntimeError, match=rf'driven by another ailgin-sweep \(pid {os.getpid()}\)'):
     sweep_runner.run_sweep(sweep, workdir, executor=_Refuser)
   lock.close()
-  assert not sweep_runner.driver_running(workdir)
+  assert not store.driver_running(workdir)
   rows = sweep_runner.run_sweep(sweep, workdir, executor=_Refuser)
   assert _Refuser.seen[stale] == 'pending'  # Queued again, not counted as running.
   assert [r['status'] for r in rows] == ['failed'] * 3
-  assert not sweep_runner.driver_running(workdir)  # The driver let go of the directory.
+  assert not store.driver_running(workdir)  # The driver let go of the directory.
 
 
 def test_status_tells_how_far_each_running_run_got_and_why_each_failed_run_failed(tmp_path):
@@ -289,19 +290,19 @@ def test_status_tells_how_far_each_running_run_got_and_why_each_failed_run_faile
   workdir = str(tmp_path)
   sweep_runner.record(sweep, workdir)
   running, failed, _ = [sweep_runner.run_id(k, 'quickstart', 0) for k in range(3)]
-  index = sweep_runner.Index(workdir)
+  index = store.Index(workdir)
   index.set(running, status='running')
   index.set(failed, status='failed', error='exit code 1: ailgin-train: loss is not finite')
   index.commit()
   rundir = os.path.join(workdir, 'runs', running)
   _log_steps(rundir, (1000, 2000, 3000))
   with open(os.path.join(rundir, 'log.txt'), 'w') as f:
-    f.write(f'{sweep_runner.ATTEMPT} host h (pid 1) at 2026-12-18 10:00:00\n')
+    f.write(f'{processes.ATTEMPT} host h (pid 1) at 2026-12-18 10:00:00\n')
   runio.MetricsWriter(rundir).write('eval', {'step': 2000, 'eval_index': 0, 'return': 250.4,
                                              'normalized_return': 0.123})
   with open(os.path.join(rundir, 'train.jsonl'), 'a') as f:
     f.write('{"step": 4000, "episode_ret')  # The run is writing its next row.
-  assert sweep_runner.run_lines(workdir, index.rows()) == [
+  assert monitor.run_lines(workdir, index.rows()) == [
       f'running {running}: 3,000 of 200,000 env steps; evaluation 1 at 2,000: 0.12 normalized',
       f'failed {failed}: exit code 1: ailgin-train: loss is not finite']
 
@@ -323,7 +324,7 @@ def test_a_run_whose_result_is_in_its_directory_is_done(tmp_path, capsys):
   assert queued == [sweep_runner.run_id(k, 'quickstart', 0) for k in (0, 2)]
   rows = sweep_runner.record(sweep, workdir).rows()  # As the sweep's command records it.
   assert {r['run_id']: r['status'] for r in rows}[copied] == 'done'
-  sweep_runner.export(rows, str(tmp_path / 'results.csv'))
+  exports.export(rows, str(tmp_path / 'results.csv'))
   table = {r['run_id']: r for r in csv.DictReader(open(tmp_path / 'results.csv'))}
   assert table[copied]['norm_eval_1'] == '0.2' and table[copied]['status'] == 'done'
 
@@ -339,7 +340,7 @@ def test_a_portable_copy_of_a_sweep_goes_on_where_it_stopped(tmp_path, capsys):
   done, started = (sweep_runner.run_id(k, 'quickstart', 0) for k in (0, 1))
   shutil.copytree(os.path.join(workdir, 'runs', done), os.path.join(workdir, 'runs', started),
                   ignore=shutil.ignore_patterns('result.json'))  # As if stopped at its end.
-  assert sweep_runner.portable_copy(workdir, copy) == (1, 1)
+  assert exports.portable_copy(workdir, copy) == (1, 1)
   assert not os.path.exists(os.path.join(copy, 'runs', done, runio.CHECKPOINT))
   assert os.path.exists(os.path.join(copy, 'runs', done, 'result.json'))
   assert not os.path.exists(os.path.join(copy, 'runs', started))
@@ -353,15 +354,15 @@ def test_a_portable_copy_of_a_sweep_goes_on_where_it_stopped(tmp_path, capsys):
   exported = command(f'--export={tmp_path / "results.csv"}')
   assert exported.returncode != 0 and f'not exported: {note}' in exported.stderr
   assert not os.path.exists(tmp_path / 'results.csv')
-  assert not os.path.exists(os.path.join(copy, sweep_runner.INDEX))  # Read, not written.
+  assert not os.path.exists(os.path.join(copy, store.INDEX))  # Read, not written.
   rows = sweep_runner.record(sweep, copy).rows()
-  assert sweep_runner.unrecorded_finished(copy, rows) == []
+  assert monitor.unrecorded_finished(copy, rows) == []
   sweep_runner.run_sweep(sweep, copy, dry_run=True)
   queued = _queued(capsys)
   assert queued == [started, sweep_runner.run_id(2, 'quickstart', 0)]
   assert {r['run_id']: r['status'] for r in rows}[done] == 'done'
   with pytest.raises(FileExistsError, match='not empty'):
-    sweep_runner.portable_copy(workdir, copy)
+    exports.portable_copy(workdir, copy)
 
 
 def test_a_run_waiting_for_a_core_says_so_and_each_attempt_names_its_host(tmp_path):
@@ -369,63 +370,63 @@ def test_a_run_waiting_for_a_core_says_so_and_each_attempt_names_its_host(tmp_pa
   (an attempt, no core yet) and running runs are told apart."""
   import socket  # pylint: disable=import-outside-toplevel
   lock_dir = tmp_path / 'locks'
-  held = [sweep_runner.claim_cores(1, lock_dir=str(lock_dir))[1]
+  held = [processes.claim_cores(1, lock_dir=str(lock_dir))[1]
           for _ in os.sched_getaffinity(0)]  # Every core claimed.
   rundir = tmp_path / 'runs' / 'r'
   rundir.mkdir(parents=True)
   def run():  # A short command once a core is free: the help of ailgin-train.
     with contextlib.suppress(RuntimeError):
-      sweep_runner.execute_run(['--helpshort'], str(rundir / 'log.txt'), 1,
+      processes.execute_run(['--helpshort'], str(rundir / 'log.txt'), 1,
                                env={'AILGIN_CORE_LOCK_DIR': str(lock_dir)})
   thread = threading.Thread(target=run)
   thread.start()
   rows = [{'run_id': 'r', 'status': 'running'}]
   for _ in range(100):
-    if 'waiting' in sweep_runner.run_lines(str(tmp_path), rows)[0]:
+    if 'waiting' in monitor.run_lines(str(tmp_path), rows)[0]:
       break
     time.sleep(0.1)
-  line = sweep_runner.run_lines(str(tmp_path), rows)[0]
+  line = monitor.run_lines(str(tmp_path), rows)[0]
   assert line.startswith(f'waiting r: host {socket.gethostname()} (pid {os.getpid()}) at ')
   assert 'waiting for 1 free core(s)' in line
-  assert sweep_runner.summary(rows, str(tmp_path)) == 'waiting for a core: 1'
-  assert sweep_runner.summary(rows) == 'running: 1'  # The index's own statuses.
+  assert monitor.summary(rows, str(tmp_path)) == 'waiting for a core: 1'
+  assert monitor.summary(rows) == 'running: 1'  # The index's own statuses.
   for files in held:
     files[0].close()
   thread.join(60)
   log = (rundir / 'log.txt').read_text()
-  assert log.count(sweep_runner.ATTEMPT) == 1 and '[ailgin-sweep] pinned to cores' in log
+  assert log.count(processes.ATTEMPT) == 1 and '[ailgin-sweep] pinned to cores' in log
 
 
 def test_runs_start_with_the_drivers_environment_and_a_gpu_share(monkeypatch):
   monkeypatch.setenv('AILGIN_SCORES', '/s/scores.json')
   monkeypatch.setenv('XLA_FLAGS', '--xla_x')
   monkeypatch.setenv('UNRELATED', '1')
-  env = sweep_runner.run_environment()
+  env = processes.run_environment()
   assert env['AILGIN_SCORES'] == '/s/scores.json' and env['XLA_FLAGS'] == '--xla_x'
-  assert env['AILGIN_CORE_LOCK_DIR'] == sweep_runner.CORE_LOCK_DIR and 'UNRELATED' not in env
+  assert env['AILGIN_CORE_LOCK_DIR'] == processes.CORE_LOCK_DIR and 'UNRELATED' not in env
   assert 'XLA_PYTHON_CLIENT_PREALLOCATE' not in env
-  quarter = sweep_runner.run_environment(0.25)
+  quarter = processes.run_environment(0.25)
   assert quarter['XLA_PYTHON_CLIENT_PREALLOCATE'] == 'false'
   assert quarter['XLA_PYTHON_CLIENT_MEM_FRACTION'] == '0.237'
-  assert 'XLA_PYTHON_CLIENT_MEM_FRACTION' not in sweep_runner.run_environment(1)
+  assert 'XLA_PYTHON_CLIENT_MEM_FRACTION' not in processes.run_environment(1)
 
 
 def test_an_attempt_whose_node_died_is_recorded_lost_and_the_retry_with_its_outcome(tmp_path):
   rundir = tmp_path / 'runs' / 'r'
   rundir.mkdir(parents=True)
   (rundir / 'log.txt').write_text(
-      f'{sweep_runner.ATTEMPT} host old (pid 1) at 2020-01-01 00:00:00\n'  # An earlier driver's.
-      f'{sweep_runner.ENDED} at 2020-01-01 00:10:00: exit code 1\n'
-      f'{sweep_runner.ATTEMPT} host a (pid 7) at 2030-01-01 10:00:00\nailgin-train output\n'
-      f'{sweep_runner.ATTEMPT} host b (pid 9) at 2030-01-01 10:05:00\n'
-      f'{sweep_runner.ENDED} at 2030-01-01 10:30:00: exit code 0\n')
-  index = sweep_runner.Index(str(tmp_path))
+      f'{processes.ATTEMPT} host old (pid 1) at 2020-01-01 00:00:00\n'  # An earlier driver's.
+      f'{processes.ENDED} at 2020-01-01 00:10:00: exit code 1\n'
+      f'{processes.ATTEMPT} host a (pid 7) at 2030-01-01 10:00:00\nailgin-train output\n'
+      f'{processes.ATTEMPT} host b (pid 9) at 2030-01-01 10:05:00\n'
+      f'{processes.ENDED} at 2030-01-01 10:30:00: exit code 0\n')
+  index = store.Index(str(tmp_path))
   since = time.mktime(time.strptime('2029-12-31', '%Y-%m-%d'))
   index.add_attempts('r', str(rundir), since, 'done')
   rows = index.attempt_rows()
   assert [(a['host'], a['pid'], a['outcome']) for a in rows] == [('a', 7, 'lost'), ('b', 9, 'done')]
   assert rows[0]['ended'] is None and rows[1]['ended'] - rows[1]['started'] == 25 * 60
-  assert sweep_runner.attempt_lines(str(tmp_path)) == [
+  assert monitor.attempt_lines(str(tmp_path)) == [
       'r: attempt on host a (pid 7) at 2030-01-01 10:00:00 lost (its worker or node died), retried']
 
 
@@ -482,7 +483,7 @@ def test_a_ray_cluster_loses_a_node_mid_run_and_skips_one_that_cannot_see_the_sw
     victim, deadline = None, time.time() + 300
     while victim is None and time.time() < deadline:  # A run past its first checkpoint.
       for rundir in (workdir / 'runs').glob('*'):
-        lines = [a for a in sweep_runner.attempts(str(rundir)) if a[3] is None]
+        lines = [a for a in processes.attempts(str(rundir)) if a[3] is None]
         if lines and (rundir / 'checkpoint.npz').exists():
           node = lines[-1][0].split('/')[1]
           victim = next(n for n in good if n.node_id.startswith(node))
@@ -495,12 +496,12 @@ def test_a_ray_cluster_loses_a_node_mid_run_and_skips_one_that_cannot_see_the_sw
     if blind is not None:
       os.killpg(blind.pid, signal.SIGKILL)
     cluster.shutdown()
-  rows = sweep_runner.read_index(str(workdir))
+  rows = store.read_index(str(workdir))
   assert [r['status'] for r in rows] == ['done'] * 3
   assert _done_lines(str(workdir)) == _done_lines(local)
   assert _evals(str(workdir)) == _evals(local)
   blind_lines = [line for line in err.splitlines() if 'does not see' in line]
   assert len(blind_lines) == 1 and str(tmp_path) in blind_lines[0], err
-  attempts = sweep_runner.Index(str(workdir), read_only=True).attempt_rows()
+  attempts = store.Index(str(workdir), read_only=True).attempt_rows()
   assert sorted(a['outcome'] for a in attempts) == ['done'] * 3 + ['lost']
   assert {a['host'].split('/')[1] for a in attempts} <= {n.node_id[:8] for n in good}

@@ -30,9 +30,12 @@ from absl import flags
 from ailgin import config
 from ailgin.commands import cli
 from ailgin.study import sweeps
-from ailgin.study.runner import (RayExecutor, attempt_lines, driver_running, export,
-                                 forward_import_paths, portable_copy, read_index, run_lines,
-                                 run_sweep, summary, unrecorded_finished)
+from ailgin.study.executors import RayExecutor
+from ailgin.study.exports import export, portable_copy
+from ailgin.study.monitor import attempt_lines, run_lines, summary, unrecorded_finished
+from ailgin.study.processes import forward_import_paths
+from ailgin.study.runner import run_sweep
+from ailgin.study.store import driver_running, read_index
 
 flags.DEFINE_string('sweep', None, 'Sweep file (TOML, e.g. launch/sweeps/main.toml).')
 flags.DEFINE_integer('workers', 1, 'Runs at once (local backend).')

@@ -23,7 +23,7 @@ import gin
 from ailgin import config
 from ailgin.commands import cli
 from ailgin.run import runio
-from ailgin.study import runner
+from ailgin.study import processes
 from ailgin.tasks import demos, envs
 
 flags.DEFINE_integer('seed', 0, 'Seed of the run.')
@@ -77,7 +77,7 @@ EXPERT_FRAGMENT = 'expert/sac.gin'
 def main(argv, extra_files=()):
   if len(argv) > 1:
     raise app.UsageError(f'Unexpected arguments: {argv[1:]}')
-  runner.die_with_parent()
+  processes.die_with_parent()
   if cli.PORTABLE_COPY.value:
     try:
       size = runio.portable_copy(cli.require_workdir(), cli.PORTABLE_COPY.value)

@@ -23,25 +23,25 @@ figures over task groups (GROUPS). Everything random (halves, bootstrap) is seed
 """
 import math
 import os
-import re
 import warnings
 import zlib
 
 import numpy as np
 import pandas as pd
 
+from ailgin.study import schema
+
 GYM = ('hopper', 'half_cheetah', 'walker2d', 'ant', 'humanoid')
 ADROIT_EXPERT = ('door_expert', 'hammer_expert')
 ADROIT_HUMAN = ('door_human', 'hammer_human')
 GROUPS = {'Gym': GYM, 'Adroit': ('pen_expert',) + ADROIT_EXPERT + ADROIT_HUMAN,
           'Adroit-expert': ADROIT_EXPERT, 'Adroit-human': ADROIT_HUMAN}
-RESERVED = ('run_id', 'config_id', 'task', 'seed', 'avg', 'final', 'raw_avg', 'raw_final',
-            'status')
-NORMALIZED_SCORES = ('avg', 'final')
+NORMALIZED_SCORES = schema.SCORE_COLUMNS
 # The same two of the raw returns (eval_*), for runs of a task without an expert score; figures
 # averaged over several tasks then mix their scales.
 RAW_SCORES = ('raw_avg', 'raw_final')
 SCORES = NORMALIZED_SCORES + RAW_SCORES
+RESERVED = schema.ID_COLUMNS + SCORES + (schema.STATUS,)
 FAILED = ('exclude', 'zero')
 MAX_SCORE = 1e12  # Beyond it a value is not a return (1e308 would overflow a mean).
 INTERACTION_COLUMNS = ['choice_a', 'value_a', 'choice_b', 'value_b', 'group', 'p95_all',
@@ -50,12 +50,6 @@ INTERACTION_COLUMNS = ['choice_a', 'value_a', 'choice_b', 'value_b', 'group', 'p
 
 class ResultsError(ValueError):
   """A results table that cannot be analysed."""
-
-
-def _is_eval_column(name):
-  """A per-evaluation column: eval_3, norm_eval_3, ep_len_3, step_3 (not C29's
-  eval_behavior_policy_type, a choice)."""
-  return re.fullmatch(r'(eval|norm_eval|ep_len|step)_\d+', name) is not None
 
 
 def read_results(path, reruns=False):
@@ -120,7 +114,7 @@ def clean(df, source='the results table'):
   missing = [c for c in ('task', 'status') + NORMALIZED_SCORES if c not in df.columns]
   if missing:
     raise ResultsError(f'{source} lacks the column(s) {missing}; an ailgin-sweep export has '
-                       "['run_id', 'config_id', 'task', 'seed', 'avg', 'final', 'status'], one "
+                       f'{[*schema.ID_COLUMNS, *schema.SCORE_COLUMNS, schema.STATUS]}, one '
                        'column per choice and eval_*/norm_eval_*.')
   if 'run_id' in df and df['run_id'].duplicated().any():
     dup = sorted(set(df.loc[df['run_id'].duplicated(), 'run_id'].astype(str)))
@@ -129,7 +123,7 @@ def clean(df, source='the results table'):
   for c in choice_columns(df):
     col = df[c].astype(object)
     df[c] = col.where(col.notna(), '').astype(str)
-  for c in [c for c in SCORES if c in df] + [c for c in df.columns if _is_eval_column(c)]:
+  for c in [c for c in SCORES if c in df] + [c for c in df.columns if schema.is_eval_column(c)]:
     numbers = pd.to_numeric(df[c], errors='coerce')
     bad = numbers.isna() & df[c].notna() & (df[c].astype(str).str.strip() != '')
     if bad.any():
@@ -157,7 +151,7 @@ def _eval_columns(df, prefix):
 
 
 def choice_columns(df):
-  return [c for c in df.columns if c not in RESERVED and not _is_eval_column(c)]
+  return [c for c in df.columns if c not in RESERVED and not schema.is_eval_column(c)]
 
 
 def select_runs(df, score='avg', failed='exclude'):
