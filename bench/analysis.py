@@ -2,9 +2,9 @@
 
   python bench/analysis.py [--sweep=launch/sweeps/main.toml] [--num_configs=25334] [--nofigures]
 
-The table is ``analysis.synthetic_results`` of the sweep: its configurations (the main design
-has 25,334, each on its 10 tasks: 253,340 runs, as the paper's main experiment) with a planted
-effect. Prints the time of every stage of the analysis and in total (table generation
+The table is ``synthetic_results`` (bench/synthetic.py) of the sweep: its configurations (the
+main design has 25,334, each on its 10 tasks: 253,340 runs, as the paper's main experiment) with
+a planted effect. Prints the time of every stage of the analysis and in total (table generation
 excluded), with the default settings of ailgin-analyze (20 halves, 1,000 bootstrap samples, the
 3 strongest interactions plus regularizer x discriminator learning rate), as JSON.
 """
@@ -20,7 +20,8 @@ from absl import flags
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 # ailgin.commands.analyze also defines --figures (time the figures and the report too).
 from ailgin.commands import analyze  # pylint: disable=wrong-import-position
-from ailgin.study import analysis, sweeps
+from ailgin.study import sweeps
+from synthetic import synthetic_results  # bench/synthetic.py, beside this script.
 
 flags.DEFINE_string('sweep', 'launch/sweeps/main.toml', 'Sweep whose design the table follows.')
 flags.DEFINE_integer('num_configs', 25334, 'Configurations (each run on every task).')
@@ -31,8 +32,8 @@ def main(argv):
   del argv
   sweep = sweeps.load(FLAGS.sweep)
   t0 = time.time()
-  df = analysis.synthetic_results(sweep, FLAGS.num_configs,
-                                  {'regularizer': {'spectral_norm': 0.3}}, failed_fraction=0.01)
+  df = synthetic_results(sweep, FLAGS.num_configs, {'regularizer': {'spectral_norm': 0.3}},
+                         failed_fraction=0.01)
   generation = time.time() - t0
   with tempfile.TemporaryDirectory() as out:
     start = time.time()

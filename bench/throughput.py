@@ -43,7 +43,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from ailgin import config  # pylint: disable=wrong-import-position
-from ailgin.run import experiment, runio
+from ailgin.run import experiment, metrics
 from ailgin.run.state import RunState
 from ailgin.tasks import demos, envs
 
@@ -124,7 +124,7 @@ def measure(algorithm, demo_path, tmp):
                               'eval_episodes = 1', 'Experiment.log_interval = 1000'])
   exp = experiment.Experiment(workdir=os.path.join(tmp, algorithm), seed=0, progress=False)
   exp.run()
-  rows = runio.MetricsWriter(exp.workdir).read('train')
+  rows = metrics.MetricsWriter(exp.workdir).read('train')
   # The last row's interval includes the final evaluation; the ones after the warm-up do not.
   timed_rows = [r for r in rows if warmup < r['step'] < warmup + FLAGS.env_steps]
   loop_sps = float(np.mean([r['steps_per_sec'] for r in timed_rows]))

@@ -1,4 +1,5 @@
 """The analysis library and ailgin-analyze: hand-computed statistics on small tables."""
+import importlib.util
 import math
 import os
 
@@ -9,7 +10,14 @@ import pytest
 import scipy.stats
 
 from ailgin.commands import analyze
-from ailgin.study import analysis, report, sweeps
+from ailgin import config
+from ailgin.study import analysis, report, results, sweeps
+
+# The synthetic tables live beside the benchmark that uses them too (bench/synthetic.py).
+_spec = importlib.util.spec_from_file_location(
+    'synthetic', os.path.join(config.REPO_ROOT, 'bench', 'synthetic.py'))
+synthetic = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(synthetic)
 
 
 def table(rows, choices):
@@ -19,7 +27,7 @@ def table(rows, choices):
     out.append({'run_id': f'r{i}', 'config_id': i, 'task': task, 'seed': 0,
                 **{c: values.get(c, '') for c in choices}, 'avg': score, 'final': score,
                 'status': 'done'})
-  return analysis.clean(pd.DataFrame(out))
+  return results.clean(pd.DataFrame(out))
 
 
 def prepared(rows, choices):
@@ -111,7 +119,7 @@ def test_failed_runs_are_excluded_or_scored_zero():
   assert len(runs) == 1 and counts['not_done'] == 1
   runs, _ = analysis.select_runs(df, failed='zero')
   assert sorted(runs['avg']) == [0.0, 0.5]
-  with pytest.raises(analysis.ResultsError, match="Unknown score 'auc'.*allowed"):
+  with pytest.raises(results.ResultsError, match="Unknown score 'auc'.*allowed"):
     analysis.select_runs(df, score='auc')
 
 
@@ -171,13 +179,13 @@ def test_read_results_round_trips_csv_and_parquet(tmp_path):
   df.to_csv(tmp_path / 'r.csv', index=False)
   df.to_parquet(tmp_path / 'r.parquet')
   for name in ('r.csv', 'r.parquet'):
-    back = analysis.read_results(str(tmp_path / name))
+    back = results.read_results(str(tmp_path / name))
     assert list(back['c']) == ['True', ''] and list(back['avg']) == [0.5, 0.25]
   df.drop(columns=['final']).to_csv(tmp_path / 'bad.csv', index=False)
-  with pytest.raises(analysis.ResultsError, match=r"bad.csv lacks the column\(s\) \['final'\]"):
-    analysis.read_results(str(tmp_path / 'bad.csv'))
-  with pytest.raises(analysis.ResultsError, match='does not exist'):
-    analysis.read_results(str(tmp_path / 'missing.csv'))
+  with pytest.raises(results.ResultsError, match=r"bad.csv lacks the column\(s\) \['final'\]"):
+    results.read_results(str(tmp_path / 'bad.csv'))
+  with pytest.raises(results.ResultsError, match='does not exist'):
+    results.read_results(str(tmp_path / 'missing.csv'))
 
 
 def test_the_exports_of_two_sweeps_are_analysed_as_one_table(tmp_path):
@@ -193,8 +201,8 @@ def test_the_exports_of_two_sweeps_are_analysed_as_one_table(tmp_path):
     os.makedirs(tmp_path / name)
     paths.append(str(tmp_path / name / 'results.csv'))
     df.to_csv(paths[-1], index=False)
-  both = analysis.read_results(paths)
-  assert list(analysis.read_results(paths[:1])['run_id']) == ['r0', 'r1']  # One file: as it is.
+  both = results.read_results(paths)
+  assert list(results.read_results(paths[:1])['run_id']) == ['r0', 'r1']  # One file: as it is.
   assert list(both['run_id']) == ['reg/r0', 'reg/r1', 'reg_lr/r0']
   assert list(both['config_id']) == ['reg/0', 'reg/1', 'reg_lr/0']
   best = analysis.best_variants(analysis.select_runs(both)[0], 'regularizer', ['lr'])
@@ -203,8 +211,8 @@ def test_the_exports_of_two_sweeps_are_analysed_as_one_table(tmp_path):
   os.makedirs(tmp_path / 'other' / 'reg')
   again = str(tmp_path / 'other' / 'reg' / 'results.csv')
   main.to_csv(again, index=False)
-  with pytest.raises(analysis.ResultsError, match='directories of different names'):
-    analysis.read_results([paths[0], again])
+  with pytest.raises(results.ResultsError, match='directories of different names'):
+    results.read_results([paths[0], again])
 
 
 def test_a_rerun_of_part_of_a_sweep_replaces_its_runs_with_reruns(tmp_path):
@@ -225,8 +233,8 @@ def test_a_rerun_of_part_of_a_sweep_replaces_its_runs_with_reruns(tmp_path):
     os.makedirs(tmp_path / name)
     paths.append(str(tmp_path / name / 'results.csv'))
     df.to_csv(paths[-1], index=False)
-  assert len(analysis.read_results(paths)) == 6  # Without reruns: both, side by side.
-  both = analysis.read_results(paths, reruns=True)
+  assert len(results.read_results(paths)) == 6  # Without reruns: both, side by side.
+  both = results.read_results(paths, reruns=True)
   assert dict(zip(both['run_id'], both['avg'])) == {
       'reward_absorbing/r0': 0.1, 'reward_absorbing/r3': 0.4,
       'reward_absorbing_with_absorbing/r0': 0.9, 'reward_absorbing_with_absorbing/r1': 0.8}
@@ -244,7 +252,7 @@ def planted(tmp_path_factory):
                                    'main.toml'))
   effects = {'regularizer': {'gp': 0.4},
              ('gail_input', 'gail_reward'): {('s', 'log_d'): 0.3}}
-  df = analysis.synthetic_results(sweep, 400, effects, noise=0.05, failed_fraction=0.02)
+  df = synthetic.synthetic_results(sweep, 400, effects, noise=0.05, failed_fraction=0.02)
   path = str(tmp_path_factory.mktemp('results') / 'results.csv')
   df.to_csv(path, index=False)
   return path
@@ -305,7 +313,7 @@ def test_a_choice_set_by_another_gets_no_interaction_and_is_named_in_the_importa
                 'norm_eval_0': 0.1, 'norm_eval_1': 0.5 + 0.1 * seed + 0.2 * (reg == 'gp'),
                 'step_0': 20000 + seed, 'step_1': 40000 + seed, 'avg': 0.3 + 0.1 * i,
                 'final': 0.5, 'status': 'done', 'obs_normalization': 'online' if i % 2 else ''})
-  runs = analysis.select_runs(analysis.clean(pd.DataFrame(out)))[0]
+  runs = analysis.select_runs(results.clean(pd.DataFrame(out)))[0]
   assert analysis.sets(runs, 'regularizer', 'gail_discriminator_learning_rate')
   assert not analysis.sets(runs, 'gail_discriminator_learning_rate', 'regularizer')
   assert not analysis.sets(runs, 'regularizer', 'seed')  # Two seeds per regularizer.
@@ -364,7 +372,7 @@ def test_cell_curves_average_return_and_episode_length_per_cell(tmp_path):
                 'norm_eval_0': 0.1 * seed, 'norm_eval_1': 0.5 + 0.1 * seed,
                 'ep_len_0': 10.0 + seed, 'ep_len_1': (20.0 if short else 900.0) + seed,
                 'step_0': 5000, 'step_1': 10000, 'avg': 0.3, 'final': 0.5, 'status': 'done'})
-  runs = analysis.select_runs(analysis.clean(pd.DataFrame(out)))[0]
+  runs = analysis.select_runs(results.clean(pd.DataFrame(out)))[0]
   cells = analysis.cell_curves(runs, ['gail_reward', 'explicit_absorbing_state'])
   assert len(cells) == 4 * 2 and set(cells['n_runs']) == {2}
   cell = cells.set_index(['gail_reward', 'explicit_absorbing_state', 'eval_index'])
@@ -372,7 +380,7 @@ def test_cell_curves_average_return_and_episode_length_per_cell(tmp_path):
   assert cell.loc[('airl', 'True', 1), 'episode_length'] == 900.5
   assert cell.loc[('airl', 'True', 1), 'normalized_return'] == pytest.approx(0.55)
   assert cell.loc[('airl', 'True', 1), 'env_steps'] == 10000
-  with pytest.raises(analysis.ResultsError, match='No column'):
+  with pytest.raises(results.ResultsError, match='No column'):
     analysis.cell_curves(runs, ['regularizer'])
   tables, _ = analyze.analyze(pd.DataFrame(out), str(tmp_path), num_halves=2, bootstrap_reps=10,
                               min_runs=1, cells=['gail_reward', 'explicit_absorbing_state'])
@@ -414,13 +422,13 @@ def test_raw_scores_analyse_runs_of_a_task_without_an_expert_score(tmp_path):
                      'norm_eval_0': np.nan, 'norm_eval_1': np.nan, 'avg': np.nan,
                      'final': np.nan, 'status': ['done', 'done', 'failed']})
   df.to_csv(tmp_path / 'r.csv', index=False)
-  runs, counts = analysis.select_runs(analysis.read_results(str(tmp_path / 'r.csv')), 'raw_avg')
+  runs, counts = analysis.select_runs(results.read_results(str(tmp_path / 'r.csv')), 'raw_avg')
   assert list(runs['raw_avg']) == [20.0, 30.0] and list(runs['raw_final']) == [30.0, 40.0]
   assert list(runs['norm_eval_1']) == [30.0, 40.0] and counts['analysed'] == 2
-  with pytest.raises(analysis.ResultsError, match='failed=zero scores a failed run as the random'):
-    analysis.select_runs(analysis.clean(df), 'raw_final', 'zero')
-  assert analysis.select_runs(analysis.clean(df), 'avg')[1]['unscored'] == 2
-  with pytest.raises(analysis.ResultsError, match=r'--score=raw_avg analyses raw returns'):
+  with pytest.raises(results.ResultsError, match='failed=zero scores a failed run as the random'):
+    analysis.select_runs(results.clean(df), 'raw_final', 'zero')
+  assert analysis.select_runs(results.clean(df), 'avg')[1]['unscored'] == 2
+  with pytest.raises(results.ResultsError, match=r'--score=raw_avg analyses raw returns'):
     analyze.analyze(str(tmp_path / 'r.csv'), str(tmp_path / 'out'), figures=False)
   _, summary = analyze.analyze(str(tmp_path / 'r.csv'), str(tmp_path / 'out'), 'raw_avg',
                                figures=False, min_runs=1)
@@ -429,8 +437,8 @@ def test_raw_scores_analyse_runs_of_a_task_without_an_expert_score(tmp_path):
 
 def test_c29_is_a_choice_column_not_an_evaluation():
   """eval_behavior_policy_type starts like the eval_<i> columns but is C29, a choice."""
-  df = analysis.clean(pd.DataFrame({'task': ['hopper'], 'status': ['done'], 'avg': [0.5],
+  df = results.clean(pd.DataFrame({'task': ['hopper'], 'status': ['done'], 'avg': [0.5],
                                     'final': [0.6], 'eval_behavior_policy_type': ['mode'],
                                     'eval_0': [3.0], 'norm_eval_0': [0.5]}))
-  assert analysis.choice_columns(df) == ['eval_behavior_policy_type']
+  assert results.choice_columns(df) == ['eval_behavior_policy_type']
   assert df['eval_behavior_policy_type'][0] == 'mode' and df['raw_avg'][0] == 3.0

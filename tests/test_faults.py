@@ -18,8 +18,8 @@ import pytest
 
 from ailgin import config
 from ailgin.commands import cli, train
-from ailgin.run import runio
-from ailgin.study import analysis, runner, store, sweeps
+from ailgin.run import checkpoints, runio
+from ailgin.study import results, runner, store, sweeps
 from ailgin.tasks import demos, envs
 from test_train import FILES, TINY
 
@@ -71,19 +71,19 @@ def test_a_nan_observation_stops_the_run_naming_the_step_and_its_checkpoint_stay
   with pytest.raises(envs.NonFiniteError, match=r"Task 'nan_env:faults/NanAt-v0': observation"
                      r"\[2\] = nan at env step 450 of this env \(step \d+ of its episode\)"):
     train.run(str(tmp_path / 'run'), 0, FILES, bindings, progress=False)
-  ckpt = runio.load_checkpoint(str(tmp_path / 'run'))
+  ckpt = checkpoints.load_checkpoint(str(tmp_path / 'run'))
   assert 0 < ckpt['state']['step'] < 450
   assert np.isfinite(ckpt['replay']['data']['obs']).all()
   assert np.isfinite(ckpt['running_stats']['mean']).all()
 
 
 def test_a_checkpoint_of_a_non_finite_state_is_not_written(tmp_path):
-  runio.save_checkpoint(str(tmp_path), {'state': {'w': np.ones(3)}})
-  good = (tmp_path / runio.CHECKPOINT).read_bytes()
-  with pytest.raises(runio.CheckpointError, match=r'/state/w holds non-finite values: the '
+  checkpoints.save_checkpoint(str(tmp_path), {'state': {'w': np.ones(3)}})
+  good = (tmp_path / checkpoints.CHECKPOINT).read_bytes()
+  with pytest.raises(checkpoints.CheckpointError, match=r'/state/w holds non-finite values: the '
                      'checkpoint is not written'):
-    runio.save_checkpoint(str(tmp_path), {'state': {'w': np.array([1.0, np.nan, 2.0])}})
-  assert (tmp_path / runio.CHECKPOINT).read_bytes() == good
+    checkpoints.save_checkpoint(str(tmp_path), {'state': {'w': np.array([1.0, np.nan, 2.0])}})
+  assert (tmp_path / checkpoints.CHECKPOINT).read_bytes() == good
   assert not [p for p in os.listdir(tmp_path) if p.endswith('.tmp')]
 
 
@@ -158,16 +158,17 @@ def _edited_checkpoint(src, dst, edit, keep_checksum=False):
   """A copy of ``src``'s run in ``dst`` whose checkpoint (description, arrays) ``edit`` changed;
   its checksum recomputed unless ``keep_checksum``."""
   shutil.copytree(src, dst)
-  with np.load(dst / runio.CHECKPOINT) as f:
+  with np.load(dst / checkpoints.CHECKPOINT) as f:
     arrays = {k: f[k] for k in f.files}
   meta = json.loads(arrays.pop('__meta__').tobytes())
   edit(meta['tree']['__dict__'], arrays)
   if keep_checksum:
-    np.savez(dst / runio.CHECKPOINT, __meta__=np.frombuffer(json.dumps(meta).encode(), np.uint8),
+    np.savez(dst / checkpoints.CHECKPOINT,
+             __meta__=np.frombuffer(json.dumps(meta).encode(), np.uint8),
              **arrays)
   else:
     meta.pop('checksum')
-    runio._write(str(dst), meta, arrays)  # pylint: disable=protected-access
+    checkpoints._write(str(dst), meta, arrays)  # pylint: disable=protected-access
 
 
 def _array_of(node):
@@ -215,8 +216,8 @@ def test_an_array_swapped_in_of_the_same_shape_fails_the_checksum(finished_run, 
     name = _rl_leaf(tree)
     arrays[name] = np.ascontiguousarray(arrays[name][::-1])
   _edited_checkpoint(finished_run, tmp_path / 'run', swap, keep_checksum=True)
-  with pytest.raises(runio.CheckpointError, match='do not match its checksum'):
-    runio.load_checkpoint(str(tmp_path / 'run'))
+  with pytest.raises(checkpoints.CheckpointError, match='do not match its checksum'):
+    checkpoints.load_checkpoint(str(tmp_path / 'run'))
 
 
 # 4. Gin input: dynamic registration is refused unless asked for.
@@ -343,8 +344,8 @@ def _results(tmp_path, **columns):
     ({'run_id': ['a', 'a']}, r"run ids \['a'\] appear more than once"),
 ])
 def test_bad_results_are_refused(tmp_path, columns, message):
-  with pytest.raises(analysis.ResultsError, match=message):
-    analysis.read_results(_results(tmp_path, **columns))
+  with pytest.raises(results.ResultsError, match=message):
+    results.read_results(_results(tmp_path, **columns))
 
 
 def test_unreadable_results_files_are_one_line(tmp_path):

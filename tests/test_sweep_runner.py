@@ -17,8 +17,9 @@ import pytest
 
 from ailgin import config
 from ailgin.commands import analyze
-from ailgin.run import runio
-from ailgin.study import (analysis, executors, exports, monitor, processes, runner as sweep_runner,
+from ailgin.run import checkpoints, metrics, runio
+from ailgin.study import (executors, exports, monitor, processes, results,
+                          runner as sweep_runner,
                           store, sweeps)
 
 SMOKE = os.path.join(config.REPO_ROOT, 'launch', 'sweeps', 'smoke.toml')
@@ -64,13 +65,13 @@ def test_interrupted_sweep_finishes_every_run_exactly_once_and_exports(tmp_path)
     choices = json.load(open(os.path.join(workdir, 'runs', row['run_id'], 'choices.json')))
     assert choices['C8']['value'] == sampled['direct_rl_algorithm']
   exports.export(rows, str(tmp_path / 'results.parquet'))
-  parquet = analysis.read_results(str(tmp_path / 'results.parquet'))
-  pd.testing.assert_frame_equal(parquet, analysis.read_results(str(out)))
+  parquet = results.read_results(str(tmp_path / 'results.parquet'))
+  pd.testing.assert_frame_equal(parquet, results.read_results(str(out)))
   # The export is the analysis input: the tables come out of it without figures.
   tables, summary = analyze.analyze(str(out), str(tmp_path / 'analysis'), num_halves=2,
                                     bootstrap_reps=10, figures=False)
   assert summary['counts']['analysed'] == 3 and summary['tasks'] == ['quickstart']
-  assert set(tables['percentiles']['choice']) == set(analysis.choice_columns(parquet))
+  assert set(tables['percentiles']['choice']) == set(results.choice_columns(parquet))
 
 
 def _runs_started_by(pid):
@@ -160,7 +161,7 @@ def _log_steps(rundir, steps, total=200000):
   os.makedirs(rundir, exist_ok=True)
   with open(os.path.join(rundir, 'config.gin'), 'w') as f:
     f.write(f'num_env_steps = {total}\nExperiment.num_env_steps = %num_env_steps\n')
-  logs = runio.MetricsWriter(rundir)
+  logs = metrics.MetricsWriter(rundir)
   for step in steps:
     logs.write('train', {'step': step, 'episode_return': 1.0})
 
@@ -193,7 +194,7 @@ def test_driver_progress_counts_the_env_steps_of_started_runs(tmp_path):
 
 
 def test_runs_claim_cores_of_their_own(tmp_path, monkeypatch):
-  monkeypatch.setattr(sweep_runner, 'CORE_LOCK_DIR', str(tmp_path / 'cores'))
+  monkeypatch.setattr(processes, 'CORE_LOCK_DIR', str(tmp_path / 'cores'))
   allowed = sorted(os.sched_getaffinity(0))
   first, locks_a = processes.claim_cores(1)
   if len(allowed) > 1:
@@ -229,13 +230,12 @@ def _queued(capsys):
 
 def test_started_runs_go_first_then_every_configuration_s_first_seed(tmp_path, capsys):
   """A sweep stopped early has seed 0 of every cell, and half-done runs resume before new ones."""
-  from ailgin.run import runio  # pylint: disable=import-outside-toplevel
   sweep = sweeps.load(SMOKE)
   sweep = dataclasses.replace(sweep, num_configs=2, seeds=(0, 1))
   workdir = str(tmp_path)
   started = sweep_runner.run_id(1, 'quickstart', 1)
   os.makedirs(os.path.join(workdir, 'runs', started))
-  open(os.path.join(workdir, 'runs', started, runio.CHECKPOINT), 'w').close()
+  open(os.path.join(workdir, 'runs', started, checkpoints.CHECKPOINT), 'w').close()
   sweep_runner.run_sweep(sweep, workdir, dry_run=True)
   order = _queued(capsys)
   assert order == [started, sweep_runner.run_id(0, 'quickstart', 0),
@@ -298,7 +298,7 @@ def test_status_tells_how_far_each_running_run_got_and_why_each_failed_run_faile
   _log_steps(rundir, (1000, 2000, 3000))
   with open(os.path.join(rundir, 'log.txt'), 'w') as f:
     f.write(f'{processes.ATTEMPT} host h (pid 1) at 2026-12-18 10:00:00\n')
-  runio.MetricsWriter(rundir).write('eval', {'step': 2000, 'eval_index': 0, 'return': 250.4,
+  metrics.MetricsWriter(rundir).write('eval', {'step': 2000, 'eval_index': 0, 'return': 250.4,
                                              'normalized_return': 0.123})
   with open(os.path.join(rundir, 'train.jsonl'), 'a') as f:
     f.write('{"step": 4000, "episode_ret')  # The run is writing its next row.
@@ -333,7 +333,6 @@ def test_a_portable_copy_of_a_sweep_goes_on_where_it_stopped(tmp_path, capsys):
   """ailgin-sweep --portable_copy: finished runs without checkpoints, started ones left out (they
   start again, to end as uninterrupted runs); the copy queues only the runs that are not
   finished."""
-  from ailgin.run import runio  # pylint: disable=import-outside-toplevel
   sweep = sweeps.load(SMOKE)
   workdir, copy = str(tmp_path / 'sweep'), str(tmp_path / 'copy')
   sweep_runner.run_sweep(sweep, workdir, max_runs=1)
@@ -341,7 +340,7 @@ def test_a_portable_copy_of_a_sweep_goes_on_where_it_stopped(tmp_path, capsys):
   shutil.copytree(os.path.join(workdir, 'runs', done), os.path.join(workdir, 'runs', started),
                   ignore=shutil.ignore_patterns('result.json'))  # As if stopped at its end.
   assert exports.portable_copy(workdir, copy) == (1, 1)
-  assert not os.path.exists(os.path.join(copy, 'runs', done, runio.CHECKPOINT))
+  assert not os.path.exists(os.path.join(copy, 'runs', done, checkpoints.CHECKPOINT))
   assert os.path.exists(os.path.join(copy, 'runs', done, 'result.json'))
   assert not os.path.exists(os.path.join(copy, 'runs', started))
   command = lambda flag: subprocess.run(  # Before the sweep's command indexed the copy.
@@ -443,7 +442,7 @@ def _can_unshare_mounts():
 def _evals(workdir):
   runs = os.path.join(workdir, 'runs')
   return {rid: [{k: v for k, v in row.items() if k != 'time'}
-                for row in runio.MetricsWriter(os.path.join(runs, rid)).read('eval')]
+                for row in metrics.MetricsWriter(os.path.join(runs, rid)).read('eval')]
           for rid in sorted(os.listdir(runs))}
 
 

@@ -11,7 +11,7 @@ import pytest
 
 from ailgin import config
 from ailgin.commands import train
-from ailgin.run import experiment, expert_policy, offpolicy, runio
+from ailgin.run import checkpoints, experiment, expert_policy, metrics, offpolicy, runio
 from helpers import undocumented_metrics
 
 TINY = ['num_env_steps = 600', 'min_replay_size = 200', 'bc_steps = 10', 'eval_episodes = 2',
@@ -38,7 +38,8 @@ def test_entry_point_writes_the_run_record(tmp_path):
   subprocess.run(cmd, check=True, cwd=config.REPO_ROOT, capture_output=True)
   names = set(os.listdir(workdir))
   assert {'command.txt', 'config.gin', 'operative_config.gin', 'choices.json', 'train.jsonl',
-          'train.csv', 'eval.jsonl', 'eval.csv', 'tb', runio.CHECKPOINT, 'result.json'} <= names
+          'train.csv', 'eval.jsonl', 'eval.csv', 'tb', checkpoints.CHECKPOINT,
+          'result.json'} <= names
   assert any(f.startswith('events.out.tfevents') for f in os.listdir(workdir / 'tb'))
   choices = json.loads((workdir / 'choices.json').read_text())
   assert len(choices) == 56 and choices['C37'] == {'name': 'gail_mlp_num_width', 'value': 16,
@@ -106,11 +107,11 @@ def test_resumed_run_ends_with_the_same_metrics(tmp_path, monkeypatch):
 
   resumed = tmp_path / 'resumed'
   _killed_run(resumed, monkeypatch, offpolicy, 'update', 60)
-  killed_at = runio.load_checkpoint(str(resumed))['state']['step']
+  killed_at = checkpoints.load_checkpoint(str(resumed))['state']['step']
   assert 0 < killed_at < 600
   train.run(str(resumed), 0, FILES, TINY, progress=False)
 
-  writer_full, writer_res = runio.MetricsWriter(str(full)), runio.MetricsWriter(str(resumed))
+  writer_full, writer_res = metrics.MetricsWriter(str(full)), metrics.MetricsWriter(str(resumed))
   for name in ('train', 'eval'):
     assert _drop_timing(writer_res.read(name)) == _drop_timing(writer_full.read(name)), name
   result = lambda run: json.loads((run / 'result.json').read_text())
@@ -130,7 +131,7 @@ def test_a_workdir_of_another_run_is_refused_before_its_record_is_rewritten(tmp_
   their seed resumes."""
   run = tmp_path / 'run'
   scores = train.run(str(run), 3, FILES, TINY, progress=False)
-  names = ('command.txt', 'config.gin', 'choices.json', 'result.json', runio.CHECKPOINT)
+  names = ('command.txt', 'config.gin', 'choices.json', 'result.json', checkpoints.CHECKPOINT)
   record = {name: (run / name).read_bytes() for name in names}
   gin.clear_config()
   with pytest.raises(config.ConfigError, match='another gin config'):
@@ -139,11 +140,11 @@ def test_a_workdir_of_another_run_is_refused_before_its_record_is_rewritten(tmp_
   with pytest.raises(config.ConfigError, match=r'seed 3, not of seed 4; .*--seed=3'):
     train.run(str(run), 4, FILES, TINY, progress=False)
   assert {name: (run / name).read_bytes() for name in names} == record
-  arrays = dict(np.load(run / runio.CHECKPOINT))
+  arrays = dict(np.load(run / checkpoints.CHECKPOINT))
   meta = json.loads(arrays['__meta__'].tobytes())
   del meta['tree']['__dict__']['seed']
   arrays['__meta__'] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
-  np.savez(run / runio.CHECKPOINT, **arrays)
+  np.savez(run / checkpoints.CHECKPOINT, **arrays)
   gin.clear_config()
   assert train.run(str(run), 3, FILES, TINY, progress=False) == scores
 
@@ -160,9 +161,9 @@ def test_non_finite_loss_stops_the_run_and_keeps_the_checkpoint(tmp_path, monkey
     return batches
 
   monkeypatch.setattr(offpolicy.BatchSampler, 'update_batches', poisoned)
-  with pytest.raises(runio.NonFiniteLossError, match='Non-finite .*critic_loss.* at env step'):
+  with pytest.raises(metrics.NonFiniteLossError, match='Non-finite .*critic_loss.* at env step'):
     train.run(str(tmp_path), 0, FILES, TINY, progress=False)
-  ckpt = runio.load_checkpoint(str(tmp_path))
+  ckpt = checkpoints.load_checkpoint(str(tmp_path))
   assert ckpt is not None and 200 < ckpt['state']['step'] < 600
   assert all(np.isfinite(x).all() for x in ckpt['state']['rl'])  # The learner state's leaves.
 
@@ -180,12 +181,12 @@ def test_ppo_run_resumes_with_the_same_metrics(tmp_path, monkeypatch):
   gin.clear_config()
   resumed = tmp_path / 'resumed'
   _killed_run(resumed, monkeypatch, onpolicy, 'iteration', 7, PPO_TINY)
-  assert 0 < runio.load_checkpoint(str(resumed))['state']['step'] < 600
+  assert 0 < checkpoints.load_checkpoint(str(resumed))['state']['step'] < 600
   train.run(str(resumed), 0, FILES, PPO_TINY, progress=False)
   for name in ('train', 'eval'):
-    assert (_drop_timing(runio.MetricsWriter(str(resumed)).read(name))
-            == _drop_timing(runio.MetricsWriter(str(full)).read(name))), name
-  rows = runio.MetricsWriter(str(full)).read('train')
+    assert (_drop_timing(metrics.MetricsWriter(str(resumed)).read(name))
+            == _drop_timing(metrics.MetricsWriter(str(full)).read(name))), name
+  rows = metrics.MetricsWriter(str(full)).read('train')
   assert {'disc_loss', 'policy_loss', 'value_loss', 'entropy'} | FAILURE_SIGNS <= set(rows[-1])
   # Iterations of 8 x 8 env steps, each with 2 epochs x 4 minibatches (C44 = 1).
   assert rows[-1]['rl_updates'] == rows[-1]['step'] // 64 * 8 == rows[-1]['discriminator_updates']
@@ -220,7 +221,7 @@ def test_a_users_env_without_a_simulator_state_trains_checkpoints_resumes_and_is
                          "obs_normalization = 'none'", 'subsampling = 1']
   run = tmp_path / 'run'
   _killed_run(run, monkeypatch, onpolicy, 'iteration', 7, bindings)
-  assert runio.load_checkpoint(str(run))['state']['envs']['sims'] == [None] * 8
+  assert checkpoints.load_checkpoint(str(run))['state']['envs']['sims'] == [None] * 8
   row = json.loads((tmp_path / 'scores.json').read_text())['pointmass/PointMass-v0']
   assert row['expert'] == pytest.approx(np.mean(returns)) and row['expert_trajectories'] == 12
   assert row['random'] < row['expert'] and row['episodes'] == experiment.SCORE_EPISODES
@@ -250,7 +251,7 @@ def test_ppo_discriminator_takes_c44_steps_per_rl_gradient_step(tmp_path):
   # One iteration: 8 fragments of 8 steps; 2 epochs x 4 minibatches = 8 RL gradient steps.
   bindings = PPO_TINY + ['num_env_steps = 64', 'discriminator_to_rl_updates_ratio = 3']
   train.run(str(tmp_path), 0, FILES, bindings, progress=False)
-  disc = runio.load_checkpoint(str(tmp_path))['state']['disc']  # Its leaves: the optimizer's
+  disc = checkpoints.load_checkpoint(str(tmp_path))['state']['disc']  # Its leaves: the optimizer's
   counts = [int(x) for x in disc if np.ndim(x) == 0]  # step count is the only scalar.
   assert counts and set(counts) == {3 * 2 * 4}
   assert not undocumented_metrics(tmp_path)
@@ -291,7 +292,7 @@ def test_logged_update_counts_follow_the_replay_ratio(tmp_path):
                      'discriminator_to_rl_updates_ratio = 2', 'explicit_absorbing_state = False',
                      'num_env_steps = 260', 'Experiment.log_interval = 20']
   train.run(str(tmp_path), 0, FILES, bindings, progress=False)
-  rows = runio.MetricsWriter(str(tmp_path)).read('train')
+  rows = metrics.MetricsWriter(str(tmp_path)).read('train')
   assert rows[-1]['step'] == 260
   for row in rows:  # The replay reaches min_replay_size = 200 at env step 200.
     past_warmup = max(0, row['step'] - 199)
@@ -337,7 +338,7 @@ def test_a_checkpoint_runs_no_code_and_a_bad_one_fails_clearly(tmp_path):
   truncated or foreign-version one fails with a message that says why."""
   import pickle  # pylint: disable=import-outside-toplevel
   train.run(str(tmp_path / 'run'), 0, FILES, TINY, progress=False)
-  path = tmp_path / 'run' / runio.CHECKPOINT
+  path = tmp_path / 'run' / checkpoints.CHECKPOINT
   data = path.read_bytes()
   planted = tmp_path / 'planted'
 
@@ -346,24 +347,24 @@ def test_a_checkpoint_runs_no_code_and_a_bad_one_fails_clearly(tmp_path):
       return (os.mkdir, (str(planted),))
 
   path.write_bytes(pickle.dumps({'state': Boom()}))
-  with pytest.raises(runio.CheckpointError, match='not a readable ailgin checkpoint'):
-    runio.load_checkpoint(str(tmp_path / 'run'))
+  with pytest.raises(checkpoints.CheckpointError, match='not a readable ailgin checkpoint'):
+    checkpoints.load_checkpoint(str(tmp_path / 'run'))
   assert not planted.exists()
   path.write_bytes(data[:len(data) // 2])
-  with pytest.raises(runio.CheckpointError, match='not a readable ailgin checkpoint'):
-    runio.load_checkpoint(str(tmp_path / 'run'))
+  with pytest.raises(checkpoints.CheckpointError, match='not a readable ailgin checkpoint'):
+    checkpoints.load_checkpoint(str(tmp_path / 'run'))
   path.write_bytes(data)
-  ckpt = runio.load_checkpoint(str(tmp_path / 'run'))
+  ckpt = checkpoints.load_checkpoint(str(tmp_path / 'run'))
   ckpt['state']['step'] = 123
-  runio.save_checkpoint(str(tmp_path / 'copy'), ckpt)
-  meta = json.loads(np.load(tmp_path / 'copy' / runio.CHECKPOINT)['__meta__'].tobytes())
-  assert meta['version'] == runio.CHECKPOINT_VERSION
+  checkpoints.save_checkpoint(str(tmp_path / 'copy'), ckpt)
+  meta = json.loads(np.load(tmp_path / 'copy' / checkpoints.CHECKPOINT)['__meta__'].tobytes())
+  assert meta['version'] == checkpoints.CHECKPOINT_VERSION
   meta['version'] += 1
-  arrays = dict(np.load(tmp_path / 'copy' / runio.CHECKPOINT))
+  arrays = dict(np.load(tmp_path / 'copy' / checkpoints.CHECKPOINT))
   arrays['__meta__'] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
-  np.savez(tmp_path / 'copy' / runio.CHECKPOINT, **arrays)
-  with pytest.raises(runio.CheckpointError, match='version'):
-    runio.load_checkpoint(str(tmp_path / 'copy'))
+  np.savez(tmp_path / 'copy' / checkpoints.CHECKPOINT, **arrays)
+  with pytest.raises(checkpoints.CheckpointError, match='version'):
+    checkpoints.load_checkpoint(str(tmp_path / 'copy'))
 
 
 def test_a_portable_copy_resumes_the_run_with_an_empty_replay_refilled_before_updates(
@@ -372,9 +373,9 @@ def test_a_portable_copy_resumes_the_run_with_an_empty_replay_refilled_before_up
   states and step, makes no update for min_replay_size (200) env steps, then trains to the end."""
   run, copy = tmp_path / 'run', tmp_path / 'copy'
   _killed_run(run, monkeypatch, offpolicy, 'update', 60)
-  size = runio.portable_copy(str(run), str(copy))
-  assert size < (run / runio.CHECKPOINT).stat().st_size
-  before, after = runio.load_checkpoint(str(run)), runio.load_checkpoint(str(copy))
+  size = checkpoints.portable_copy(str(run), str(copy))
+  assert size < (run / checkpoints.CHECKPOINT).stat().st_size
+  before, after = checkpoints.load_checkpoint(str(run)), checkpoints.load_checkpoint(str(copy))
   assert before['replay']['next_index'] > 200 and after['replay']['next_index'] == 0
   assert all(len(v) == 0 for v in after['replay']['data'].values())
   for a, b in zip(before['state']['rl'], after['state']['rl']):
@@ -382,10 +383,10 @@ def test_a_portable_copy_resumes_the_run_with_an_empty_replay_refilled_before_up
   assert after['state']['step'] == before['state']['step'] and after['rng'] == before['rng']
   assert (copy / 'config.gin').read_text() == (run / 'config.gin').read_text()
   with pytest.raises(FileExistsError, match='not empty'):
-    runio.portable_copy(str(run), str(copy))
+    checkpoints.portable_copy(str(run), str(copy))
   train.run(str(copy), 0, FILES, TINY, progress=False)
   steps_left = 600 - before['state']['step']
-  last = runio.MetricsWriter(str(copy)).read('train')[-1]
+  last = metrics.MetricsWriter(str(copy)).read('train')[-1]
   updates = last['rl_updates'] - before['state']['rl_updates']
   # One update per env step (C27 / C7 = 1) once 200 transitions are back; an episode of ~6 steps
   # adds 7 (with its absorbing one), so the refill takes more than 150 env steps.
@@ -401,12 +402,12 @@ def test_a_portable_copy_refilled_from_its_policy_snapshots_updates_at_once(tmp_
   run, copy = tmp_path / 'run', tmp_path / 'copy'
   tiny = TINY + ['Experiment.policy_snapshots = True']
   _killed_run(run, monkeypatch, offpolicy, 'update', 60, tiny)
-  before = runio.load_checkpoint(str(run))['state']
+  before = checkpoints.load_checkpoint(str(run))['state']
   assert 300 < before['step'] < 600
   later = expert_policy.snapshot_prefix(str(run), 400)  # Written after the checkpoint: not used.
   for ext in ('.npz', '.gin'):
     shutil.copy(expert_policy.snapshot_prefix(str(run), 300) + ext, later + ext)
-  runio.portable_copy(str(run), str(copy))
+  checkpoints.portable_copy(str(run), str(copy))
   refills, loop = [], offpolicy.train
   monkeypatch.setattr(offpolicy, 'refill',
                       lambda *args, f=offpolicy.refill: (refills.append(len(args[3])), f(*args)))
@@ -416,20 +417,20 @@ def test_a_portable_copy_refilled_from_its_policy_snapshots_updates_at_once(tmp_
   monkeypatch.setattr(offpolicy, 'train', killed)
   with pytest.raises(_Killed):
     train.run(str(copy), 0, FILES, tiny, progress=False, refill_per_snapshot=250)
-  refilled = runio.load_checkpoint(str(copy))
+  refilled = checkpoints.load_checkpoint(str(copy))
   # 250 env steps of the one snapshot, plus an absorbing transition for each fall.
   assert refills == [1] and 250 <= refilled['replay']['next_index'] < 300
   assert refilled['state']['step'] == before['step']
   monkeypatch.setattr(offpolicy, 'train', loop)
   train.run(str(copy), 0, FILES, tiny, progress=False, refill_per_snapshot=250)
   assert refills == [1]
-  last = runio.MetricsWriter(str(copy)).read('train')[-1]
+  last = metrics.MetricsWriter(str(copy)).read('train')[-1]
   updates = last['rl_updates'] - before['rl_updates']
   assert updates >= 600 - before['step'] - 4  # One per env step from the first, in calls of 4.
   bare = tmp_path / 'bare'
-  runio.portable_copy(str(run), str(bare))
+  checkpoints.portable_copy(str(run), str(bare))
   shutil.rmtree(bare / expert_policy.SNAPSHOT_DIR)
-  with pytest.raises(runio.CheckpointError, match='no policy snapshot up to env step'):
+  with pytest.raises(checkpoints.CheckpointError, match='no policy snapshot up to env step'):
     train.run(str(bare), 0, FILES, tiny, progress=False, refill_per_snapshot=250)
   with pytest.raises(config.ConfigError, match='off-policy learners'):
     train.run(str(tmp_path / 'ppo'), 0, FILES, TINY + PPO_BINDINGS, progress=False,
@@ -445,7 +446,7 @@ def test_the_loops_read_only_their_arguments(tmp_path, algo):
   from ailgin.run import onpolicy  # pylint: disable=import-outside-toplevel
   exp = _experiment(tmp_path, PPO_BINDINGS if algo == 'ppo' else [])
   state = exp.fresh_state()
-  args = exp.loop_arguments(exp.recorder(runio.MetricsWriter(str(tmp_path))))
+  args = exp.loop_arguments(exp.recorder(metrics.MetricsWriter(str(tmp_path))))
   loop = onpolicy.train if exp.on_policy else offpolicy.train
   builder = weakref.ref(exp)
   del exp
@@ -454,14 +455,14 @@ def test_the_loops_read_only_their_arguments(tmp_path, algo):
   loop(state, **args)
   schedule = args['schedule']
   assert state.step >= schedule.num_env_steps and len(state.evals) == len(schedule.eval_steps)
-  assert state.rl_updates > 0 and runio.load_checkpoint(str(tmp_path)) is not None
+  assert state.rl_updates > 0 and checkpoints.load_checkpoint(str(tmp_path)) is not None
 
 
 def test_metrics_drop_a_row_a_kill_cut_off_on_resume(tmp_path):
   """A run killed while appending a row leaves a line without its newline: reading skips it and
   the resume's truncate rewrites the files without it; a broken line before the last still
   raises."""
-  writer = runio.MetricsWriter(str(tmp_path), names=('train',))
+  writer = metrics.MetricsWriter(str(tmp_path), names=('train',))
   for step in (1000, 2000):
     writer.write('train', {'step': step, 'episode_return': float(step)})
   with open(tmp_path / 'train.jsonl', 'a') as f:

@@ -38,14 +38,14 @@ import pandas as pd
 
 from ailgin.commands import cli
 from ailgin.run import runio
-from ailgin.study import analysis
+from ailgin.study import analysis, results
 
 flags.DEFINE_list('results', None, 'The results table of ailgin-sweep --export (.csv or .parquet); '
                   'several, comma-separated, are analysed as one (run ids prefixed with their '
                   "directories' names).")
 flags.DEFINE_boolean('reruns', False, 'Each --results file reruns part of the ones before it: its '
                      'runs replace theirs of the same task, seed and choice values.')
-flags.DEFINE_enum('score', 'avg', list(analysis.SCORES), 'Score analysed: avg (mean of the '
+flags.DEFINE_enum('score', 'avg', list(results.SCORES), 'Score analysed: avg (mean of the '
                   'normalized evaluations, the paper\'s) or final (last one); raw_avg or '
                   'raw_final: the same of the raw returns, for a task without an expert score '
                   '(its figures over several tasks then mix their scales).')
@@ -105,10 +105,10 @@ def parse_best_variant(text):
   return choice, variants.split(',')
 
 
-def analyze(results, out, score='avg', failed='exclude', choices=None, pairs=(),
+def analyze(table, out, score='avg', failed='exclude', choices=None, pairs=(),
             num_interactions=3, num_halves=20, bootstrap_reps=1000, min_runs=20, num_curves=5,
             seed=0, figures=True, progress=None, best_variant=None, cells=(), reruns=False):
-  """Runs every analysis of ``results`` (a path, a list of paths analysed as one, or a DataFrame)
+  """Runs every analysis of ``table`` (a path, a list of paths analysed as one, or a DataFrame)
   into directory ``out``; returns the tables and the summary (with each stage's seconds)."""
   seconds = {}
 
@@ -118,13 +118,13 @@ def analyze(results, out, score='avg', failed='exclude', choices=None, pairs=(),
     seconds[name] = round(time.time() - start, 2)
     return out_
 
-  is_table = isinstance(results, pd.DataFrame)
-  df = analysis.clean(results) if is_table else analysis.read_results(results, reruns)
+  is_table = isinstance(table, pd.DataFrame)
+  df = results.clean(table) if is_table else results.read_results(table, reruns)
   runs, counts = stage('select', analysis.select_runs, df, score, failed)
   if not len(runs):
     hint = (' (their tasks have no expert score: --score=raw_avg analyses raw returns)'
-            if counts['unscored'] and score in analysis.NORMALIZED_SCORES else '')
-    raise analysis.ResultsError(f'No run to analyse: {counts}{hint}')
+            if counts['unscored'] and score in results.NORMALIZED_SCORES else '')
+    raise results.ResultsError(f'No run to analyse: {counts}{hint}')
   prep = stage('prepare', analysis.Prepared, runs, score, choices or None)
   os.makedirs(out, exist_ok=True)
   say = progress or (lambda *a: None)
@@ -186,7 +186,7 @@ def main(argv):
                          FLAGS.figures, Progress(),
                          parse_best_variant(FLAGS.best_variant) if FLAGS.best_variant else None,
                          FLAGS.cells, FLAGS.reruns)
-  except analysis.ResultsError as e:
+  except results.ResultsError as e:
     sys.exit(f'ailgin-analyze: {e}')
   c = summary['counts']
   treated = 'excluded' if c['failed_treatment'] == 'exclude' else 'scored 0'

@@ -32,7 +32,7 @@ import numpy as np
 
 from ailgin import config, normalization
 from ailgin.commands import cli
-from ailgin.run import evaluation, expert_policy, runio
+from ailgin.run import checkpoints, evaluation, expert_policy, runio
 from ailgin.tasks import demos, envs
 
 flags.DEFINE_string('expert_workdir', None, 'Workdir of an ailgin-train run (imitation=False).')
@@ -84,7 +84,7 @@ def load_expert(workdir):
   task = gin.query_parameter('%task')
   learner = expert_policy.learner(task)
   obs_dim = learner.obs_dim - 1  # Without the absorbing indicator.
-  ckpt = runio.load_checkpoint(workdir, {'/state/rl': learner.init(jax.random.PRNGKey(0))})
+  ckpt = checkpoints.load_checkpoint(workdir, {'/state/rl': learner.init(jax.random.PRNGKey(0))})
   if ckpt is None:
     raise demos.DemonstrationError(f'No checkpoint in {workdir!r}: the expert run has not saved '
                                    'one yet.')
@@ -190,7 +190,7 @@ def main(argv):
   del argv
   try:
     make()
-  except (demos.DemonstrationError, config.ConfigError, runio.CheckpointError) as e:
+  except (demos.DemonstrationError, config.ConfigError, checkpoints.CheckpointError) as e:
     sys.exit(f'ailgin-demos: {cli.one_line(e)}')
 
 
@@ -240,7 +240,7 @@ def make():
     task, policy_fn, expert_steps, params, stats = load_expert(FLAGS.expert_workdir)
     with open(os.path.join(FLAGS.expert_workdir, 'command.txt')) as f:
       provenance = {'expert_command': f.read().strip(), 'expert_env_steps': expert_steps,
-                    'expert_checkpoint': os.path.join(FLAGS.expert_workdir, runio.CHECKPOINT)}
+                    'expert_checkpoint': os.path.join(FLAGS.expert_workdir, checkpoints.CHECKPOINT)}
   if FLAGS.policy_out:
     if not FLAGS.expert_workdir:
       raise app.UsageError('--policy_out ships the expert of --expert_workdir.')

@@ -22,7 +22,7 @@ import gin
 
 from ailgin import config
 from ailgin.commands import cli
-from ailgin.run import runio
+from ailgin.run import checkpoints, metrics, runio
 from ailgin.study import processes
 from ailgin.tasks import demos, envs
 
@@ -80,8 +80,8 @@ def main(argv, extra_files=()):
   processes.die_with_parent()
   if cli.PORTABLE_COPY.value:
     try:
-      size = runio.portable_copy(cli.require_workdir(), cli.PORTABLE_COPY.value)
-    except (runio.CheckpointError, FileExistsError) as e:
+      size = checkpoints.portable_copy(cli.require_workdir(), cli.PORTABLE_COPY.value)
+    except (checkpoints.CheckpointError, FileExistsError) as e:
       sys.exit(f'ailgin-train: {e}')
     print(f'{cli.PORTABLE_COPY.value}: the run without its replay (checkpoint {size / 1e6:.1f} MB)')
     return
@@ -93,9 +93,9 @@ def main(argv, extra_files=()):
     sys.exit(f'ailgin-train: configuration error: {cli.one_line(e)}')
   except demos.DemonstrationError as e:
     sys.exit(f'ailgin-train: demonstration error: {cli.one_line(e)}')
-  except runio.CheckpointError as e:
+  except checkpoints.CheckpointError as e:
     sys.exit(f'ailgin-train: checkpoint error: {cli.one_line(e)}')
-  except (envs.NonFiniteError, runio.NonFiniteLossError) as e:
+  except (envs.NonFiniteError, metrics.NonFiniteLossError) as e:
     sys.exit(f'ailgin-train: {cli.one_line(e)}')
   print(f'done: {scores}')
 

@@ -17,7 +17,8 @@ import numpy as np
 from ailgin import absorbing, agent as agent_lib, config, normalization, rl as rl_lib
 from ailgin.discriminator import learner as discriminator, rewards
 from ailgin.rl import networks
-from ailgin.run import evaluation, expert_policy, offpolicy, onpolicy, replay as replay_lib, runio
+from ailgin.run import (checkpoints, evaluation, expert_policy, metrics, offpolicy, onpolicy,
+                        replay as replay_lib)
 from ailgin.run.state import RunState, Schedule
 from ailgin.tasks import demos, envs
 
@@ -115,8 +116,8 @@ class Experiment:
         [envs.make_env(task) for _ in range(eval_episodes)], seed, eval_behavior_policy_type,
         self.score_key, self.agent.act,
         expert_policy.snapshot_writer(workdir, eval_episodes) if policy_snapshots else None)
-    self.checkpoint = runio.Checkpointer(workdir, self.replay, self.normalizer.running, self.rng,
-                                         self.config_hash(), seed)
+    self.checkpoint = checkpoints.Checkpointer(workdir, self.replay, self.normalizer.running,
+                                               self.rng, self.config_hash(), seed)
 
   def _load_demonstrations(self, demonstrations):
     if demonstrations is None:
@@ -199,13 +200,13 @@ class Experiment:
     structures = {'/state/rl': self.rl.init(key)}
     if self.disc:
       structures['/state/disc'] = self.disc.init(key)
-    return runio.load_checkpoint(self.workdir, structures)
+    return checkpoints.load_checkpoint(self.workdir, structures)
 
   def check_checkpoint(self):
     """Raises ConfigError where the workdir holds the checkpoint of another run: one of another
     gin config, or of another seed (a checkpoint written before checkpoints kept their seed is
     taken to be this seed's)."""
-    fields = runio.checkpoint_fields(self.workdir, ('config_hash', 'seed'))
+    fields = checkpoints.checkpoint_fields(self.workdir, ('config_hash', 'seed'))
     if fields is None:
       return
     config_hash, seed = fields
@@ -228,7 +229,7 @@ class Experiment:
       state = RunState.from_dict(ckpt['state'])
       self._check_counters(state)
     except (ValueError, TypeError, KeyError) as e:
-      raise runio.CheckpointError(f'{self.workdir}: the checkpoint does not fit this run: '
+      raise checkpoints.CheckpointError(f'{self.workdir}: the checkpoint does not fit this run: '
                                   f'{type(e).__name__}: {e}') from e
     return state
 
@@ -253,7 +254,7 @@ class Experiment:
     prefixes = [p for p in expert_policy.snapshots(self.workdir)
                 if expert_policy.snapshot_step(p) <= state.step]
     if not prefixes:
-      raise runio.CheckpointError(
+      raise checkpoints.CheckpointError(
           f'{self.workdir} has no policy snapshot up to env step {state.step} to refill its '
           f'replay from ({expert_policy.SNAPSHOT_DIR}/, written at the evaluations of a run with '
           'Experiment.policy_snapshots = True, as ailgin-expert binds it).')
@@ -281,7 +282,7 @@ class Experiment:
 
   def recorder(self, writer):
     ratio = self.discriminator_to_rl_updates_ratio if self.imitation else 0
-    return runio.Recorder(writer, self.task, self.schedule.num_env_steps, ratio, self.progress)
+    return metrics.Recorder(writer, self.task, self.schedule.num_env_steps, ratio, self.progress)
 
   def run(self, refill_per_snapshot=0):
     """Trains to ``num_env_steps`` (resuming from the workdir's checkpoint) and returns scores.
@@ -292,7 +293,7 @@ class Experiment:
     if refill_per_snapshot and self.on_policy:
       raise config.ConfigError('refill_per_snapshot applies to the off-policy learners (SAC, TD3, '
                                f'D4PG), which keep a replay; {self.direct_rl_algorithm} has none.')
-    writer = runio.MetricsWriter(self.workdir)
+    writer = metrics.MetricsWriter(self.workdir)
     state = self._restore()
     if state is None:
       state = self.fresh_state()

@@ -12,7 +12,7 @@ import jax
 import numpy as np
 
 from ailgin import absorbing
-from ailgin.run import evaluation, runio
+from ailgin.run import evaluation, metrics
 
 
 def updates_per_env_step(samples_per_insert, batch_size):
@@ -107,7 +107,7 @@ def update(state, agent, batches, stats, num_updates, workdir):
   state.rl, state.disc, info = agent.update(state.rl, state.disc, batches, stats,
                                             jax.random.split(key, num_updates))
   info = {k: float(v) for k, v in info.items()}
-  runio.check_finite(info, state.step, workdir)
+  metrics.check_finite(info, state.step, workdir)
   return info
 
 
@@ -165,7 +165,7 @@ def train(state, *, env, seed, agent, replay, sampler, normalizer, evaluator, re
     env: the training environment; episode i resets with a seed of (``seed``, 0, i).
     agent: the ailgin.agent.Agent; replay: its FifoReplay; sampler: a BatchSampler.
     normalizer: C55's ailgin.normalization.Normalizer; evaluator: an Evaluator;
-    recorder: a runio.Recorder; checkpoint: checkpoint(state) saves the run.
+    recorder: a metrics.Recorder; checkpoint: checkpoint(state) saves the run.
     schedule: a Schedule; min_replay_size: transitions before the first update;
     updates_per_step: C27 / C7; grad_updates_per_batch: C56; discriminator_steps: C44.
   """

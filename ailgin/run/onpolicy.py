@@ -19,7 +19,7 @@ import numpy as np
 
 from ailgin import absorbing, agent as agent_lib, normalization
 from ailgin.rl import ppo
-from ailgin.run import evaluation, runio
+from ailgin.run import evaluation, metrics
 from ailgin.tasks import envs as envs_lib
 
 
@@ -195,7 +195,7 @@ def train(state, *, envs, seed, agent, discount, replay, sampler, normalizer, ev
   while state.step < schedule.num_env_steps:
     info = iteration(state, envs, seed, update, sample, cfg.unroll_length, replay, sampler,
                      disc_steps, normalizer, explicit_absorbing_state)
-    runio.check_finite(info, state.step, recorder.writer.workdir)
+    metrics.check_finite(info, state.step, recorder.writer.workdir)
     recorder.update(state, info, cfg.num_epochs * cfg.num_minibatches)
     while (len(state.evals) < len(schedule.eval_steps)
            and state.step >= schedule.eval_steps[len(state.evals)]):

@@ -1,6 +1,6 @@
 """What a run carries from one step to the next (``RunState``) and when it does what
 (``Schedule``). The loops (ailgin.run.offpolicy, ailgin.run.onpolicy) read and advance a
-``RunState``; checkpoints hold it as the dict of ``to_dict`` (ailgin.run.runio)."""
+``RunState``; checkpoints hold it as the dict of ``to_dict`` (ailgin.run.checkpoints)."""
 import dataclasses
 from typing import Any, Optional
 

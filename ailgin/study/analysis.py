@@ -1,6 +1,6 @@
 """The paper's analysis of a sweep (Sec. 2 "Analysis", App. F-H) and more, as a library.
 
-Input: the table of ``ailgin-sweep --export`` (CSV or Parquet): one row per run with
+Input: the table of ``ailgin-sweep --export`` as ailgin.study.results reads it: one row per run with
 ``run_id, config_id, task, seed``, one column per sampled choice (empty where inactive),
 ``eval_*``/``norm_eval_*``, ``avg`` and ``final`` (normalized: 0 = random policy, 1 = expert,
 not clipped) and ``status``. A table with ``avg``/``final`` and no evaluations is valid too.
@@ -22,136 +22,23 @@ figures over task groups (GROUPS). Everything random (halves, bootstrap) is seed
   additivity of the two-choice percentile table).
 """
 import math
-import os
 import warnings
 import zlib
 
 import numpy as np
 import pandas as pd
 
-from ailgin.study import schema
+from ailgin.study import results
+from ailgin.study.results import ResultsError
 
 GYM = ('hopper', 'half_cheetah', 'walker2d', 'ant', 'humanoid')
 ADROIT_EXPERT = ('door_expert', 'hammer_expert')
 ADROIT_HUMAN = ('door_human', 'hammer_human')
 GROUPS = {'Gym': GYM, 'Adroit': ('pen_expert',) + ADROIT_EXPERT + ADROIT_HUMAN,
           'Adroit-expert': ADROIT_EXPERT, 'Adroit-human': ADROIT_HUMAN}
-NORMALIZED_SCORES = schema.SCORE_COLUMNS
-# The same two of the raw returns (eval_*), for runs of a task without an expert score; figures
-# averaged over several tasks then mix their scales.
-RAW_SCORES = ('raw_avg', 'raw_final')
-SCORES = NORMALIZED_SCORES + RAW_SCORES
-RESERVED = schema.ID_COLUMNS + SCORES + (schema.STATUS,)
 FAILED = ('exclude', 'zero')
-MAX_SCORE = 1e12  # Beyond it a value is not a return (1e308 would overflow a mean).
 INTERACTION_COLUMNS = ['choice_a', 'value_a', 'choice_b', 'value_b', 'group', 'p95_all',
                        'p95_mean', 'p95_std', 'n_runs', 'few_runs']
-
-
-class ResultsError(ValueError):
-  """A results table that cannot be analysed."""
-
-
-def read_results(path, reruns=False):
-  """Reads an export (.csv or .parquet), or several (a list of paths, see ``combine``); choice
-  columns become strings, '' where inactive."""
-  if not isinstance(path, str):
-    paths = list(path)
-    return read_results(paths[0]) if len(paths) == 1 else combine(paths, reruns)
-  if not os.path.exists(path):
-    raise ResultsError(f'Results file {path!r} does not exist.')
-  if not path.endswith(('.csv', '.parquet')):
-    raise ResultsError(f'Results file {path!r}: the extension must be .csv or .parquet.')
-  try:
-    if path.endswith('.parquet'):
-      df = pd.read_parquet(path)
-    else:
-      df = pd.read_csv(path, dtype={'run_id': str, 'task': str, 'status': str},
-                       keep_default_na=False, na_values={c: [''] for c in SCORES})
-  except ImportError as e:
-    raise ResultsError(f'Reading {path!r} needs pyarrow: pip install -e .[parquet]') from e
-  except Exception as e:  # pandas and pyarrow raise many types for a file that is not a table.
-    raise ResultsError(f'Results file {path!r} is not a readable '
-                       f'{"Parquet" if path.endswith(".parquet") else "CSV"} table: '
-                       f'{type(e).__name__}: {" ".join(str(e).split())}') from e
-  return clean(df, path)
-
-
-def combine(paths, reruns=False):
-  """The exports of several sweeps as one table (a follow-up sweep beside the one it follows).
-
-  Each file's run and configuration ids are prefixed with the name of the directory it is in
-  (``reg/results.csv``: ``reg/c000000-hopper-s0``), which must differ between the files, so
-  configurations of different sweeps stay apart; a choice column one sweep lacks is inactive
-  ('') in its runs. With ``reruns``, a file reruns part of the files before it: its runs replace
-  theirs of the same task, seed and values of the choice columns every file has (a rerun may
-  bind a choice the first sweep left at its default, to keep it as that sweep ran).
-  """
-  paths = list(paths)
-  names = [os.path.basename(os.path.dirname(os.path.abspath(p))) for p in paths]
-  if len(set(names)) < len(names):
-    raise ResultsError(f'Results files {paths} must lie in directories of different names: run '
-                       f'ids are prefixed with them (here {names}).')
-  tables = [read_results(p) for p in paths]
-  for name, df in zip(names, tables):
-    for column in ('run_id', 'config_id'):
-      if column in df.columns:
-        df[column] = name + '/' + df[column].astype(str)
-  df = clean(pd.concat(tables, ignore_index=True), ' + '.join(paths))
-  if reruns:
-    shared = set.intersection(*(set(choice_columns(t)) for t in tables))
-    key = [c for c in ('task', 'seed') if c in df.columns] + [
-        c for c in choice_columns(df) if c in shared]
-    file_index = pd.Series(np.repeat(np.arange(len(tables)), [len(t) for t in tables]))
-    kept = file_index == file_index.groupby([df[c] for c in key], dropna=False).transform('max')
-    df = df[kept].reset_index(drop=True)
-    df.attrs['replaced'] = int((~kept).sum())  # The report says how many runs reruns replaced.
-  return df
-
-
-def clean(df, source='the results table'):
-  """Checks the columns and normalizes their types (choices as strings, scores as floats)."""
-  missing = [c for c in ('task', 'status') + NORMALIZED_SCORES if c not in df.columns]
-  if missing:
-    raise ResultsError(f'{source} lacks the column(s) {missing}; an ailgin-sweep export has '
-                       f'{[*schema.ID_COLUMNS, *schema.SCORE_COLUMNS, schema.STATUS]}, one '
-                       'column per choice and eval_*/norm_eval_*.')
-  if 'run_id' in df and df['run_id'].duplicated().any():
-    dup = sorted(set(df.loc[df['run_id'].duplicated(), 'run_id'].astype(str)))
-    raise ResultsError(f'{source}: run ids {dup[:5]} appear more than once (each run is one row).')
-  df = df.copy()
-  for c in choice_columns(df):
-    col = df[c].astype(object)
-    df[c] = col.where(col.notna(), '').astype(str)
-  for c in [c for c in SCORES if c in df] + [c for c in df.columns if schema.is_eval_column(c)]:
-    numbers = pd.to_numeric(df[c], errors='coerce')
-    bad = numbers.isna() & df[c].notna() & (df[c].astype(str).str.strip() != '')
-    if bad.any():
-      raise ResultsError(f'{source}: column {c!r} holds {df.loc[bad, c].iloc[0]!r} (row '
-                         f'{int(np.flatnonzero(bad)[0])}), not a number.')
-    wild = numbers.notna() & ~(numbers.abs() <= MAX_SCORE)
-    if wild.any():
-      raise ResultsError(f'{source}: column {c!r} holds {float(numbers[wild].iloc[0])!r} (row '
-                         f'{int(np.flatnonzero(wild)[0])}): a score must be finite and within '
-                         f'+-{MAX_SCORE:g}.')
-    df[c] = numbers
-  df['task'] = df['task'].astype(str)
-  df['status'] = df['status'].astype(str)
-  raw = _eval_columns(df, 'eval_')
-  if 'raw_avg' not in df:
-    df['raw_avg'] = df[raw].mean(axis=1) if raw else np.nan
-  if 'raw_final' not in df:
-    df['raw_final'] = df[raw].ffill(axis=1).iloc[:, -1] if raw else np.nan
-  return df
-
-
-def _eval_columns(df, prefix):
-  return sorted((c for c in df.columns if c.startswith(prefix) and c[len(prefix):].isdigit()),
-                key=lambda c: int(c[len(prefix):]))
-
-
-def choice_columns(df):
-  return [c for c in df.columns if c not in RESERVED and not schema.is_eval_column(c)]
 
 
 def select_runs(df, score='avg', failed='exclude'):
@@ -162,19 +49,19 @@ def select_runs(df, score='avg', failed='exclude'):
   score) are always dropped and counted. With a raw score (RAW_SCORES) the curves
   (``norm_eval_*``) are the raw returns.
   """
-  if score not in SCORES:
-    raise ResultsError(f'Unknown score {score!r}; allowed: {SCORES}')
+  if score not in results.SCORES:
+    raise ResultsError(f'Unknown score {score!r}; allowed: {results.SCORES}')
   if failed not in FAILED:
     raise ResultsError(f'Unknown failed-run treatment {failed!r}; allowed: {FAILED}')
-  if failed == 'zero' and score in RAW_SCORES:
+  if failed == 'zero' and score in results.RAW_SCORES:
     raise ResultsError(f'failed=zero scores a failed run as the random policy, which a raw score '
                        f'({score}) does not know; use failed=exclude.')
   done = df['status'] == 'done'
   out = df.copy()
-  if score in RAW_SCORES:  # The curves follow the score: raw returns.
-    for col in _eval_columns(out, 'norm_eval_'):
+  if score in results.RAW_SCORES:  # The curves follow the score: raw returns.
+    for col in results.eval_columns(out, 'norm_eval_'):
       out = out.drop(columns=col)
-    for col in _eval_columns(out, 'eval_'):
+    for col in results.eval_columns(out, 'eval_'):
       out[f'norm_{col}'] = out[col]
   if failed == 'zero':
     out.loc[~done, score] = 0.0
@@ -223,10 +110,11 @@ class Prepared:
 
   def __init__(self, runs, score, choices=None):
     self.score = score
-    self.choices = list(choices if choices is not None else choice_columns(runs))
+    self.choices = list(choices if choices is not None else results.choice_columns(runs))
     unknown = [c for c in self.choices if c not in runs.columns]
     if unknown:
-      raise ResultsError(f'No column {unknown} in the results; choices: {choice_columns(runs)}')
+      raise ResultsError(f'No column {unknown} in the results; choices: '
+                         f'{results.choice_columns(runs)}')
     self.values = []
     for c in self.choices:
       present = set(runs[c].unique()) - {''}
@@ -626,7 +514,7 @@ def top_configurations(runs, num=5, score='avg'):
 
 
 def _curve_columns(runs):
-  return _eval_columns(runs, 'norm_eval_')
+  return results.eval_columns(runs, 'norm_eval_')
 
 
 # cell_curves' columns after the task and the choices.
@@ -648,7 +536,8 @@ def cell_curves(runs, choices):
   """
   missing = [c for c in choices if c not in runs.columns]
   if missing:
-    raise ResultsError(f'No column {missing} in the results; choices: {choice_columns(runs)}')
+    raise ResultsError(f'No column {missing} in the results; choices: '
+                       f'{results.choice_columns(runs)}')
   rows = []
   for key, sub in runs.groupby(['task', *choices], sort=True):
     for i, col in enumerate(_curve_columns(runs)):
@@ -666,7 +555,8 @@ def best_variants(runs, choice, variants, score='avg'):
   """
   missing = [c for c in [choice, *variants] if c not in runs.columns]
   if missing:
-    raise ResultsError(f'No column {missing} in the results; choices: {choice_columns(runs)}')
+    raise ResultsError(f'No column {missing} in the results; choices: '
+                       f'{results.choice_columns(runs)}')
   keys = ['task', choice, *variants]
   grouped = runs.groupby(keys, sort=True)
   table = grouped[score].agg(['mean', 'std', 'count']).rename(columns={'count': 'n_runs'})
@@ -676,41 +566,3 @@ def best_variants(runs, choice, variants, score='avg'):
   return best.reset_index(drop=True)
 
 
-def synthetic_results(sweep, num_configs, effects=None, noise=0.1, num_evals=10, seed=0,
-                      failed_fraction=0.0):
-  """A results table shaped like an export of ``sweep`` (its tasks and sampled choices, every
-  configuration on every task) whose scores hold planted effects, for tests and benchmarks.
-
-  ``effects``: choice -> {value string: shift of the normalized score}, or (choice, choice) ->
-  {(value, value): shift} for an interaction; each run scores 0.3 + the shifts of its
-  configuration + N(0, noise), its curve rising linearly to that score.
-  """
-  from ailgin.study import sweeps  # pylint: disable=import-outside-toplevel
-  rng = np.random.default_rng(seed)
-  configs = [sweeps.sample(sweep, k) for k in range(num_configs)]
-  names = sorted({n for c in configs for n in c},
-                 key=lambda n: sweeps.registry.BY_NAME[n].cnum)
-  columns = {n: np.array([str(c.get(n, '')) for c in configs], dtype=object) for n in names}
-  shift = np.zeros(num_configs)
-  for names_, by_value in (effects or {}).items():
-    names_ = names_ if isinstance(names_, tuple) else (names_,)
-    for values, delta in by_value.items():
-      values = values if isinstance(values, tuple) else (values,)
-      shift += delta * np.all([columns[n] == v for n, v in zip(names_, values)], axis=0)
-  tasks = list(sweep.tasks)
-  n = num_configs * len(tasks)
-  config_id = np.tile(np.arange(num_configs), len(tasks))
-  score = 0.3 + shift[config_id] + rng.normal(0.0, noise, n)
-  df = pd.DataFrame({'run_id': [f'c{k:06d}-{t}-s0' for t in tasks for k in range(num_configs)],
-                     'config_id': config_id, 'task': np.repeat(tasks, num_configs),
-                     'seed': 0, **{nm: col[config_id] for nm, col in columns.items()}})
-  ramp = np.arange(1, num_evals + 1) / num_evals
-  curves = score[:, None] * ramp[None]
-  for i in range(num_evals):
-    df[f'norm_eval_{i}'] = curves[:, i]
-  df['avg'] = curves.mean(1)
-  df['final'] = curves[:, -1]
-  status = np.where(rng.random(n) < failed_fraction, 'failed', 'done')
-  df['status'] = status
-  df.loc[status != 'done', ['avg', 'final']] = np.nan
-  return df

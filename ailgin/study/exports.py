@@ -4,7 +4,7 @@ import json
 import os
 import shutil
 
-from ailgin.run import runio
+from ailgin.run import checkpoints, runio
 from ailgin.study import schema, sweeps
 
 
@@ -25,9 +25,9 @@ def portable_copy(workdir, dst):
     src = os.path.join(runs, rid)
     if os.path.exists(os.path.join(src, 'result.json')):
       shutil.copytree(src, os.path.join(dst, 'runs', rid),
-                      ignore=shutil.ignore_patterns(runio.CHECKPOINT))
+                      ignore=shutil.ignore_patterns(checkpoints.CHECKPOINT))
       finished += 1
-    elif os.path.exists(os.path.join(src, runio.CHECKPOINT)):
+    elif os.path.exists(os.path.join(src, checkpoints.CHECKPOINT)):
       left_out += 1
   os.makedirs(os.path.join(dst, 'runs'), exist_ok=True)
   return finished, left_out

@@ -6,7 +6,7 @@ import re
 import sqlite3
 import time
 
-from ailgin.run import runio
+from ailgin.run import metrics
 from ailgin.study import processes, store
 
 
@@ -51,7 +51,7 @@ def run_steps(rundir):
       total = re.search(r'^num_env_steps = (\d+)$', f.read(), re.M)
   except FileNotFoundError:
     total = None
-  train = runio.MetricsWriter(rundir).read('train')
+  train = metrics.MetricsWriter(rundir).read('train')
   return (train[-1]['step'] if train else 0), (int(total.group(1)) if total else None)
 
 
@@ -100,7 +100,7 @@ def run_lines(workdir, rows):
         continue
       step, total = run_steps(rundir)
       line = f"running {r['run_id']}: {step:,}{f' of {total:,}' if total else ''} env steps"
-      evals = runio.MetricsWriter(rundir).read('eval')
+      evals = metrics.MetricsWriter(rundir).read('eval')
       if evals:
         e = evals[-1]
         score = e.get('normalized_return')

@@ -15,7 +15,7 @@ import shlex
 import sys
 import time
 
-from ailgin.run import runio
+from ailgin.run import checkpoints
 from ailgin.study import executors, monitor, store, sweeps
 
 
@@ -69,7 +69,7 @@ def pending_runs(sweep, workdir, rows, max_runs=None):
   finished = lambda rid: os.path.exists(os.path.join(workdir, 'runs', rid, 'result.json'))
   todo = [(rid, seed, files, bindings) for rid, _, _, seed, files, bindings
           in _sweep_runs(sweep, max_runs) if status.get(rid) != 'done' and not finished(rid)]
-  started = lambda rid: os.path.exists(os.path.join(workdir, 'runs', rid, runio.CHECKPOINT))
+  started = lambda rid: os.path.exists(os.path.join(workdir, 'runs', rid, checkpoints.CHECKPOINT))
   seed_rank = {seed: i for i, seed in enumerate(sweep.seeds)}
   return sorted(todo, key=lambda t: (not started(t[0]), seed_rank[t[1]]))  # Stable within.
 
