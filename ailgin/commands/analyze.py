@@ -155,7 +155,7 @@ def analyze(table, out, score='avg', failed='exclude', choices=None, pairs=(),
     tables['cells'] = analysis.cell_curves(runs, list(cells))
   for name, table in tables.items():
     _write_csv(table, os.path.join(out, f'{name}.csv'))
-  summary = {'results': None if is_table else results, 'reruns': reruns,
+  summary = {'results': None if is_table else table, 'reruns': reruns,
              'replaced_by_reruns': df.attrs.get('replaced', 0), 'score': score,
              'counts': counts, 'tasks': prep.tasks, 'groups': {g: list(t) for g, t in
                                                                prep.groups.items()},
