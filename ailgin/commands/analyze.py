@@ -105,10 +105,10 @@ def parse_best_variant(text):
   return choice, variants.split(',')
 
 
-def analyze(table, out, score='avg', failed='exclude', choices=None, pairs=(),
+def analyze(source, out, score='avg', failed='exclude', choices=None, pairs=(),
             num_interactions=3, num_halves=20, bootstrap_reps=1000, min_runs=20, num_curves=5,
             seed=0, figures=True, progress=None, best_variant=None, cells=(), reruns=False):
-  """Runs every analysis of ``table`` (a path, a list of paths analysed as one, or a DataFrame)
+  """Runs every analysis of ``source`` (a path, a list of paths analysed as one, or a DataFrame)
   into directory ``out``; returns the tables and the summary (with each stage's seconds)."""
   seconds = {}
 
@@ -118,8 +118,8 @@ def analyze(table, out, score='avg', failed='exclude', choices=None, pairs=(),
     seconds[name] = round(time.time() - start, 2)
     return out_
 
-  is_table = isinstance(table, pd.DataFrame)
-  df = results.clean(table) if is_table else results.read_results(table, reruns)
+  is_table = isinstance(source, pd.DataFrame)
+  df = results.clean(source) if is_table else results.read_results(source, reruns)
   runs, counts = stage('select', analysis.select_runs, df, score, failed)
   if not len(runs):
     hint = (' (their tasks have no expert score: --score=raw_avg analyses raw returns)'
@@ -155,7 +155,7 @@ def analyze(table, out, score='avg', failed='exclude', choices=None, pairs=(),
     tables['cells'] = analysis.cell_curves(runs, list(cells))
   for name, table in tables.items():
     _write_csv(table, os.path.join(out, f'{name}.csv'))
-  summary = {'results': None if is_table else table, 'reruns': reruns,
+  summary = {'results': None if is_table else source, 'reruns': reruns,
              'replaced_by_reruns': df.attrs.get('replaced', 0), 'score': score,
              'counts': counts, 'tasks': prep.tasks, 'groups': {g: list(t) for g, t in
                                                                prep.groups.items()},
