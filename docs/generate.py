@@ -19,6 +19,7 @@ import pandas as pd
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 from ailgin.commands import choices  # pylint: disable=wrong-import-position
+from ailgin.study import results  # pylint: disable=wrong-import-position
 
 STUDY = os.path.join(ROOT, 'bench', 'results', 'study')
 PAGES = ['README.md'] + sorted(os.path.relpath(p, ROOT) for p in glob.glob(
@@ -44,21 +45,20 @@ def table(headers, rows):
   return '\n'.join(lines + ['| ' + ' | '.join(str(c) for c in r) + ' |' for r in rows])
 
 
-def study(name):
-  return pd.read_csv(os.path.join(STUDY, name, 'results.csv'))
+def study(*names, reruns=False):
+  """The exports of the named studies as ailgin-analyze reads them (choices as strings; with
+  ``reruns``, a later export's runs replace the earlier ones'), ordered by seed."""
+  paths = [os.path.join(STUDY, name, 'results.csv') for name in names]
+  return results.read_results(paths, reruns).sort_values('seed', kind='stable')
 
 
 def curve(run, prefix='norm_eval'):
-  cols = sorted((c for c in run.index if c.startswith(prefix + '_')),
-                key=lambda c: int(c.rsplit('_', 1)[1]))
-  return np.array([run[c] for c in cols], dtype=float)
+  """A run's ``<prefix>_<i>`` values in evaluation order."""
+  return run[results.eval_columns(run.to_frame().T, prefix + '_')].to_numpy(float)
 
 
-def replaced(base, rerun, keys):
-  """``base`` with its rows of the same ``keys`` as a row of ``rerun`` replaced by it
-  (ailgin-analyze --reruns)."""
-  index = lambda t: t.set_index(keys).index
-  return pd.concat([base[~index(base).isin(index(rerun))], rerun], ignore_index=True)
+def learning_rate_is(runs, lr):
+  return np.isclose(runs.gail_discriminator_learning_rate.astype(float), lr)
 
 
 REWARDS = [('neg_log_one_minus_d', '−ln(1−D)'), ('airl', 'AIRL'), ('log_d', 'ln D'),
@@ -66,16 +66,14 @@ REWARDS = [('neg_log_one_minus_d', '−ln(1−D)'), ('airl', 'AIRL'), ('log_d', 
 
 
 def reward_absorbing_runs():
-  keys = ['task', 'seed', 'gail_reward', 'explicit_absorbing_state']
-  return replaced(study('reward_absorbing_hopper'), study('reward_absorbing_with_absorbing'),
-                  keys).sort_values('seed')
+  return study('reward_absorbing_hopper', 'reward_absorbing_with_absorbing', reruns=True)
 
 
 def reward_absorbing():
   runs, rows = reward_absorbing_runs(), []
   for absorbing in (False, True):
     for value, label in REWARDS:
-      cell = runs[(runs.gail_reward == value) & (runs.explicit_absorbing_state == absorbing)]
+      cell = runs[(runs.gail_reward == value) & (runs.explicit_absorbing_state == str(absorbing))]
       rows.append([label, absorbing, per_seed(cell['final']), per_seed(cell['avg']),
                    per_seed(cell['ep_len_9'], lambda v: f'{v:.0f}')])
   return table(['C30 reward', 'C32 absorbing', 'final normalized return (per seed)',
@@ -86,7 +84,7 @@ NORMALIZATIONS = ['none', 'fixed', 'online']
 
 
 def obs_normalization():
-  runs = study('obs_normalization_hopper').sort_values('seed')
+  runs = study('obs_normalization_hopper')
   out = os.path.join(STUDY, 'obs_normalization_hopper')
   iqm = pd.read_csv(os.path.join(out, 'iqm.csv')).query("group == 'all'").set_index('value')
   p95 = pd.read_csv(os.path.join(out, 'percentiles.csv')).query(
@@ -114,15 +112,14 @@ REGULARIZER_LABELS = {'none': 'none', 'gp': 'GP', 'spectral_norm': 'spectral nor
 
 
 def regularizer_runs():
-  return pd.concat([study(n) for n in ('regularizers_hopper', 'regularizers_hopper_none_lr',
-                                       'regularizers_hopper_pugail_entropy_lr')],
-                   ignore_index=True).sort_values('seed')
+  return study('regularizers_hopper', 'regularizers_hopper_none_lr',
+               'regularizers_hopper_pugail_entropy_lr')
 
 
 def regularizers():
   runs, rows = regularizer_runs(), []
   for reg, lr in REGULARIZERS:
-    cell = runs[(runs.regularizer == reg) & np.isclose(runs.gail_discriminator_learning_rate, lr)]
+    cell = runs[(runs.regularizer == reg) & learning_rate_is(runs, lr)]
     first, lowest = [], []
     for _, r in cell.iterrows():
       evals, steps = curve(r), curve(r, 'step')
@@ -166,15 +163,15 @@ def learning_checks():
 
 def headline():
   ra = reward_absorbing_runs()
-  area = lambda v, a: ra[(ra.gail_reward == v) & (ra.explicit_absorbing_state == a)]['avg'].mean()
+  area = lambda v, a: ra[(ra.gail_reward == v)
+                         & (ra.explicit_absorbing_state == str(a))]['avg'].mean()
   on = ' / '.join(num(area(v, True)) for v, _ in REWARDS[:3])
   off = ' / '.join(num(area(v, False)) for v, _ in REWARDS[:3])
   on_runs = study('obs_normalization_hopper')
   norm = ', '.join(f'{m} {num(on_runs[on_runs.obs_normalization == m]["avg"].mean())}'
                    for m in ('fixed', 'online', 'none'))
   rr = regularizer_runs()
-  reg = lambda r, lr: num(rr[(rr.regularizer == r) & np.isclose(
-      rr.gail_discriminator_learning_rate, lr)]['avg'].mean())
+  reg = lambda r, lr: num(rr[(rr.regularizer == r) & learning_rate_is(rr, lr)]['avg'].mean())
   passed = [learning_check(n) for n in LEARNING_CHECKS]
   rows = [
       ['Reward function × absorbing state (Hopper-v5, 2 seeds, 100k)',
