@@ -9,18 +9,17 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from ailgin import absorbing, gradient, normalization
+from ailgin import absorbing, gradient, normalization, types
 
 BC_LEARNING_RATE = 1e-4
 BC_BATCH_SIZE = 256
 
 
 def normalize_batch(stats, batch):
-  """Normalizes a batch's observations and next observations (C55)."""
-  out = dict(batch)
-  out['obs'] = normalization.normalize(stats, batch['obs'])
-  out['next_obs'] = normalization.normalize(stats, batch['next_obs'])
-  return out
+  """A batch (a Transition or PPO's Rollout) with its observations and next observations
+  normalized (C55)."""
+  return batch._replace(obs=normalization.normalize(stats, batch.obs),
+                        next_obs=normalization.normalize(stats, batch.next_obs))
 
 
 def _mean_info(infos):
@@ -31,12 +30,12 @@ def discriminator_steps(discriminator, disc_state, expert, policy, stats, key, l
   """The discriminator steps before one RL update (C44, both loops): a scan over [k, B, ...]
   expert and policy batches, normalized with ``stats``; returns the state and mean info."""
   def step(state, x):
-    return discriminator.update(state, normalize_batch(stats, x['expert']),
-                                normalize_batch(stats, x['policy']), x['key'], logp_fn)
+    expert, policy, key = x
+    return discriminator.update(state, normalize_batch(stats, expert),
+                                normalize_batch(stats, policy), key, logp_fn)
 
-  k = jax.tree.leaves(expert)[0].shape[0]
-  xs = {'expert': expert, 'policy': policy, 'key': jax.random.split(key, k)}
-  disc_state, infos = jax.lax.scan(step, disc_state, xs)
+  keys = jax.random.split(key, expert.obs.shape[0])
+  disc_state, infos = jax.lax.scan(step, disc_state, (expert, policy, keys))
   return disc_state, _mean_info(infos)
 
 
@@ -73,54 +72,59 @@ class Agent:
 
     D4PG's batches hold n-step windows [B, n, ...]: each step of a window gets its own reward.
     """
-    flat = {k: batch[k].reshape(-1, batch[k].shape[-1]) for k in ('obs', 'action', 'next_obs')}
-    logits = self.discriminator.logits(disc_state, flat, logp_fn)
-    return self.reward_fn(logits).reshape(batch['reward'].shape)
+    flat = lambda x: x.reshape(-1, x.shape[-1])
+    pairs = batch._replace(obs=flat(batch.obs), action=flat(batch.action),
+                           next_obs=flat(batch.next_obs))
+    logits = self.discriminator.logits(disc_state, pairs, logp_fn)
+    return self.reward_fn(logits).reshape(batch.reward.shape)
 
   def absorbing_reward(self, disc_state, stats, logp_fn=None):
     """r(absorbing, 0, absorbing) under ``disc_state``, its input normalized with ``stats``."""
     flag_dim = self.discriminator.obs_dim
     state = normalization.normalize(stats, jnp.asarray(absorbing.absorbing_obs(flag_dim - 1))[None])
-    loop = {'obs': state, 'action': jnp.zeros((1, self.discriminator.action_dim)),
-            'next_obs': state, 'reward': jnp.zeros(1)}
+    zero = jnp.zeros(1)
+    loop = types.Transition(action=jnp.zeros((1, self.discriminator.action_dim)), end=zero,
+                            mask=None, next_obs=state, obs=state, reward=zero, terminal=zero)
     return self.rewards(disc_state, loop, logp_fn)[0]
 
   def reward_info(self, disc_state, batch, stats, logp_fn=None):
     """What shows an absorbing-state failure coming: mean reward of the ordinary transitions
     of ``batch`` (normalized, rewards filled in) beside that of the absorbing self-loop."""
-    weights = 1.0 - batch['obs'][..., -1]
-    if 'mask' in batch:  # n-step windows: padded steps are not transitions.
-      weights = weights * batch['mask']
-    return {'reward_ordinary': jnp.sum(weights * batch['reward']) / jnp.maximum(weights.sum(), 1.0),
+    weights = 1.0 - batch.obs[..., -1]
+    mask = getattr(batch, 'mask', None)  # PPO's Rollout has none.
+    if mask is not None:  # n-step windows: padded steps are not transitions.
+      weights = weights * mask
+    return {'reward_ordinary': jnp.sum(weights * batch.reward) / jnp.maximum(weights.sum(), 1.0),
             'reward_absorbing': self.absorbing_reward(disc_state, stats, logp_fn)}
 
   def _update(self, rl_state, disc_state, batches, stats, keys):
     """N fused updates; ``keys`` [N] are the per-update PRNG keys.
 
-    batches: 'rl' [N, B, ...] and, with a discriminator, 'expert'/'policy' [N, k, B, ...].
+    batches: UpdateBatches, ``rl`` [N, B, ...] and, with a discriminator, ``expert`` and
+    ``policy`` [N, k, B, ...].
     """
     self.trace_count += 1
 
     def step(carry, xs):
       rl_state, disc_state = carry
-      key = xs['key']
+      batches, key = xs
       k_disc, k_rl = jax.random.split(key)
-      rl_batch = normalize_batch(stats, xs['rl'])
+      rl_batch = normalize_batch(stats, batches.rl)
       info = {}
       if self.discriminator is not None:
         logp_fn = lambda o, a: self.rl.log_prob(rl_state.policy_params, o, a)
-        disc_state, disc_info = discriminator_steps(self.discriminator, disc_state, xs['expert'],
-                                                    xs['policy'], stats, k_disc, logp_fn)
+        disc_state, disc_info = discriminator_steps(self.discriminator, disc_state,
+                                                    batches.expert, batches.policy, stats,
+                                                    k_disc, logp_fn)
         info.update(disc_info)
-        rl_batch['reward'] = self.rewards(disc_state, rl_batch, logp_fn)
+        rl_batch = rl_batch._replace(reward=self.rewards(disc_state, rl_batch, logp_fn))
         info.update(self.reward_info(disc_state, rl_batch, stats, logp_fn))
       rl_state, rl_info = self.rl.update(rl_state, rl_batch, k_rl)
       info.update(rl_info)
-      info['reward_mean'] = rl_batch['reward'].mean()
+      info['reward_mean'] = rl_batch.reward.mean()
       return (rl_state, disc_state), info
 
-    (rl_state, disc_state), infos = jax.lax.scan(step, (rl_state, disc_state),
-                                                 {**batches, 'key': keys})
+    (rl_state, disc_state), infos = jax.lax.scan(step, (rl_state, disc_state), (batches, keys))
     return rl_state, disc_state, _mean_info(infos)
 
 
@@ -132,10 +136,10 @@ def with_policy(rl_state, policy_params):
   return rl_state.replace(policy_params=policy_params)
 
 
-def bc_loss(rl, policy_params, batch):
+def bc_loss(rl, policy_params, obs, actions):
   """MSE between the policy's mode and the demonstrated action."""
-  pred = rl.mode(policy_params, batch['obs'])
-  return jnp.mean(jnp.sum((pred - batch['action']) ** 2, axis=-1))
+  pred = rl.mode(policy_params, obs)
+  return jnp.mean(jnp.sum((pred - actions) ** 2, axis=-1))
 
 
 def pretrain_bc(rl, policy_params, expert, stats, rng, num_steps, chunk=1000):
@@ -145,16 +149,15 @@ def pretrain_bc(rl, policy_params, expert, stats, rng, num_steps, chunk=1000):
   minibatches are drawn uniformly with the numpy generator ``rng``. Returns params, final loss.
   """
   optimizer = optax.adam(BC_LEARNING_RATE)
-  obs = normalization.normalize(stats, jnp.asarray(expert['obs']))
-  actions = jnp.asarray(expert['action'])
+  obs = normalization.normalize(stats, jnp.asarray(expert.obs))
+  actions = jnp.asarray(expert.action)
 
   @jax.jit
   def run(params, opt_state, idx):
     def step(carry, i):
       params, opt_state = carry
-      batch = {'obs': obs[i], 'action': actions[i]}
-      params, opt_state, loss = gradient.step(lambda p: bc_loss(rl, p, batch), params, opt_state,
-                                              optimizer)
+      params, opt_state, loss = gradient.step(lambda p: bc_loss(rl, p, obs[i], actions[i]),
+                                              params, opt_state, optimizer)
       return (params, opt_state), loss
     (params, opt_state), losses = jax.lax.scan(step, (params, opt_state), idx)
     return params, opt_state, losses[-1]

@@ -22,21 +22,23 @@ SEARCH_PATHS = (os.path.join(REPO_ROOT, 'gin'), os.path.join(REPO_ROOT, 'launch'
 
 # Run settings that are not paper choices: plain gin macros -> (consumer, default, meaning).
 RUN_SETTINGS = {
-    'task': ('Experiment.task', None, 'Gymnasium id of the task, or "module:EnvId" (see '
+    'task': ('RunConfig.task', None, 'Gymnasium id of the task, or "module:EnvId" (see '
              'ailgin.tasks.envs); set by gin/env/*.gin or a launch file.'),
-    'demonstrations': ('Experiment.demonstrations', None, 'Demonstrations: an ailgin or D4RL '
-                       'HDF5 file, or a Minari dataset id or directory.'),
-    'score_key': ('Experiment.score_key', None, 'Row of the score tables (the shipped '
+    'demonstrations': ('ImitationConfig.demonstrations', None, 'Demonstrations: an ailgin or '
+                       'D4RL HDF5 file, or a Minari dataset id or directory.'),
+    'score_key': ('RunConfig.score_key', None, 'Row of the score tables (the shipped '
                   'ailgin/data/scores.json and the user\'s, $AILGIN_SCORES) that normalizes '
                   'returns: the task\'s gymnasium id by default; "<task>/<dataset>" where '
                   'datasets of one task have different experts (Adroit).'),
-    'imitation': ('Experiment.imitation', True,
+    'imitation': ('ImitationConfig.imitation', True,
                   'False trains on the environment reward (experts).'),
-    'num_env_steps': ('Experiment.num_env_steps', 1000000, 'Environment steps of the run.'),
-    'num_evaluations': ('Experiment.num_evaluations', 10, 'Evaluations spread over training.'),
-    'eval_episodes': ('Experiment.eval_episodes', 50, 'Episodes per evaluation.'),
-    'min_replay_size': ('Experiment.min_replay_size', 10000, 'Transitions before training starts.'),
-    'bc_steps': ('Experiment.bc_steps', 100000, 'Behavior-cloning pretraining steps (C34).'),
+    'num_env_steps': ('RunConfig.num_env_steps', 1000000, 'Environment steps of the run.'),
+    'num_evaluations': ('RunConfig.num_evaluations', 10, 'Evaluations spread over training.'),
+    'eval_episodes': ('RunConfig.eval_episodes', 50, 'Episodes per evaluation.'),
+    'min_replay_size': ('ReplayConfig.min_replay_size', 10000,
+                        'Transitions before training starts.'),
+    'bc_steps': ('ImitationConfig.bc_steps', 100000,
+                 'Behavior-cloning pretraining steps (C34).'),
     'num_demonstrations': ('select.num_demonstrations', 11, 'Demonstration trajectories used.'),
     'subsampling': ('select.subsampling', 20, 'Keep every n-th demonstration transition.'),
 }
@@ -62,7 +64,7 @@ def check_run_settings():
 
 # The modules whose gin configurables the wiring binds (ailgin.rl imports every learner).
 CONFIGURABLE_MODULES = ('ailgin.rl', 'ailgin.discriminator.learner', 'ailgin.discriminator.rewards',
-                        'ailgin.run.experiment', 'ailgin.tasks.envs', 'ailgin.tasks.demos')
+                        'ailgin.run.configs', 'ailgin.tasks.envs', 'ailgin.tasks.demos')
 
 
 class _DropNoise(logging.Filter):
@@ -187,6 +189,13 @@ def _check_macro_names(text, filename, allow_dynamic_registration=False):
             'functions instead.')
       if st.module not in GIN_IMPORTS:
         GIN_IMPORTS.append(st.module)
+    if (isinstance(st, config_parser.BindingStatement) and st.arg_name
+        and st.selector.split('.')[-1] == 'Experiment'):
+      from ailgin.run import configs  # pylint: disable=import-outside-toplevel
+      new = configs.MOVED.get(st.arg_name)
+      now = (f'; it is now {new} (or the macro {st.arg_name})' if new else
+             f'; its fields are now {", ".join(c.__name__ for c in configs.CLASSES)}')
+      raise ConfigError(f'{filename}: Experiment.{st.arg_name} is no longer a binding{now}.')
     if isinstance(st, config_parser.BindingStatement) and not st.arg_name and not st.scope:
       if st.selector not in known:
         close = difflib.get_close_matches(st.selector, known, n=1)

@@ -43,7 +43,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from ailgin import config  # pylint: disable=wrong-import-position
-from ailgin.run import experiment, metrics
+from ailgin.run import experiment, metrics, offpolicy
 from ailgin.run.state import RunState
 from ailgin.tasks import demos, envs
 
@@ -83,28 +83,29 @@ def cost_flops(lowered):
 def update_cost(exp, state, ppo_envs=None):
   """(seconds per update call, FLOPs per call, env steps per call) of ``exp``'s learner."""
   stats = exp.stats()
+  imitation = exp.config.imitation
   if exp.on_policy:
     from ailgin.run import onpolicy  # pylint: disable=import-outside-toplevel
     cfg = exp.rl.config
-    update, sample = onpolicy.make_update(exp.agent, exp.discount)
+    update, sample = onpolicy.make_update(exp.agent, exp.config.run.discount)
     roll = onpolicy.collect(ppo_envs, state, sample, stats, cfg.unroll_length, exp.seed,
                             exp.normalizer)
-    rollout, transitions = onpolicy.to_transitions(roll, exp.explicit_absorbing_state)
+    rollout, transitions = onpolicy.to_transitions(roll, imitation.explicit_absorbing_state)
     exp.replay.add(transitions)
-    steps = onpolicy.disc_steps_per_iteration(exp.discriminator_to_rl_updates_ratio, cfg)
+    steps = onpolicy.disc_steps_per_iteration(imitation.discriminator_to_rl_updates_ratio, cfg)
     disc = exp.sampler.discriminator((steps,))
     key = jax.random.PRNGKey(0)
     seconds = timed(lambda: update(state.rl, state.disc, rollout, disc, stats, key)[2],
                     FLAGS.repeats)
-    n = exp.batch_size * cfg.unroll_length
+    n = exp.config.replay.batch_size * cfg.unroll_length
     size = n // cfg.num_minibatches
     mb = {'obs': jnp.zeros((size, exp.obs_dim + 1)), 'pre_tanh': jnp.zeros((size, exp.action_dim)),
           'logp': jnp.zeros(size), 'advantage': jnp.ones(size), 'return': jnp.zeros(size)}
     params = (state.rl.policy_params, state.rl.value_params)
     flops = cost_flops(jax.jit(jax.grad(lambda p: exp.rl.loss(p, mb)[0])).lower(params))
     return seconds, flops * cfg.num_epochs * cfg.num_minibatches, n
-  n = exp.grad_updates_per_batch
-  batches = exp.sampler.update_batches(n, exp.discriminator_to_rl_updates_ratio)
+  n = exp.config.replay.grad_updates_per_batch
+  batches = exp.sampler.update_batches(n, imitation.discriminator_to_rl_updates_ratio)
   keys = jax.random.split(jax.random.PRNGKey(0), n)
   update_fn = exp.agent.update  # Jitted.
   compiled = update_fn.lower(state.rl, state.disc, batches, stats, keys).compile()
@@ -112,7 +113,9 @@ def update_cost(exp, state, ppo_envs=None):
                   FLAGS.repeats)
   one = jax.tree.map(lambda x: x[:1], batches)
   flops = n * cost_flops(update_fn.lower(state.rl, state.disc, one, stats, keys[:1]))
-  return seconds, flops, n / exp.updates_per_step
+  replay = exp.config.replay
+  return seconds, flops, n / offpolicy.updates_per_env_step(replay.samples_per_insert,
+                                                          replay.batch_size)
 
 
 def measure(algorithm, demo_path, tmp):
@@ -121,7 +124,7 @@ def measure(algorithm, demo_path, tmp):
                               "obs_normalization = 'fixed'", f"direct_rl_algorithm = '{algorithm}'",
                               f'num_env_steps = {warmup + FLAGS.env_steps}',
                               'min_replay_size = 1000', 'bc_steps = 100', 'num_evaluations = 1',
-                              'eval_episodes = 1', 'Experiment.log_interval = 1000'])
+                              'eval_episodes = 1', 'RunConfig.log_interval = 1000'])
   exp = experiment.Experiment(workdir=os.path.join(tmp, algorithm), seed=0, progress=False)
   exp.run()
   rows = metrics.MetricsWriter(exp.workdir).read('train')
@@ -132,8 +135,8 @@ def measure(algorithm, demo_path, tmp):
   ppo_envs = None
   if exp.on_policy:
     from ailgin.run import onpolicy  # pylint: disable=import-outside-toplevel
-    ppo_envs = exp.loop_arguments(recorder=None)['envs']
-    onpolicy.restore_envs(ppo_envs, state)
+    ppo_envs = exp.make_loop(recorder=None).envs
+    onpolicy.restore_envs(ppo_envs, state, exp.seed, exp.normalizer)
   seconds, flops, steps_per_call = update_cost(exp, state, ppo_envs)
 
   b, w = choices['batch_size'], choices['policy_layer_size']

@@ -4,7 +4,9 @@ import json
 import os
 import re
 
-from ailgin import config, registry
+import numpy as np
+
+from ailgin import config, registry, types
 from ailgin.discriminator import learner as discriminator
 from ailgin.rl import networks, sac
 
@@ -18,6 +20,16 @@ def registry_kwargs(configurable):
       if cls == configurable:
         out[param] = c.default
   return out
+
+
+def transition(obs, action, next_obs=None, reward=None, terminal=None, end=None, mask=None):
+  """A Transition of the given fields; those not given are zeros of the batch shape
+  (``next_obs``: ``obs``)."""
+  zeros = np.zeros(np.shape(obs)[:-1], np.float32)
+  pick = lambda x: zeros if x is None else x
+  return types.Transition(action=action, end=pick(end), mask=mask,
+                          next_obs=obs if next_obs is None else next_obs, obs=obs,
+                          reward=pick(reward), terminal=pick(terminal))
 
 
 def disc_config(**overrides):

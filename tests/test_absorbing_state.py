@@ -7,7 +7,7 @@ import pytest
 from ailgin import absorbing, agent as agent_lib, normalization, registry
 from ailgin.discriminator import learner as discriminator
 from ailgin.rl import d4pg, sac, td3
-from helpers import disc_config, network_spec, registry_kwargs, sac_config
+from helpers import disc_config, network_spec, registry_kwargs, sac_config, transition
 
 OBS, ACT = 4, 2
 EXPERT_MEAN, POLICY_MEAN = 3.0, 2.0
@@ -44,7 +44,8 @@ def trained_logits(regularizer, mode, steps=300):
   learner = discriminator.DiscriminatorLearner(
       disc_config(regularizer=regularizer, learning_rate=1e-3), OBS + 1, ACT, 0.99)
   fields = ('obs', 'action', 'next_obs')
-  norm = lambda b: agent_lib.normalize_batch(stats, {k: jnp.asarray(b[k]) for k in fields})
+  norm = lambda b: agent_lib.normalize_batch(
+      stats, transition(**{k: jnp.asarray(b[k]) for k in fields}))
   idx_e = rng.integers(0, len(expert['obs']), (steps, 256))
   idx_p = rng.integers(0, len(policy['obs']), (steps, 256))
 
@@ -52,7 +53,7 @@ def trained_logits(regularizer, mode, steps=300):
   def train(state, key):
     def step(state, xs):
       i_e, i_p, k = xs
-      pick = lambda b, i: {f: b[f][i] for f in fields}
+      pick = lambda b, i: transition(b.obs[i], b.action[i], b.next_obs[i])
       return learner.update(state, pick(norm(expert), i_e), pick(norm(policy), i_p), k)
     return jax.lax.scan(step, state, (idx_e, idx_p, jax.random.split(key, steps)))[0]
 
@@ -60,7 +61,7 @@ def trained_logits(regularizer, mode, steps=300):
   ordinary = policy['obs'][:, -1] == 0
   logits = learner.logits(state, norm({f: policy[f][ordinary] for f in fields}))
   loop = absorbing.absorbing_obs(OBS)[None]
-  loop_logit = learner.logits(state, norm({'obs': loop, 'action': np.zeros((1, ACT)),
+  loop_logit = learner.logits(state, norm({'obs': loop, 'action': np.zeros((1, ACT), np.float32),
                                            'next_obs': loop}))[0]
   return float(logits.mean()), float(loop_logit)
 
@@ -86,8 +87,8 @@ def _absorbing_batch(n=6):
                         np.tile(absorbing.absorbing_obs(OBS), (3, 1))]).astype(np.float32)
   nxt = np.tile(absorbing.absorbing_obs(OBS), (n, 1)).astype(np.float32)
   act = np.concatenate([np.tanh(rng.normal(size=(3, ACT))), np.zeros((3, ACT))]).astype(np.float32)
-  return {'obs': jnp.asarray(obs), 'action': jnp.asarray(act), 'next_obs': jnp.asarray(nxt),
-          'reward': jnp.arange(n, dtype=jnp.float32), 'terminal': jnp.zeros(n)}
+  return transition(jnp.asarray(obs), jnp.asarray(act), jnp.asarray(nxt),
+                    reward=jnp.arange(n, dtype=jnp.float32), terminal=jnp.zeros(n))
 
 
 def test_sac_bootstraps_from_the_zero_action_without_entropy_at_the_absorbing_state():
@@ -96,10 +97,10 @@ def test_sac_bootstraps_from_the_zero_action_without_entropy_at_the_absorbing_st
   state = state.replace(log_alpha=jnp.log(2.0))
   b = _absorbing_batch()
   loss, _ = learner.critic_loss(state.critic_params, state, b, jax.random.PRNGKey(3))
-  q_abs = learner.critic.apply(state.target_critic_params, b['next_obs'],
+  q_abs = learner.critic.apply(state.target_critic_params, b.next_obs,
                                jnp.zeros((6, ACT))).min(0)
-  target = b['reward'] + 0.9 * q_abs  # Q(absorbing, 0); no -alpha log pi term.
-  q = learner.critic.apply(state.critic_params, b['obs'], b['action'])
+  target = b.reward + 0.9 * q_abs  # Q(absorbing, 0); no -alpha log pi term.
+  q = learner.critic.apply(state.critic_params, b.obs, b.action)
   np.testing.assert_allclose(loss, jnp.mean((q - target[None]) ** 2), rtol=1e-5)
 
 
@@ -108,7 +109,7 @@ def test_td3_bootstraps_from_the_zero_action_at_the_absorbing_state():
   learner = td3.TD3Learner(cfg, network_spec(), OBS + 1, ACT, 0.9)
   state = learner.init(jax.random.PRNGKey(0))
   b = _absorbing_batch()
-  np.testing.assert_array_equal(learner.target_action(state, b['next_obs'],
+  np.testing.assert_array_equal(learner.target_action(state, b.next_obs,
                                                       jax.random.PRNGKey(1)), 0.0)
 
 
@@ -116,14 +117,13 @@ def test_d4pg_bootstraps_from_the_zero_action_at_the_absorbing_state():
   cfg = d4pg.D4PG(**{**registry_kwargs('D4PG'), 'n_step': 1})
   learner = d4pg.D4PGLearner(cfg, network_spec(), OBS + 1, ACT, 0.9)
   state = learner.init(jax.random.PRNGKey(0))
-  b = {k: v[:, None] for k, v in _absorbing_batch().items()}
-  b['mask'] = jnp.ones((6, 1))
+  b = jax.tree.map(lambda v: v[:, None], _absorbing_batch())._replace(mask=jnp.ones((6, 1)))
   loss, _ = learner.critic_loss(state.critic_params, state, b)
-  probs = jax.nn.softmax(learner.critic.apply(state.target_critic_params, b['next_obs'][:, 0],
+  probs = jax.nn.softmax(learner.critic.apply(state.target_critic_params, b.next_obs[:, 0],
                                               jnp.zeros((6, ACT))))
-  atoms = b['reward'][:, 0, None] + 0.9 * learner.support[None]
+  atoms = b.reward[:, 0, None] + 0.9 * learner.support[None]
   target = d4pg.categorical_projection(atoms, probs, learner.support)
-  logits = learner.critic.apply(state.critic_params, b['obs'][:, 0], b['action'][:, 0])
+  logits = learner.critic.apply(state.critic_params, b.obs[:, 0], b.action[:, 0])
   np.testing.assert_allclose(
       loss, -jnp.mean(jnp.sum(target * jax.nn.log_softmax(logits), -1)), rtol=1e-5)
 
@@ -133,14 +133,14 @@ def test_policies_do_not_learn_at_the_absorbing_state(name):
   """A policy loss over a batch of ordinary states plus absorbing ones equals that over the
   ordinary ones alone."""
   b = _absorbing_batch()
-  ordinary = b['obs'][:3]
+  ordinary = b.obs[:3]
   if name == 'sac':
     learner = sac.SACLearner(sac_config(), network_spec(), OBS + 1, ACT, 0.9)
     state = learner.init(jax.random.PRNGKey(0))
     key = jax.random.PRNGKey(2)
-    full = learner.policy_loss(state.policy_params, state, {'obs': b['obs']}, key)[0]
-    actions, logp = learner.dist(state.policy_params, b['obs']).sample_and_log_prob(key)
-    q = learner.critic.apply(state.critic_params, b['obs'], actions).min(0)
+    full = learner.policy_loss(state.policy_params, state, b, key)[0]
+    actions, logp = learner.dist(state.policy_params, b.obs).sample_and_log_prob(key)
+    q = learner.critic.apply(state.critic_params, b.obs, actions).min(0)
     part = jnp.mean((jnp.exp(state.log_alpha) * logp - q)[:3])
   else:
     cls, cfg_cls = (td3.TD3Learner, td3.TD3) if name == 'td3' else (d4pg.D4PGLearner, d4pg.D4PG)
@@ -148,5 +148,5 @@ def test_policies_do_not_learn_at_the_absorbing_state(name):
                   0.9)
     state = learner.init(jax.random.PRNGKey(0))
     loss = lambda obs: learner.policy_loss(state.policy_params, state.critic_params, obs)
-    full, part = loss(b['obs']), loss(ordinary)
+    full, part = loss(b.obs), loss(ordinary)
   np.testing.assert_allclose(full, part, rtol=1e-5)

@@ -4,20 +4,20 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ailgin import agent as agent_lib, config, registry
+from ailgin import agent as agent_lib, config, registry, types
 from ailgin.discriminator import learner as discriminator, rewards
 from ailgin.rl import networks, sac
 from ailgin.run import offpolicy
 from ailgin.run.state import RunState
+from helpers import transition
 
 OBS, ACT = 4, 2
 
 
 def _batch(rng, shape):
-  return {'obs': rng.normal(size=shape + (OBS,)).astype(np.float32),
-          'action': rng.uniform(-1, 1, size=shape + (ACT,)).astype(np.float32),
-          'next_obs': rng.normal(size=shape + (OBS,)).astype(np.float32),
-          'terminal': np.zeros(shape, np.float32), 'reward': np.zeros(shape, np.float32)}
+  return transition(rng.normal(size=shape + (OBS,)).astype(np.float32),
+                    rng.uniform(-1, 1, size=shape + (ACT,)).astype(np.float32),
+                    rng.normal(size=shape + (OBS,)).astype(np.float32))
 
 
 def _build():
@@ -29,8 +29,8 @@ def _build():
 
 
 def _batches(rng, n=3, k=2, b=8):
-  return {'rl': _batch(rng, (n, b)), 'expert': _batch(rng, (n, k, b)),
-          'policy': _batch(rng, (n, k, b))}
+  return types.UpdateBatches(rl=_batch(rng, (n, b)), expert=_batch(rng, (n, k, b)),
+                             policy=_batch(rng, (n, k, b)))
 
 
 def test_update_traces_once_and_tracing_changes_no_gin_state():
@@ -94,10 +94,10 @@ def test_bc_pretraining_fits_the_demonstrations():
   rng = np.random.default_rng(0)
   obs = rng.normal(size=(64, OBS)).astype(np.float32)
   obs[:, -1] = 0
-  expert = {'obs': obs, 'action': np.tanh(obs[:, :ACT])}
+  expert = transition(obs, np.tanh(obs[:, :ACT]))
   params = agent.rl.init(jax.random.PRNGKey(0)).policy_params
   stats = {'mean': np.zeros(OBS - 1, np.float32), 'std': np.ones(OBS - 1, np.float32)}
-  start = float(agent_lib.bc_loss(agent.rl, params, expert))
+  start = float(agent_lib.bc_loss(agent.rl, params, expert.obs, expert.action))
   params, final = agent_lib.pretrain_bc(agent.rl, params, expert, stats, rng, num_steps=2000)
   assert final < 0.2 * start
 
@@ -108,7 +108,7 @@ def test_every_step_of_an_n_step_window_gets_its_own_reward():
   window = _batch(np.random.default_rng(0), (5, 3))
   got = agent.rewards(d, window)
   for k in range(3):
-    step = {key: v[:, k] for key, v in window.items()}
+    step = jax.tree.map(lambda v: v[:, k], window)
     np.testing.assert_allclose(got[:, k], agent.reward_fn(agent.discriminator.logits(d, step)),
                                rtol=1e-5, atol=1e-6)
   assert float(jnp.std(got)) > 0

@@ -103,10 +103,11 @@ def _bindings(values):
 def _consumers(tmp_path):
   """Objects built by gin, keyed by configurable name."""
   from ailgin.run import experiment  # pylint: disable=import-outside-toplevel
+  cfg = experiment.Experiment(workdir=str(tmp_path), seed=0, progress=False).config
   return {'NetworkSpec': networks.NetworkSpec(), 'SAC': sac.SAC(), 'TD3': td3.TD3(),
           'D4PG': d4pg.D4PG(), 'PPO': ppo.PPO(),
-          'Discriminator': discriminator.Discriminator(),
-          'Experiment': experiment.Experiment(workdir=str(tmp_path), seed=0, progress=False)}
+          'Discriminator': discriminator.Discriminator(), 'RunConfig': cfg.run,
+          'ReplayConfig': cfg.replay, 'ImitationConfig': cfg.imitation}
 
 
 def test_every_binding_reaches_its_consumer(tmp_path):

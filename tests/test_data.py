@@ -5,6 +5,7 @@ import pytest
 from ailgin import absorbing, normalization
 from ailgin.run import replay
 from ailgin.tasks import demos
+from helpers import transition
 
 
 def test_absorbing_state_replaces_terminal_transitions():
@@ -59,17 +60,18 @@ def test_running_stats_equal_batch_statistics():
 
 
 def test_fifo_replay_windows():
-  buf = replay.FifoReplay(5, {'x': ((), np.float32)})
-  buf.add({'x': np.arange(8, dtype=np.float32)})  # Keeps 3..7.
+  buf = replay.FifoReplay(5, obs_dim=1, action_dim=1)
+  x = np.arange(8, dtype=np.float32)
+  buf.add(transition(x[:, None], x[:, None], reward=x))  # Keeps 3..7.
   assert len(buf) == 5
   rng = np.random.default_rng(0)
-  assert set(buf.sample(rng, (200,), window=5)['x']) == {3, 4, 5, 6, 7}
-  assert set(buf.sample(rng, (200,), window=2)['x']) == {6, 7}
+  assert set(buf.sample(rng, (200,), window=5).reward) == {3, 4, 5, 6, 7}
+  assert set(buf.sample(rng, (200,), window=2).reward) == {6, 7}
   state = buf.state_dict()
-  other = replay.FifoReplay(5, {'x': ((), np.float32)})
+  other = replay.FifoReplay(5, obs_dim=1, action_dim=1)
   other.load_state_dict(state)
-  np.testing.assert_array_equal(other.sample(np.random.default_rng(1), (50,), 5)['x'],
-                                buf.sample(np.random.default_rng(1), (50,), 5)['x'])
+  np.testing.assert_array_equal(other.sample(np.random.default_rng(1), (50,), 5).obs,
+                                buf.sample(np.random.default_rng(1), (50,), 5).obs)
 
 
 def _traj(n, obs_dim=2, terminal=False):

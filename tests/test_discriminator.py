@@ -5,16 +5,16 @@ import pytest
 
 from ailgin.discriminator import learner as discriminator, losses, net as discriminator_net
 from ailgin.discriminator import regularizers
-from helpers import disc_config
+from helpers import disc_config, transition
 
 OBS, ACT = 3, 2
 
 
 def batch(n=4, scale=1.0, seed=0):
   k1, k2, k3 = jax.random.split(jax.random.PRNGKey(seed), 3)
-  return {'obs': scale * jax.random.normal(k1, (n, OBS)),
-          'action': scale * jax.random.normal(k2, (n, ACT)),
-          'next_obs': scale * jax.random.normal(k3, (n, OBS))}
+  return transition(scale * jax.random.normal(k1, (n, OBS)),
+                    scale * jax.random.normal(k2, (n, ACT)),
+                    scale * jax.random.normal(k3, (n, OBS)))
 
 
 @pytest.mark.parametrize('sigma_scale', [0.5, 3.0])
@@ -79,9 +79,9 @@ def test_airl_shaping_is_g_plus_discount_h_next_minus_h():
   state = learner.init(jax.random.PRNGKey(0))
   b = batch()
   mlp = discriminator_net.DiscriminatorMLP(**learner.net.mlp_kwargs)
-  g = mlp.apply({'params': state.params['g']}, jnp.concatenate([b['obs'], b['action']], -1))
+  g = mlp.apply({'params': state.params['g']}, jnp.concatenate([b.obs, b.action], -1))
   h = lambda s: mlp.apply({'params': state.params['h']}, s)
-  np.testing.assert_allclose(learner.logits(state, b), g + 0.9 * h(b['next_obs']) - h(b['obs']),
+  np.testing.assert_allclose(learner.logits(state, b), g + 0.9 * h(b.next_obs) - h(b.obs),
                              rtol=1e-5, atol=1e-6)
 
 
@@ -95,9 +95,9 @@ def test_subtract_logp_shifts_the_logit():
   # Last coordinate = the absorbing indicator: three ordinary states, then the absorbing one,
   # where the policy does not act and the logit is not shifted.
   flag = jnp.array([0.0, 0.0, 0.0, 1.0])
-  b['obs'] = b['obs'].at[:, -1].set(flag)
+  b = b._replace(obs=b.obs.at[:, -1].set(flag))
   np.testing.assert_allclose(with_shift.logits(state, b, logp_fn),
-                             without.logits(state, b) - jnp.sum(b['action'], -1) * (1 - flag),
+                             without.logits(state, b) - jnp.sum(b.action, -1) * (1 - flag),
                              rtol=1e-6)
 
 
@@ -165,8 +165,8 @@ def test_gradient_penalty_includes_the_subtract_logp_shift():
   state = learner.init(jax.random.PRNGKey(0))
   logp_fn = lambda o, a: 3.0 * jnp.sum(a ** 2, axis=-1)  # Depends on the action.
   expert, policy = batch(seed=1), batch(seed=2)
-  for b in (expert, policy):
-    b['obs'] = b['obs'].at[:, -1].set(0.0)  # Ordinary states.
+  expert, policy = (b._replace(obs=b.obs.at[:, -1].set(0.0))  # Ordinary states.
+                    for b in (expert, policy))
   key = jax.random.PRNGKey(5)
   loss, _ = learner.loss(state.params, state.spectral, expert, policy, key, logp_fn)
   eps = jax.random.uniform(jax.random.split(key)[1], (4,))
@@ -174,14 +174,14 @@ def test_gradient_penalty_includes_the_subtract_logp_shift():
 
   def penalty(shift):
     def h(x):
-      f = learner.net.apply({'params': state.params, 'spectral': state.spectral}, x['obs'],
-                            x['action'], x['next_obs'])
-      return f - shift * logp_fn(x['obs'], x['action'])
+      f = learner.net.apply({'params': state.params, 'spectral': state.spectral}, x.obs,
+                            x.action, x.next_obs)
+      return f - shift * logp_fn(x.obs, x.action)
     g = jax.grad(lambda x: jnp.sum(h(x)))(mixed)
     sq = sum(jnp.sum(v ** 2, axis=-1) for v in jax.tree.leaves(g))
     return 2.0 * jnp.mean(jnp.sqrt(sq + 1e-12) ** 2)
 
-  logits = learner.logits(state, {**expert}, logp_fn), learner.logits(state, policy, logp_fn)
+  logits = learner.logits(state, expert, logp_fn), learner.logits(state, policy, logp_fn)
   ce = losses.cross_entropy(*logits)
   np.testing.assert_allclose(loss, ce + penalty(1.0), rtol=1e-5)
   assert abs(float(penalty(1.0) - penalty(0.0))) > 0.1  # The test tells the two apart.

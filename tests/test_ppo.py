@@ -48,8 +48,8 @@ def test_ppo_update_improves_the_surrogate_on_its_batch():
   state = learner.init(jax.random.PRNGKey(0))
   obs = jax.random.normal(jax.random.PRNGKey(1), (64, 3))
   action, u, logp = learner.sample(state.policy_params, obs, jax.random.PRNGKey(2))
-  batch = {'obs': obs, 'pre_tanh': u, 'logp': logp, 'advantage': action[:, 0] * 3.0,
-           'return': jnp.ones(64)}
+  batch = ppo.Batch(advantage=action[:, 0] * 3.0, logp=logp, obs=obs, pre_tanh=u,
+                    returns=jnp.ones(64))
   before, _ = learner.loss((state.policy_params, state.value_params), batch)
   state, info = learner.update(state, batch, jax.random.PRNGKey(3))
   after, _ = learner.loss((state.policy_params, state.value_params), batch)

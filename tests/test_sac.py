@@ -3,7 +3,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ailgin.rl import networks, sac
-from helpers import network_spec, sac_config
+from helpers import network_spec, sac_config, transition
 
 
 def test_tanh_gaussian_std_is_softplus_plus_0_001():
@@ -69,8 +69,7 @@ def test_target_critic_polyak_with_tau():
   learner = sac.SACLearner(sac_config(tau=0.25), spec, 3, 1, 0.9)
   state = learner.init(jax.random.PRNGKey(0))
   state = state.replace(target_critic_params=jax.tree.map(jnp.zeros_like, state.critic_params))
-  b = {'obs': jnp.ones((4, 3)), 'action': jnp.zeros((4, 1)), 'next_obs': jnp.ones((4, 3)),
-       'reward': jnp.ones(4), 'terminal': jnp.zeros(4)}
+  b = transition(jnp.ones((4, 3)), jnp.zeros((4, 1)), jnp.ones((4, 3)), reward=jnp.ones(4))
   new, info = learner.update(state, b, jax.random.PRNGKey(1))
   expected = jax.tree.map(lambda c: 0.25 * c, new.critic_params)
   jax.tree.map(lambda a, e: np.testing.assert_allclose(a, e, rtol=1e-5, atol=1e-7),

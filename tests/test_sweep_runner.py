@@ -160,7 +160,7 @@ def test_ray_backend_runs_the_smoke_sweep(tmp_path, capsys):
 def _log_steps(rundir, steps, total=200000):
   os.makedirs(rundir, exist_ok=True)
   with open(os.path.join(rundir, 'config.gin'), 'w') as f:
-    f.write(f'num_env_steps = {total}\nExperiment.num_env_steps = %num_env_steps\n')
+    f.write(f'num_env_steps = {total}\nRunConfig.num_env_steps = %num_env_steps\n')
   logs = metrics.MetricsWriter(rundir)
   for step in steps:
     logs.write('train', {'step': step, 'episode_return': 1.0})
@@ -456,7 +456,7 @@ def test_a_ray_cluster_loses_a_node_mid_run_and_skips_one_that_cannot_see_the_sw
   from ray import cluster_utils  # pylint: disable=import-outside-toplevel
   shared = tmp_path / 'shared'
   shared.mkdir()
-  (shared / 'often.gin').write_text('Experiment.checkpoint_interval = 100\n')
+  (shared / 'often.gin').write_text('RunConfig.checkpoint_interval = 100\n')
   sweep_file = shared / 'sweep.toml'
   sweep_file.write_text(open(SMOKE).read().replace('[bindings]', 'gin_files = ["often.gin"]\n'
                                                    '[bindings]'))

@@ -4,7 +4,7 @@ import numpy as np
 import optax
 
 from ailgin.rl import d4pg, td3
-from helpers import network_spec, registry_kwargs
+from helpers import network_spec, registry_kwargs, transition
 
 SPEC = dict(policy_layer_size=16, critic_layer_size=16)
 
@@ -12,11 +12,9 @@ SPEC = dict(policy_layer_size=16, critic_layer_size=16)
 def _batch(n=8, obs=3, act=2, window=None, seed=0):
   rng = np.random.default_rng(seed)
   shape = (n,) if window is None else (n, window)
-  b = {'obs': rng.normal(size=shape + (obs,)), 'action': rng.uniform(-1, 1, shape + (act,)),
-       'next_obs': rng.normal(size=shape + (obs,)), 'reward': rng.normal(size=shape),
-       'terminal': np.zeros(shape)}
-  if window:
-    b['mask'] = np.ones(shape)
+  b = transition(rng.normal(size=shape + (obs,)), rng.uniform(-1, 1, shape + (act,)),
+                 rng.normal(size=shape + (obs,)), reward=rng.normal(size=shape),
+                 mask=np.ones(shape) if window else None)
   return jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), b)
 
 
@@ -112,11 +110,11 @@ def test_d4pg_critic_target_uses_the_last_valid_step_of_the_window():
   learner = _d4pg()
   state = learner.init(jax.random.PRNGKey(0))
   b = _batch(n=2, window=3)
-  b['mask'] = jnp.array([[1.0, 1.0, 0.0], [1.0, 1.0, 0.0]])
+  b = b._replace(mask=jnp.array([[1.0, 1.0, 0.0], [1.0, 1.0, 0.0]]))
   # Changing what lies beyond the mask changes nothing.
-  other = dict(b, next_obs=b['next_obs'].at[:, 2].set(100.0), reward=b['reward'].at[:, 2].set(9.0))
+  other = b._replace(next_obs=b.next_obs.at[:, 2].set(100.0), reward=b.reward.at[:, 2].set(9.0))
   l1, _ = learner.critic_loss(state.critic_params, state, b)
   l2, _ = learner.critic_loss(state.critic_params, state, other)
   np.testing.assert_allclose(l1, l2)
-  changed = dict(b, next_obs=b['next_obs'].at[:, 1].set(100.0))
+  changed = b._replace(next_obs=b.next_obs.at[:, 1].set(100.0))
   assert abs(float(learner.critic_loss(state.critic_params, state, changed)[0]) - float(l1)) > 1e-6

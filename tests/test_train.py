@@ -17,8 +17,8 @@ from helpers import undocumented_metrics
 TINY = ['num_env_steps = 600', 'min_replay_size = 200', 'bc_steps = 10', 'eval_episodes = 2',
         'num_evaluations = 2', 'policy_layer_size = 16', 'critic_layer_size = 16',
         'gail_mlp_num_width = 16', 'batch_size = 32', 'samples_per_insert = 32',
-        'grad_updates_per_batch = 4', 'Experiment.checkpoint_interval = 100',
-        'Experiment.log_interval = 100']
+        'grad_updates_per_batch = 4', 'RunConfig.checkpoint_interval = 100',
+        'RunConfig.log_interval = 100']
 FILES = ['launch/quickstart.gin']
 # What shows an AIL failure coming (issue 11), in every train row once training has started.
 FAILURE_SIGNS = {'mean_episode_length', 'mean_episode_return', 'reward_ordinary',
@@ -157,7 +157,7 @@ def test_non_finite_loss_stops_the_run_and_keeps_the_checkpoint(tmp_path, monkey
     calls.append(1)
     batches = original(self, n, discriminator_steps)
     if len(calls) > 20:  # A NaN observation makes every loss non-finite.
-      batches['rl']['obs'][:] = np.nan
+      batches.rl.obs[:] = np.nan
     return batches
 
   monkeypatch.setattr(offpolicy.BatchSampler, 'update_batches', poisoned)
@@ -290,7 +290,7 @@ def test_logged_update_counts_follow_the_replay_ratio(tmp_path):
   discriminator updates per RL update."""
   bindings = TINY + ['samples_per_insert = 1024', 'batch_size = 64', 'grad_updates_per_batch = 1',
                      'discriminator_to_rl_updates_ratio = 2', 'explicit_absorbing_state = False',
-                     'num_env_steps = 260', 'Experiment.log_interval = 20']
+                     'num_env_steps = 260', 'RunConfig.log_interval = 20']
   train.run(str(tmp_path), 0, FILES, bindings, progress=False)
   rows = metrics.MetricsWriter(str(tmp_path)).read('train')
   assert rows[-1]['step'] == 260
@@ -400,7 +400,7 @@ def test_a_portable_copy_refilled_from_its_policy_snapshots_updates_at_once(tmp_
   on, so a resume after a kill does not refill again; the updates go on at once. A copy without
   snapshots is refused."""
   run, copy = tmp_path / 'run', tmp_path / 'copy'
-  tiny = TINY + ['Experiment.policy_snapshots = True']
+  tiny = TINY + ['RunConfig.policy_snapshots = True']
   _killed_run(run, monkeypatch, offpolicy, 'update', 60, tiny)
   before = checkpoints.load_checkpoint(str(run))['state']
   assert 300 < before['step'] < 600
@@ -446,14 +446,14 @@ def test_the_loops_read_only_their_arguments(tmp_path, algo):
   from ailgin.run import onpolicy  # pylint: disable=import-outside-toplevel
   exp = _experiment(tmp_path, PPO_BINDINGS if algo == 'ppo' else [])
   state = exp.fresh_state()
-  args = exp.loop_arguments(exp.recorder(metrics.MetricsWriter(str(tmp_path))))
-  loop = onpolicy.train if exp.on_policy else offpolicy.train
+  loop = exp.make_loop(exp.make_recorder(metrics.MetricsWriter(str(tmp_path))))
+  train = onpolicy.train if exp.on_policy else offpolicy.train
   builder = weakref.ref(exp)
   del exp
   gc.collect()
   assert builder() is None
-  loop(state, **args)
-  schedule = args['schedule']
+  train(state, loop)
+  schedule = loop.schedule
   assert state.step >= schedule.num_env_steps and len(state.evals) == len(schedule.eval_steps)
   assert state.rl_updates > 0 and checkpoints.load_checkpoint(str(tmp_path)) is not None
 

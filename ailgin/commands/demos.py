@@ -167,7 +167,7 @@ def pick_snapshot(workdir):
   if not prefixes:
     raise demos.DemonstrationError(
         f'{workdir!r} has no policy snapshots ({expert_policy.SNAPSHOT_DIR}/): expert runs write '
-        'one per evaluation (Experiment.policy_snapshots, bound by gin/expert/sac.gin).')
+        'one per evaluation (RunConfig.policy_snapshots, bound by gin/expert/sac.gin).')
   candidates = sorted(prefixes, key=lambda p: -expert_policy.metadata(p, 'eval_return'))
   rows = []
   for prefix in candidates[:FLAGS.snapshot_candidates]:

@@ -82,7 +82,7 @@ class DiscriminatorLearner:
 
   def _apply(self, params, spectral, batch, train, key):
     variables = {'params': params, 'spectral': spectral}
-    out, new_vars = self.net.apply(variables, batch['obs'], batch['action'], batch['next_obs'],
+    out, new_vars = self.net.apply(variables, batch.obs, batch.action, batch.next_obs,
                                    train=train, rngs={'dropout': key}, mutable=['spectral'])
     return out, new_vars.get('spectral', {})
 
@@ -94,8 +94,8 @@ class DiscriminatorLearner:
     """C40's shift -log pi(a|s), at ordinary states only: the policy does not act at the
     absorbing state, whose one action is zero (ailgin.absorbing)."""
     if self.config.subtract_logp:
-      ordinary = 1.0 - jax.lax.stop_gradient(batch['obs'][..., -1])  # A mask, not an input.
-      return f - logp_fn(batch['obs'], batch['action']) * ordinary
+      ordinary = 1.0 - jax.lax.stop_gradient(batch.obs[..., -1])  # A mask, not an input.
+      return f - logp_fn(batch.obs, batch.action) * ordinary
     return f
 
   def train_logits(self, params, spectral, batch, key, logp_fn=None):

@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import optax
 
 from ailgin.discriminator import losses
+from ailgin.types import Transition
 
 
 class Logits(NamedTuple):
@@ -32,8 +33,8 @@ class Pass(NamedTuple):
   """One training pass over both batches, as a penalty term reads it."""
   logits_fn: Logits
   state: Any  # The discriminator state after the pass.
-  expert: dict
-  policy: dict
+  expert: Transition
+  policy: Transition
   logits: jax.Array  # Of the expert batch, then of the policy batch.
   key: jax.Array  # The penalty's own.
 
@@ -43,7 +44,7 @@ def classification(risk, penalty=None):
   batches, plus ``penalty(config, pass)`` where given."""
   def loss(cfg, logits_fn, state, expert, policy, key):
     k_drop, k_reg = jax.random.split(key)
-    n = expert['obs'].shape[0]
+    n = expert.obs.shape[0]
     both = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), expert, policy)
     logits, state = logits_fn.train(state, both, k_drop)
     expert_logits, policy_logits = logits[:n], logits[n:]

@@ -90,15 +90,15 @@ class D4PGLearner:
 
   def critic_loss(self, critic_params, state, batch):
     """Cross-entropy to the projected n-step target. ``batch`` fields have a window axis n."""
-    ret, boot = n_step_return(batch['reward'], batch['terminal'], batch['mask'], self.discount)
-    m = jnp.sum(batch['mask'], axis=1).astype(jnp.int32)
-    last_next = jnp.take_along_axis(batch['next_obs'], (m - 1)[:, None, None], axis=1)[:, 0]
+    ret, boot = n_step_return(batch.reward, batch.terminal, batch.mask, self.discount)
+    m = jnp.sum(batch.mask, axis=1).astype(jnp.int32)
+    last_next = jnp.take_along_axis(batch.next_obs, (m - 1)[:, None, None], axis=1)[:, 0]
     next_a = absorbing.zero_action_at_absorbing(
         self.policy.apply(state.target_policy_params, last_next), last_next)
     next_probs = jax.nn.softmax(self.critic.apply(state.target_critic_params, last_next, next_a))
     target_atoms = ret[:, None] + boot[:, None] * self.support[None]
     target = jax.lax.stop_gradient(categorical_projection(target_atoms, next_probs, self.support))
-    logits = self.critic.apply(critic_params, batch['obs'][:, 0], batch['action'][:, 0])
+    logits = self.critic.apply(critic_params, batch.obs[:, 0], batch.action[:, 0])
     loss = -jnp.mean(jnp.sum(target * jax.nn.log_softmax(logits), axis=-1))
     q = jnp.sum(jax.nn.softmax(logits) * self.support, axis=-1)
     return loss, {'critic_loss': loss, 'q_mean': q.mean()}
@@ -115,7 +115,7 @@ class D4PGLearner:
         has_aux=True)
     policy_params, policy_opt, loss = gradient.step(
         self.policy_loss, state.policy_params, state.policy_opt, self.optimizer, critic_params,
-        batch['obs'][:, 0])
+        batch.obs[:, 0])
     step = state.step + 1
     copy = step % self.config.target_period == 0
     pick = lambda new, old: jax.tree.map(lambda n, o: jnp.where(copy, n, o), new, old)

@@ -5,7 +5,7 @@ each split into C11 minibatches: clipped surrogate with epsilon C12, entropy cos
 with learning rate C14, GAE with lambda C15 and discount C6.
 """
 import dataclasses
-from typing import Any
+from typing import Any, NamedTuple
 
 import flax
 import gin
@@ -27,6 +27,16 @@ class PPO:
   entropy_cost: float  # C13
   learning_rate: float  # C14
   gae_lambda: float  # C15
+
+
+class Batch(NamedTuple):
+  """PPO's update input, flat [N, ...]: the fragments' observations (normalized), their
+  sampled pre-tanh actions and log probabilities, advantages and returns (GAE)."""
+  advantage: Any
+  logp: Any
+  obs: Any
+  pre_tanh: Any
+  returns: Any
 
 
 @flax.struct.dataclass
@@ -91,13 +101,13 @@ class PPOLearner(networks.TanhGaussianPolicy):
 
   def loss(self, params, batch):
     policy_params, value_params = params
-    dist = self.dist(policy_params, batch['obs'])
-    logp = dist.log_prob_pre_tanh(batch['pre_tanh'])
-    adv = batch['advantage']
+    dist = self.dist(policy_params, batch.obs)
+    logp = dist.log_prob_pre_tanh(batch.pre_tanh)
+    adv = batch.advantage
     adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-    policy_loss = clipped_surrogate(jnp.exp(logp - batch['logp']), adv,
+    policy_loss = clipped_surrogate(jnp.exp(logp - batch.logp), adv,
                                     self.config.clipping_epsilon)
-    value_loss = 0.5 * jnp.mean((self.values(value_params, batch['obs']) - batch['return']) ** 2)
+    value_loss = 0.5 * jnp.mean((self.values(value_params, batch.obs) - batch.returns) ** 2)
     # Entropy of the Gaussian before the tanh (the squashed one has no closed form).
     entropy = jnp.mean(jnp.sum(0.5 * jnp.log(2 * jnp.pi * jnp.e * dist.std ** 2), axis=-1))
     loss = policy_loss + value_loss - self.config.entropy_cost * entropy
@@ -105,7 +115,7 @@ class PPOLearner(networks.TanhGaussianPolicy):
 
   def update(self, state: PPOState, batch, key):
     """C10 epochs of C11 minibatches over ``batch`` (flat [N, ...] transitions)."""
-    n = batch['obs'].shape[0]
+    n = batch.obs.shape[0]
     m = self.config.num_minibatches
     size = n // m
 

@@ -68,25 +68,25 @@ class SACLearner(networks.TanhGaussianPolicy):
 
   def critic_loss(self, critic_params, state, batch, key):
     alpha = jnp.exp(state.log_alpha)
-    next_obs = batch['next_obs']
+    next_obs = batch.next_obs
     next_actions, next_logp = self.dist(state.policy_params, next_obs).sample_and_log_prob(key)
     # The absorbing state's one action is zero: no sample, no entropy term (see absorbing).
     next_actions = absorbing.zero_action_at_absorbing(next_actions, next_obs)
     next_logp = next_logp * (1.0 - next_obs[..., -1])
     next_q = self.critic.apply(state.target_critic_params, next_obs, next_actions).min(0)
-    discount = self.discount * (1.0 - batch['terminal'])
-    target = batch['reward'] + discount * (next_q - alpha * next_logp)
-    q = self.critic.apply(critic_params, batch['obs'], batch['action'])
+    discount = self.discount * (1.0 - batch.terminal)
+    target = batch.reward + discount * (next_q - alpha * next_logp)
+    q = self.critic.apply(critic_params, batch.obs, batch.action)
     loss = jnp.mean((q - jax.lax.stop_gradient(target)[None]) ** 2)
     return loss, {'critic_loss': loss, 'q_mean': q.mean()}
 
   def policy_loss(self, policy_params, state, batch, key):
     alpha = jnp.exp(state.log_alpha)
-    actions, logp = self.dist(policy_params, batch['obs']).sample_and_log_prob(key)
-    q = self.critic.apply(state.critic_params, batch['obs'], actions).min(0)
+    actions, logp = self.dist(policy_params, batch.obs).sample_and_log_prob(key)
+    q = self.critic.apply(state.critic_params, batch.obs, actions).min(0)
     # The policy does not act at the absorbing state: its loss and entropy are over ordinary ones.
-    loss = absorbing.ordinary_mean(alpha * logp - q, batch['obs'])
-    return loss, {'policy_loss': loss, 'entropy': -absorbing.ordinary_mean(logp, batch['obs'])}
+    loss = absorbing.ordinary_mean(alpha * logp - q, batch.obs)
+    return loss, {'policy_loss': loss, 'entropy': -absorbing.ordinary_mean(logp, batch.obs)}
 
   def alpha_loss(self, log_alpha, entropy):
     return log_alpha * (entropy - self.target_entropy)

@@ -105,11 +105,11 @@ class TD3Learner:
     return absorbing.zero_action_at_absorbing(action, next_obs)
 
   def critic_loss(self, critic_params, state, batch, key):
-    next_a = self.target_action(state, batch['next_obs'], key)
-    q1n, q2n = self.critic.apply(state.target_critic_params, batch['next_obs'], next_a)
+    next_a = self.target_action(state, batch.next_obs, key)
+    q1n, q2n = self.critic.apply(state.target_critic_params, batch.next_obs, next_a)
     target = jax.lax.stop_gradient(
-        smoothed_target(batch['reward'], batch['terminal'], self.discount, q1n, q2n))
-    q = self.critic.apply(critic_params, batch['obs'], batch['action'])
+        smoothed_target(batch.reward, batch.terminal, self.discount, q1n, q2n))
+    q = self.critic.apply(critic_params, batch.obs, batch.action)
     loss = jnp.mean((q - target[None]) ** 2)
     return loss, {'critic_loss': loss, 'q_mean': q.mean()}
 
@@ -124,11 +124,11 @@ class TD3Learner:
 
     def actor_step(_):
       return gradient.step(self.policy_loss, state.policy_params, state.policy_opt,
-                           self.policy_optimizer, critic_params, batch['obs'])
+                           self.policy_optimizer, critic_params, batch.obs)
 
     def skip(_):  # The loss is still reported, so logged means cover every minibatch.
       return (state.policy_params, state.policy_opt,
-              self.policy_loss(state.policy_params, critic_params, batch['obs']))
+              self.policy_loss(state.policy_params, critic_params, batch.obs))
 
     delay, tau = self.config.policy_delay, self.config.tau
     update_actor = state.step % delay == delay - 1

@@ -1,25 +1,24 @@
 """Building a run from its gin configuration (App. C), and running it.
 
-``Experiment`` is the gin-configurable builder: from the choices it makes the environments,
-the demonstrations, the learners and the agent, the replay, the normalization (C55), the
-evaluator, the recorder and the checkpointer, restores or starts the run state (with BC
-pretraining, C34), and hands them to the loop of its learner's kind: ailgin.run.offpolicy
-(SAC, TD3, D4PG) or ailgin.run.onpolicy (PPO). The loops take what they use as arguments.
+``Experiment`` is the builder (as Acme's AIL builder): from the run's configuration
+(ailgin.run.configs, bound by gin) one ``make_*`` each makes the demonstrations, the learners
+and the agent, the replay, the normalization (C55), the batch sampler, the evaluator and the
+checkpointer; it restores or starts the run state (with BC pretraining, C34), and hands the
+parts, bundled in one ``Loop``, to the loop of its learner's kind: ailgin.run.offpolicy (SAC,
+TD3, D4PG) or ailgin.run.onpolicy (PPO).
 """
 import contextlib
-import hashlib
 import sys
 
-import gin
 import jax
 import numpy as np
 
-from ailgin import absorbing, agent as agent_lib, config, normalization, rl as rl_lib
+from ailgin import absorbing, agent as agent_lib, config, normalization, rl as rl_lib, types
 from ailgin.discriminator import learner as discriminator, rewards
 from ailgin.rl import networks
-from ailgin.run import (checkpoints, evaluation, expert_policy, metrics, offpolicy, onpolicy,
-                        replay as replay_lib)
-from ailgin.run.state import RunState, Schedule
+from ailgin.run import (checkpoints, configs, evaluation, expert_policy, metrics, offpolicy,
+                        onpolicy, replay as replay_lib)
+from ailgin.run.state import Loop, RunState, Schedule
 from ailgin.tasks import demos, envs
 
 
@@ -41,103 +40,125 @@ def scores(task, score_key, evals):
           'train_episode_lengths': [e.get('train_episode_length') for e in evals]}
 
 
-@gin.configurable
 class Experiment:
-  """One run. The choice arguments come from the registry through gin (see ailgin.config)."""
+  """One run: its configuration (from gin, ailgin.run.configs) and the parts built from it."""
 
-  def __init__(self, workdir, seed, task, demonstrations, imitation, discount, batch_size,
-               direct_rl_algorithm, samples_per_insert, max_replay_size, eval_behavior_policy_type,
-               explicit_absorbing_state, expert_replay, pretrain_with_bc, gail_max_replay_size,
-               discriminator_to_rl_updates_ratio, obs_normalization, grad_updates_per_batch,
-               num_env_steps, num_evaluations, eval_episodes, min_replay_size, bc_steps,
-               score_key=None, policy_snapshots=False, checkpoint_interval=25000, log_interval=1000,
-               progress=True):
-    envs.check_task(task)  # A missing one is refused by config.check_runnable before this.
-    self.workdir, self.seed, self.task = workdir, seed, task
-    self.score_key = score_key or envs.env_id(task)
-    # The choices as passed (the parts built below hold them too).
-    self.imitation, self.progress = imitation, progress
-    self.direct_rl_algorithm, self.obs_normalization = direct_rl_algorithm, obs_normalization
-    self.samples_per_insert, self.expert_replay = samples_per_insert, expert_replay
-    self.max_replay_size, self.gail_max_replay_size = max_replay_size, gail_max_replay_size
-    self.eval_behavior_policy_type = eval_behavior_policy_type
-    self.pretrain_with_bc, self.bc_steps = pretrain_with_bc, bc_steps
-    self.explicit_absorbing_state = explicit_absorbing_state
-    self.discount, self.batch_size = discount, batch_size
-    self.discriminator_to_rl_updates_ratio = discriminator_to_rl_updates_ratio
-    self.grad_updates_per_batch, self.min_replay_size = grad_updates_per_batch, min_replay_size
-    self.updates_per_step = offpolicy.updates_per_env_step(samples_per_insert, batch_size)
-    self.schedule = Schedule.spread(num_env_steps, num_evaluations, checkpoint_interval,
-                                    log_interval)
-
-    self.env = envs.make_env(task, seed=seed)
-    self.obs_dim = self.env.observation_space.shape[0]
-    self.action_dim = self.env.action_space.shape[0]
+  def __init__(self, workdir, seed, progress=True):
+    self.workdir, self.seed, self.progress = workdir, seed, progress
+    self.config = cfg = configs.Config.from_gin()
+    run, imitation = cfg.run, cfg.imitation
+    envs.check_task(run.task)  # A missing one is refused by config.check_runnable before this.
+    self.score_key = run.score_key or envs.env_id(run.task)
+    self.schedule = Schedule.spread(run.num_env_steps, run.num_evaluations,
+                                    run.checkpoint_interval, run.log_interval)
+    self.env = envs.make_env(run.task, seed=seed)
+    self.obs_dim, self.action_dim = envs.dims(self.env)
     self.rng = np.random.default_rng(seed)
     self.expert = self.demo_obs = None
-    if imitation:
-      self._load_demonstrations(demonstrations)
-      self._score_if_unscored(demonstrations)
-    flag_dim = self.obs_dim + 1
-    config_cls, self.learner_cls = rl_lib.get(direct_rl_algorithm)
-    self.rl = self.learner_cls(config_cls(), networks.NetworkSpec(), flag_dim, self.action_dim,
-                               discount)
-    self.disc = reward_fn = None
-    if imitation:
-      self.disc = discriminator.DiscriminatorLearner(
-          discriminator.Discriminator(), flag_dim, self.action_dim, discount)
-      reward_fn = rewards.make_reward_fn()
-    self.agent = agent_lib.Agent(self.rl, self.disc, reward_fn)
-    capacity = min(max(max_replay_size, gail_max_replay_size if imitation else 0),
-                   2 * num_env_steps)
-    self.replay = replay_lib.FifoReplay(capacity, {
-        'obs': ((flag_dim,), np.float32), 'action': ((self.action_dim,), np.float32),
-        'next_obs': ((flag_dim,), np.float32), 'terminal': ((), np.float32),
-        'reward': ((), np.float32), 'end': ((), np.float32)})
-    self.normalizer = normalization.Normalizer(obs_normalization, self.obs_dim, self.demo_obs)
-    if obs_normalization == 'fixed' and self.demo_obs is not None:
-      warning = normalization.constant_coordinates_warning(self.normalizer.stats())
-      if warning:
-        print(f'ailgin-train: {warning}', file=sys.stderr)
-    if imitation and pretrain_with_bc and obs_normalization == 'online':
-      # BC trains the policy on the demonstrations' observations: they are the first the policy
-      # meets, so online statistics start from them, and BC and the first acting steps see the
-      # same normalization (not BC on raw inputs, then acting on normalized ones).
-      self.normalizer.running.update(self.demo_obs)
-    self.on_policy = self.learner_cls.on_policy
-    # C33 applies to the off-policy algorithms only.
-    expert_rl = (offpolicy.expert_batch_size(batch_size, expert_replay)
-                 if imitation and not self.on_policy else 0)
-    self.sampler = offpolicy.BatchSampler(self.replay, self.expert, self.rng, batch_size,
-                                          max_replay_size, gail_max_replay_size, expert_rl,
-                                          self.rl.window)
-    # Expert runs (policy_snapshots) keep the policy of every evaluation to pick from.
-    self.evaluator = evaluation.Evaluator(
-        [envs.make_env(task) for _ in range(eval_episodes)], seed, eval_behavior_policy_type,
-        self.score_key, self.agent.act,
-        expert_policy.snapshot_writer(workdir, eval_episodes) if policy_snapshots else None)
-    self.checkpoint = checkpoints.Checkpointer(workdir, self.replay, self.normalizer.running,
-                                               self.rng, self.config_hash(), seed)
+    if imitation.imitation:
+      self.make_demonstrations()
+      self._score_if_unscored(imitation.demonstrations)
+    self.rl, self.disc, self.agent = self.make_learners()
+    self.on_policy = self.rl.on_policy
+    self.replay = self.make_replay()
+    self.normalizer = self.make_normalizer()
+    self.sampler = self.make_sampler()
+    self.evaluator = self.make_evaluator()
+    self.checkpoint = self.make_checkpointer()
 
-  def _load_demonstrations(self, demonstrations):
-    if demonstrations is None:
+  def make_demonstrations(self):
+    """Loads and selects the demonstrations (C32 absorbing processing); sets ``expert`` (their
+    transitions), ``demo_obs`` and ``demo_returns``."""
+    imitation = self.config.imitation
+    if imitation.demonstrations is None:
       raise ValueError('Imitation needs demonstrations: bind demonstrations to a file path.')
-    trajectories, _ = demos.load(config.find_data_file(demonstrations), self.obs_dim,
+    trajectories, _ = demos.load(config.find_data_file(imitation.demonstrations), self.obs_dim,
                                  self.action_dim, (self.env.native_low, self.env.native_high))
     kept = demos.select(trajectories, self.rng)
     for warning in demos.selection_warnings(trajectories, kept,
                                             config.query('select.num_demonstrations'),
                                             config.query('select.subsampling')):
       print(f'ailgin: demonstrations: {warning}', file=sys.stderr)
-    self.expert = absorbing.process(kept['obs'], kept['action'], kept['next_obs'],
-                                    kept['terminal'], self.explicit_absorbing_state)
-    self.expert['reward'] = np.zeros(len(self.expert['obs']), np.float32)
-    self.expert['end'] = np.ones(len(self.expert['obs']), np.float32)  # Subsampled: no windows.
+    processed = absorbing.process(kept['obs'], kept['action'], kept['next_obs'],
+                                  kept['terminal'], imitation.explicit_absorbing_state)
+    n = len(processed['obs'])
+    # Subsampled transitions are not sequences: each ends its own n-step window.
+    self.expert = types.transitions(**processed, reward=np.zeros(n, np.float32),
+                                    end=np.ones(n, np.float32))
     self.demo_obs = kept['obs']
     # Returns of every trajectory of the file (None where it has no rewards: all are 0).
     has_rewards = any(np.any(t['rewards'] != 0) for t in trajectories)
     self.demo_returns = ([float(t['rewards'].sum()) for t in trajectories] if has_rewards
                          else None)
+
+  def make_learners(self):
+    """The RL learner (C8), the discriminator (None without imitation) and the agent."""
+    flag_dim = self.obs_dim + 1
+    config_cls, learner_cls = rl_lib.get(self.config.run.direct_rl_algorithm)
+    rl = learner_cls(config_cls(), networks.NetworkSpec(), flag_dim, self.action_dim,
+                     self.config.run.discount)
+    disc = reward_fn = None
+    if self.config.imitation.imitation:
+      disc = discriminator.DiscriminatorLearner(discriminator.Discriminator(), flag_dim,
+                                                self.action_dim, self.config.run.discount)
+      reward_fn = rewards.make_reward_fn()
+    return rl, disc, agent_lib.Agent(rl, disc, reward_fn)
+
+  def make_replay(self):
+    """The FIFO replay of RL transitions (C28) and the discriminator's (C43), one buffer."""
+    replay, imitation = self.config.replay, self.config.imitation
+    capacity = min(max(replay.max_replay_size,
+                       imitation.gail_max_replay_size if imitation.imitation else 0),
+                   2 * self.schedule.num_env_steps)
+    return replay_lib.FifoReplay(capacity, self.obs_dim + 1, self.action_dim)
+
+  def make_normalizer(self):
+    """C55's normalizer; fixed statistics come from the demonstrations."""
+    mode, imitation = self.config.run.obs_normalization, self.config.imitation
+    normalizer = normalization.Normalizer(mode, self.obs_dim, self.demo_obs)
+    if mode == 'fixed' and self.demo_obs is not None:
+      warning = normalization.constant_coordinates_warning(normalizer.stats())
+      if warning:
+        print(f'ailgin: {warning}', file=sys.stderr)
+    if imitation.imitation and imitation.pretrain_with_bc and mode == 'online':
+      # BC trains the policy on the demonstrations' observations: they are the first the policy
+      # meets, so online statistics start from them, and BC and the first acting steps see the
+      # same normalization (not BC on raw inputs, then acting on normalized ones).
+      normalizer.running.update(self.demo_obs)
+    return normalizer
+
+  def make_sampler(self):
+    """The minibatches of the updates (C7, C28, C33 for the off-policy learners, C43)."""
+    replay, imitation = self.config.replay, self.config.imitation
+    expert_rl = (offpolicy.expert_batch_size(replay.batch_size, imitation.expert_replay)
+                 if imitation.imitation and not self.on_policy else 0)
+    return offpolicy.BatchSampler(self.replay, self.expert, self.rng, replay.batch_size,
+                                  replay.max_replay_size, imitation.gail_max_replay_size,
+                                  expert_rl, self.rl.window)
+
+  def make_evaluator(self):
+    """C29's evaluation; expert runs (policy_snapshots) keep the policy of every evaluation."""
+    run = self.config.run
+    snapshots = (expert_policy.snapshot_writer(self.workdir, run.eval_episodes)
+                 if run.policy_snapshots else None)
+    return evaluation.Evaluator([envs.make_env(run.task) for _ in range(run.eval_episodes)],
+                                self.seed, run.eval_behavior_policy_type, self.score_key,
+                                self.agent.act, snapshots)
+
+  def make_checkpointer(self):
+    return checkpoints.Checkpointer(self.workdir, self.replay, self.normalizer.running,
+                                    self.rng, configs.config_hashes()[0], self.seed)
+
+  def make_loop(self, recorder):
+    """The bundle the loop of this run's learner works with (PPO: C7 environments)."""
+    train_envs = (self.env,)
+    if self.on_policy:
+      train_envs = tuple(envs.make_env(self.config.run.task, seed=self.seed + 1 + i)
+                         for i in range(self.config.replay.batch_size))
+    return Loop(config=self.config, seed=self.seed, envs=train_envs, agent=self.agent,
+                replay=self.replay, sampler=self.sampler, normalizer=self.normalizer,
+                evaluator=self.evaluator, recorder=recorder, checkpoint=self.checkpoint,
+                schedule=self.schedule)
 
   def _score_if_unscored(self, demonstrations):
     """Scores a task the score tables have no row for (a user's) on its first run, into the
@@ -149,7 +170,7 @@ class Experiment:
     row = evaluation.load_scores().get(self.score_key) or {}
     entry, how = {}, []
     if row.get('random') is None:
-      rand = evaluation.random_returns(self.task, SCORE_EPISODES, SCORE_SEED)
+      rand = evaluation.random_returns(self.config.run.task, SCORE_EPISODES, SCORE_SEED)
       entry.update(random=float(rand.mean()), random_std=float(rand.std()),
                    episodes=SCORE_EPISODES)
       how.append(f'random: uniform actions in [-1, 1] over {SCORE_EPISODES} episodes (reset seeds '
@@ -176,9 +197,6 @@ class Experiment:
     """The normalization statistics of the raw observations now (C55)."""
     return self.normalizer.stats()
 
-  def config_hash(self):
-    return hashlib.sha256(gin.config_str().encode()).hexdigest()
-
   def fresh_state(self):
     """The state of a new run: fresh learners, the policy pretrained by BC where C34 says so."""
     key = jax.random.PRNGKey(self.seed)
@@ -186,11 +204,12 @@ class Experiment:
     rl_state = self.rl.init(k_rl)
     disc_state = self.disc.init(k_disc) if self.disc else None
     bc_loss = None
-    if self.imitation and self.pretrain_with_bc:
-      real = self.expert['obs'][:, -1] == 0  # Absorbing transitions are not demonstrated.
-      expert = {k: self.expert[k][real] for k in ('obs', 'action')}
+    imitation = self.config.imitation
+    if imitation.imitation and imitation.pretrain_with_bc:
+      real = self.expert.obs[:, -1] == 0  # Absorbing transitions are not demonstrated.
+      expert = types.index(self.expert, real)
       params, bc_loss = agent_lib.pretrain_bc(self.rl, rl_state.policy_params, expert,
-                                              self.stats(), self.rng, self.bc_steps)
+                                              self.stats(), self.rng, imitation.bc_steps)
       rl_state = agent_lib.with_policy(rl_state, params)
     return RunState(rl=rl_state, disc=disc_state, key=key, bc_loss=bc_loss)
 
@@ -210,7 +229,7 @@ class Experiment:
     if fields is None:
       return
     config_hash, seed = fields
-    if config_hash != self.config_hash():
+    if config_hash not in configs.config_hashes():
       raise config.ConfigError(f'{self.workdir} holds a checkpoint of a run with another gin '
                                'config; use a new --workdir or the original configuration.')
     if seed is not None and seed != self.seed:
@@ -263,26 +282,14 @@ class Experiment:
             'policy snapshots', file=sys.stderr)
     offpolicy.refill(self.replay, self.env, self.agent,
                      [expert_policy.read_arrays(p) for p in prefixes], steps_per_snapshot,
-                     self.seed, self.explicit_absorbing_state)
+                     self.seed, self.config.imitation.explicit_absorbing_state)
     self.checkpoint(state)
 
-  def loop_arguments(self, recorder):
-    """The keyword arguments of the loop of this run's learner (offpolicy / onpolicy.train)."""
-    common = dict(seed=self.seed, agent=self.agent, replay=self.replay, sampler=self.sampler,
-                  normalizer=self.normalizer, evaluator=self.evaluator, recorder=recorder,
-                  checkpoint=self.checkpoint, schedule=self.schedule,
-                  explicit_absorbing_state=self.explicit_absorbing_state,
-                  discriminator_steps=self.discriminator_to_rl_updates_ratio)
-    if self.on_policy:
-      return dict(common, envs=[envs.make_env(self.task, seed=self.seed + 1 + i)
-                                for i in range(self.batch_size)], discount=self.discount)
-    return dict(common, env=self.env, min_replay_size=self.min_replay_size,
-                updates_per_step=self.updates_per_step,
-                grad_updates_per_batch=self.grad_updates_per_batch)
-
-  def recorder(self, writer):
-    ratio = self.discriminator_to_rl_updates_ratio if self.imitation else 0
-    return metrics.Recorder(writer, self.task, self.schedule.num_env_steps, ratio, self.progress)
+  def make_recorder(self, writer):
+    imitation = self.config.imitation
+    ratio = imitation.discriminator_to_rl_updates_ratio if imitation.imitation else 0
+    return metrics.Recorder(writer, self.config.run.task, self.schedule.num_env_steps, ratio,
+                            self.progress)
 
   def run(self, refill_per_snapshot=0):
     """Trains to ``num_env_steps`` (resuming from the workdir's checkpoint) and returns scores.
@@ -291,8 +298,9 @@ class Experiment:
     this many env steps of each policy snapshot's exploration policy to it (``refill``).
     """
     if refill_per_snapshot and self.on_policy:
-      raise config.ConfigError('refill_per_snapshot applies to the off-policy learners (SAC, TD3, '
-                               f'D4PG), which keep a replay; {self.direct_rl_algorithm} has none.')
+      raise config.ConfigError(
+          'refill_per_snapshot applies to the off-policy learners (SAC, TD3, D4PG), which keep a '
+          f'replay; {self.config.run.direct_rl_algorithm} has none.')
     writer = metrics.MetricsWriter(self.workdir)
     state = self._restore()
     if state is None:
@@ -305,10 +313,10 @@ class Experiment:
     writer.tensorboard(purge_step=state.step + 1)
     loop = onpolicy.train if self.on_policy else offpolicy.train
     try:
-      loop(state, **self.loop_arguments(self.recorder(writer)))
+      loop(state, self.make_loop(self.make_recorder(writer)))
     except BaseException:
       with contextlib.suppress(Exception):  # Its own error (a full disk) must not hide the run's.
         writer.close()
       raise
     writer.close()
-    return scores(self.task, self.score_key, state.evals)
+    return scores(self.config.run.task, self.score_key, state.evals)

@@ -3,7 +3,7 @@ plain arrays (``<prefix>.npz``, no pickle) beside the gin bindings that build it
 (``<prefix>.gin``, with the provenance as ``# key: json`` comments).
 
 ailgin-demos ships an expert this way (``--policy_out``) and rolls one out (``--expert``); an
-expert run (``Experiment.policy_snapshots``) writes one per evaluation under
+expert run (``RunConfig.policy_snapshots``) writes one per evaluation under
 ``<workdir>/policies/``, so that the demonstrator can be chosen by a many-episode evaluation
 rather than be the last checkpoint (``ailgin-demos --pick_snapshot``).
 """

@@ -3,7 +3,7 @@
 After every env step past the warm-up (``min_replay_size``), the replay ratio (C27 / C7) adds
 to a credit of minibatches; each update call spends C56 of it on N fused updates, each of C44
 discriminator steps then one RL step (ailgin.agent). ``train`` takes everything it uses as
-arguments; ailgin.run.experiment builds them.
+its parts (a ``Loop``) from ailgin.run.experiment.
 """
 import math
 import time
@@ -11,7 +11,7 @@ import time
 import jax
 import numpy as np
 
-from ailgin import absorbing
+from ailgin import absorbing, types
 from ailgin.run import evaluation, metrics
 
 
@@ -51,9 +51,7 @@ def one_step_windows(batch, window):
   def pad(x):
     return np.concatenate([x[:, :, None], np.zeros(x.shape[:2] + (window - 1,) + x.shape[2:],
                                                    x.dtype)], axis=2)
-  out = {key: pad(v) for key, v in batch.items()}
-  out['mask'] = pad(np.ones(next(iter(batch.values())).shape[:2], np.float32))
-  return out
+  return jax.tree.map(pad, batch._replace(mask=np.ones(batch.obs.shape[:2], np.float32)))
 
 
 class BatchSampler:
@@ -73,8 +71,7 @@ class BatchSampler:
     self.max_replay_size, self.gail_max_replay_size = max_replay_size, gail_max_replay_size
 
   def _expert(self, shape):
-    idx = self.rng.integers(0, len(self.expert['obs']), size=shape)
-    return {key: v[idx] for key, v in self.expert.items()}
+    return types.index(self.expert, self.rng.integers(0, len(self.expert.obs), size=shape))
 
   def rl(self, n):
     b = self.batch_size - self.expert_rl
@@ -86,19 +83,23 @@ class BatchSampler:
       expert = self._expert((n, self.expert_rl))
       if self.window:
         expert = one_step_windows(expert, self.window)
-      rl = {key: np.concatenate([rl[key], expert[key]], axis=1) for key in rl}
+      rl = types.concatenate(rl, expert, axis=1)
     return rl
 
   def discriminator(self, shape):
+    """(expert, policy) transitions of ``shape`` + (C7,), or (None, None) without
+    demonstrations."""
     if self.expert is None:
-      return {}
+      return None, None
     shape = tuple(shape) + (self.batch_size,)
-    return {'expert': self._expert(shape),
-            'policy': self.replay.sample(self.rng, shape, self.gail_max_replay_size)}
+    return (self._expert(shape),
+            self.replay.sample(self.rng, shape, self.gail_max_replay_size))
 
   def update_batches(self, n, discriminator_steps):
     """The batches of one update call: N RL minibatches, N x C44 discriminator ones."""
-    return {'rl': self.rl(n), **self.discriminator((n, discriminator_steps))}
+    rl = self.rl(n)
+    expert, policy = self.discriminator((n, discriminator_steps))
+    return types.UpdateBatches(expert=expert, policy=policy, rl=rl)
 
 
 def update(state, agent, batches, stats, num_updates, workdir):
@@ -116,11 +117,12 @@ def add_step(replay, obs, action, next_obs, reward, terminated, truncated,
   """Adds one env step to the replay (two transitions where C32 adds the absorbing one)."""
   t = absorbing.process(obs[None], action[None], next_obs[None], [terminated],
                         explicit_absorbing_state)
-  t['reward'] = np.full(len(t['obs']), reward, np.float32)
-  t['reward'][1:] = 0.0  # The absorbing->absorbing transition has no environment reward.
-  t['end'] = np.zeros(len(t['obs']), np.float32)
-  t['end'][-1] = float(terminated or truncated)  # Where n-step windows stop.
-  replay.add(t)
+  n = len(t['obs'])
+  rewards = np.full(n, reward, np.float32)
+  rewards[1:] = 0.0  # The absorbing->absorbing transition has no environment reward.
+  end = np.zeros(n, np.float32)
+  end[-1] = float(terminated or truncated)  # Where n-step windows stop.
+  replay.add(types.transitions(**t, reward=rewards, end=end))
 
 
 def refill(replay, env, agent, policies, steps_per_policy, seed, explicit_absorbing_state):
@@ -155,20 +157,18 @@ def reset(env, seed, state, normalizer):
   return obs
 
 
-def train(state, *, env, seed, agent, replay, sampler, normalizer, evaluator, recorder,
-          checkpoint, schedule, explicit_absorbing_state, min_replay_size, updates_per_step,
-          grad_updates_per_batch, discriminator_steps):
-  """Trains from ``state`` to ``schedule.num_env_steps``, then checkpoints.
+def train(state, loop):
+  """Trains from ``state`` (a RunState, fresh or restored; advanced in place) to the schedule's
+  ``num_env_steps`` with the parts of ``loop`` (a Loop of one env), then checkpoints.
 
-  Args:
-    state: a RunState (fresh or restored); advanced in place.
-    env: the training environment; episode i resets with a seed of (``seed``, 0, i).
-    agent: the ailgin.agent.Agent; replay: its FifoReplay; sampler: a BatchSampler.
-    normalizer: C55's ailgin.normalization.Normalizer; evaluator: an Evaluator;
-    recorder: a metrics.Recorder; checkpoint: checkpoint(state) saves the run.
-    schedule: a Schedule; min_replay_size: transitions before the first update;
-    updates_per_step: C27 / C7; grad_updates_per_batch: C56; discriminator_steps: C44.
+  Training episode i resets with a seed of (``loop.seed``, TRAIN_STREAM, i); updates start once
+  the replay holds ``min_replay_size`` transitions and follow C27 / C7, C56 and C44.
   """
+  replay_cfg, imitation = loop.config.replay, loop.config.imitation
+  env, seed, agent, replay = loop.envs[0], loop.seed, loop.agent, loop.replay
+  normalizer, recorder, schedule = loop.normalizer, loop.recorder, loop.schedule
+  updates_per_step = updates_per_env_step(replay_cfg.samples_per_insert, replay_cfg.batch_size)
+  grad_updates_per_batch = replay_cfg.grad_updates_per_batch
   workdir = recorder.writer.workdir
   last_ckpt = state.step
   obs = reset(env, seed, state, normalizer)
@@ -182,20 +182,21 @@ def train(state, *, env, seed, agent, replay, sampler, normalizer, evaluator, re
     action = np.asarray(action)
     next_obs, reward, terminated, truncated, _ = env.step(action)
     add_step(replay, obs, action, next_obs, reward, terminated, truncated,
-             explicit_absorbing_state)
+             imitation.explicit_absorbing_state)
     normalizer.observe(next_obs[None])
     obs = next_obs
     ep_return += reward
     ep_length += 1
     state.step += 1
-    if len(replay) >= min_replay_size:
+    if len(replay) >= replay_cfg.min_replay_size:
       state.credit += updates_per_step
       for _ in range(update_calls_due(state, grad_updates_per_batch)):
-        batches = sampler.update_batches(grad_updates_per_batch, discriminator_steps)
+        batches = loop.sampler.update_batches(grad_updates_per_batch,
+                                              imitation.discriminator_to_rl_updates_ratio)
         info = update(state, agent, batches, normalizer.stats(), grad_updates_per_batch, workdir)
         recorder.update(state, info, grad_updates_per_batch)
     if state.step in eval_steps:
-      recorder.evaluation(evaluator.evaluate(state, normalizer.stats()))
+      recorder.evaluation(loop.evaluator.evaluate(state, normalizer.stats()))
     if state.step % schedule.log_interval == 0:
       sps = (state.step - steps_log) / (time.time() - t_log)  # Over the last interval.
       t_log, steps_log = time.time(), state.step
@@ -204,7 +205,7 @@ def train(state, *, env, seed, agent, replay, sampler, normalizer, evaluator, re
       state.end_episode(ep_return, ep_length)
       ep_return, ep_length = 0.0, 0
       if state.step - last_ckpt >= schedule.checkpoint_interval:
-        checkpoint(state)
+        loop.checkpoint(state)
         last_ckpt = state.step
       obs = reset(env, seed, state, normalizer)
-  checkpoint(state)
+  loop.checkpoint(state)

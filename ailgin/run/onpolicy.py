@@ -12,15 +12,41 @@ absorbing -> absorbing transition under the current discriminator.
 """
 import sys
 import time
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ailgin import absorbing, agent as agent_lib, normalization
+from ailgin import absorbing, agent as agent_lib, normalization, types
 from ailgin.rl import ppo
 from ailgin.run import evaluation, metrics
 from ailgin.tasks import envs as envs_lib
+
+
+class Steps(NamedTuple):
+  """C9 steps of the C7 environments, [T, B, ...], raw observations."""
+  obs: types.Array
+  action: types.Array
+  pre_tanh: types.Array  # The sampled action before its tanh.
+  logp: types.Array  # Its log probability.
+  next_obs: types.Array
+  terminated: types.Array
+  truncated: types.Array
+  reward: types.Array
+
+
+class Rollout(NamedTuple):
+  """The update's input: Steps with the absorbing indicator and C32 applied (the fields of a
+  Transition, in the same order, and PPO's ``logp`` and ``pre_tanh``)."""
+  action: types.Array
+  end: types.Array
+  logp: types.Array
+  next_obs: types.Array
+  obs: types.Array
+  pre_tanh: types.Array
+  reward: types.Array
+  terminal: types.Array
 
 
 def make_update(agent, discount):
@@ -34,23 +60,24 @@ def make_update(agent, discount):
     info = {}
     if disc is not None:
       logp_fn = lambda o, a: learner.log_prob(rl_state.policy_params, o, a)
-      disc_state, disc_info = agent_lib.discriminator_steps(
-          disc, disc_state, disc_batches['expert'], disc_batches['policy'], stats, k_disc, logp_fn)
+      expert, policy = disc_batches
+      disc_state, disc_info = agent_lib.discriminator_steps(disc, disc_state, expert, policy,
+                                                            stats, k_disc, logp_fn)
       info.update(disc_info)
       rewards = agent.rewards(disc_state, batch, logp_fn)
-      info.update(agent.reward_info(disc_state, {**batch, 'reward': rewards}, stats, logp_fn))
+      info.update(agent.reward_info(disc_state, batch._replace(reward=rewards), stats, logp_fn))
       r_abs = info['reward_absorbing']
     else:
-      rewards, r_abs = batch['reward'], 0.0
+      rewards, r_abs = batch.reward, 0.0
     info['reward_mean'] = rewards.mean()
-    values = learner.values(rl_state.value_params, batch['obs'])
-    next_values = learner.values(rl_state.value_params, batch['next_obs'])
-    into_absorbing = rollout['next_obs'][..., -1] > 0.5
+    values = learner.values(rl_state.value_params, batch.obs)
+    next_values = learner.values(rl_state.value_params, batch.next_obs)
+    into_absorbing = rollout.next_obs[..., -1] > 0.5
     next_values = jnp.where(into_absorbing, r_abs / (1.0 - gamma), next_values)
-    adv, ret = ppo.gae(rewards, values, next_values, batch['terminal'], batch['end'], gamma, lam)
+    adv, ret = ppo.gae(rewards, values, next_values, batch.terminal, batch.end, gamma, lam)
     flat = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]),
-                        {'obs': batch['obs'], 'pre_tanh': rollout['pre_tanh'],
-                         'logp': rollout['logp'], 'advantage': adv, 'return': ret})
+                        ppo.Batch(advantage=adv, logp=rollout.logp, obs=batch.obs,
+                                  pre_tanh=rollout.pre_tanh, returns=ret))
     rl_state, rl_info = learner.update(rl_state, flat, k_rl)
     info.update(rl_info)
     return rl_state, disc_state, info
@@ -82,8 +109,7 @@ def collect(envs, state, sample, stats, unroll_length, seed, normalizer):
   statistics keep accumulating meanwhile, for the next iteration).
   """
   es = state.envs
-  keys = ['obs', 'action', 'pre_tanh', 'logp', 'next_obs', 'terminated', 'truncated', 'reward']
-  out = {k: [] for k in keys}
+  out = []
   for _ in range(unroll_length):
     state.key, k = jax.random.split(state.key)
     a, u, logp = (np.asarray(x) for x in sample(state.rl.policy_params, stats,
@@ -93,8 +119,7 @@ def collect(envs, state, sample, stats, unroll_length, seed, normalizer):
     term = np.array([s[2] for s in step])
     trunc = np.array([s[3] for s in step])
     rew = np.array([s[1] for s in step], np.float32)
-    for key_, v in zip(keys, (es['obs'], a, u, logp, nxt, term, trunc, rew)):
-      out[key_].append(v)
+    out.append(Steps(es['obs'], a, u, logp, nxt, term, trunc, rew))
     normalizer.observe(nxt)
     es['returns'] += rew
     es['lengths'] += 1
@@ -108,24 +133,25 @@ def collect(envs, state, sample, stats, unroll_length, seed, normalizer):
       normalizer.observe(obs[i][None])
     es['obs'] = obs
   state.step += unroll_length * len(envs)
-  return {k: np.stack(v) for k, v in out.items()}
+  return Steps(*(np.stack(field) for field in zip(*out)))
 
 
 def to_transitions(roll, explicit_absorbing_state):
   """[T, B] rollout -> the update's inputs and the discriminator replay's transitions."""
-  obs, nxt = absorbing.add_flag(roll['obs']), absorbing.add_flag(roll['next_obs'])
-  term = roll['terminated']
+  obs, nxt = absorbing.add_flag(roll.obs), absorbing.add_flag(roll.next_obs)
+  term = roll.terminated
   if explicit_absorbing_state:
-    nxt = np.where(term[..., None], absorbing.absorbing_obs(roll['obs'].shape[-1]), nxt)
-  rollout = {'obs': obs, 'action': roll['action'], 'next_obs': nxt,
-             'pre_tanh': roll['pre_tanh'], 'logp': roll['logp'], 'reward': roll['reward'],
-             'terminal': (term & (not explicit_absorbing_state)).astype(np.float32),
-             'end': (term | roll['truncated']).astype(np.float32)}
+    nxt = np.where(term[..., None], absorbing.absorbing_obs(roll.obs.shape[-1]), nxt)
+  rollout = Rollout(action=roll.action, end=(term | roll.truncated).astype(np.float32),
+                    logp=roll.logp, next_obs=nxt, obs=obs, pre_tanh=roll.pre_tanh,
+                    reward=roll.reward,
+                    terminal=(term & (not explicit_absorbing_state)).astype(np.float32))
   flat = lambda x: x.reshape((-1,) + x.shape[2:])
-  replay = absorbing.process(flat(roll['obs']), flat(roll['action']), flat(roll['next_obs']),
-                             flat(term), explicit_absorbing_state)
-  n = len(replay['obs'])
-  replay.update(reward=np.zeros(n, np.float32), end=np.zeros(n, np.float32))
+  processed = absorbing.process(flat(roll.obs), flat(roll.action), flat(roll.next_obs),
+                                flat(term), explicit_absorbing_state)
+  n = len(processed['obs'])
+  replay = types.transitions(**processed, reward=np.zeros(n, np.float32),
+                             end=np.zeros(n, np.float32))
   return rollout, replay
 
 
@@ -166,40 +192,36 @@ def restore_envs(envs, state, seed, normalizer):
     normalizer.observe(es['obs'][i][None])
 
 
-def train(state, *, envs, seed, agent, discount, replay, sampler, normalizer, evaluator,
-          recorder, checkpoint, schedule, explicit_absorbing_state, discriminator_steps):
-  """Trains from ``state`` to ``schedule.num_env_steps``, then checkpoints.
-
-  Args:
-    state: a RunState (fresh or restored, its ``envs`` set where it was saved); advanced in place.
-    envs: C7 training environments; their episodes reset with seeds of (``seed``, 0, i).
-    agent: the ailgin.agent.Agent of a PPO learner; discount: C6.
-    replay: the discriminator's replay of policy transitions (C43); sampler: a BatchSampler.
-    normalizer, evaluator, recorder, checkpoint, schedule: as ailgin.run.offpolicy.train's.
-    discriminator_steps: C44.
+def train(state, loop):
+  """Trains from ``state`` (a RunState, fresh or restored, its ``envs`` set where it was saved;
+  advanced in place) to the schedule's ``num_env_steps`` with the parts of ``loop`` (a Loop of
+  C7 environments, whose episodes reset with seeds of (``loop.seed``, TRAIN_STREAM, i)), then
+  checkpoints.
   """
-  update, sample = make_update(agent, discount)
-  cfg = agent.rl.config
+  envs, seed, normalizer, recorder = loop.envs, loop.seed, loop.normalizer, loop.recorder
+  imitation, schedule = loop.config.imitation, loop.schedule
+  update, sample = make_update(loop.agent, loop.config.run.discount)
+  cfg = loop.agent.rl.config
   if state.envs is not None:
     restore_envs(envs, state, seed, normalizer)
   else:
     state.envs = fresh_env_state(envs, seed, normalizer)
   last_ckpt = state.step
   t_log, steps_log = time.time(), state.step
-  disc_steps = disc_steps_per_iteration(discriminator_steps, cfg)
+  disc_steps = disc_steps_per_iteration(imitation.discriminator_to_rl_updates_ratio, cfg)
 
   def save(state):
     save_envs(envs, state)
-    checkpoint(state)
+    loop.checkpoint(state)
 
   while state.step < schedule.num_env_steps:
-    info = iteration(state, envs, seed, update, sample, cfg.unroll_length, replay, sampler,
-                     disc_steps, normalizer, explicit_absorbing_state)
+    info = iteration(state, envs, seed, update, sample, cfg.unroll_length, loop.replay,
+                     loop.sampler, disc_steps, normalizer, imitation.explicit_absorbing_state)
     metrics.check_finite(info, state.step, recorder.writer.workdir)
     recorder.update(state, info, cfg.num_epochs * cfg.num_minibatches)
     while (len(state.evals) < len(schedule.eval_steps)
            and state.step >= schedule.eval_steps[len(state.evals)]):
-      recorder.evaluation(evaluator.evaluate(state, normalizer.stats()))
+      recorder.evaluation(loop.evaluator.evaluate(state, normalizer.stats()))
     sps = (state.step - steps_log) / (time.time() - t_log)
     t_log, steps_log = time.time(), state.step
     recorder.train_row(state, sps)

@@ -6,23 +6,27 @@ of capacity max(C28, C43) serves both: each samples uniformly from its own windo
 """
 import numpy as np
 
+from ailgin.types import STORED, Transition
+
 
 class FifoReplay:
+  """Transitions (ailgin.types) of ``obs_dim``-sized observations (absorbing indicator
+  included) and ``action_dim``-sized actions, float32; ``data`` holds them by field."""
 
-  def __init__(self, capacity, specs):
-    """``specs``: name -> (shape, dtype) of one transition field."""
+  def __init__(self, capacity, obs_dim, action_dim):
     self.capacity = int(capacity)
-    self.data = {k: np.zeros((self.capacity,) + tuple(s), d) for k, (s, d) in specs.items()}
+    shapes = {'obs': (obs_dim,), 'next_obs': (obs_dim,), 'action': (action_dim,)}
+    self.data = {k: np.zeros((self.capacity,) + shapes.get(k, ()), np.float32) for k in STORED}
     self.next_index = 0  # Total number of transitions ever added.
 
   def __len__(self):
     return min(self.next_index, self.capacity)
 
-  def add(self, transitions):
-    n = len(next(iter(transitions.values())))
+  def add(self, transitions: Transition) -> None:
+    n = len(transitions.obs)
     idx = (self.next_index + np.arange(n)) % self.capacity
-    for k, v in transitions.items():
-      self.data[k][idx] = v
+    for k in STORED:
+      self.data[k][idx] = getattr(transitions, k)
     self.next_index += n
 
   def sample(self, rng, shape, window):
@@ -32,13 +36,13 @@ class FifoReplay:
       raise ValueError('cannot sample from an empty replay')
     offsets = rng.integers(0, size, size=shape)
     idx = (self.next_index - 1 - offsets) % self.capacity
-    return {k: v[idx] for k, v in self.data.items()}
+    return Transition(mask=None, **{k: v[idx] for k, v in self.data.items()})
 
-  def sample_sequences(self, rng, shape, window, n, end_key='end'):
+  def sample_sequences(self, rng, shape, window, n):
     """Windows of ``n`` consecutive transitions starting uniformly in the last ``window``.
 
     Returns fields of shape ``shape + (n,) + field shape`` and ``mask``: true for the steps
-    before the window leaves its episode (the step carrying ``end_key`` is the last one kept)
+    before the window leaves its episode (the step carrying ``end`` is the last one kept)
     or runs past the newest transition.
     """
     size = min(len(self), int(window))
@@ -47,9 +51,10 @@ class FifoReplay:
     start = self.next_index - 1 - rng.integers(0, size, size=shape)
     absolute = start[..., None] + np.arange(n)
     out = {k: v[absolute % self.capacity] for k, v in self.data.items()}
-    ended_before = np.cumsum(out[end_key], axis=-1) - out[end_key] > 0
-    out['mask'] = ((absolute < self.next_index) & ~ended_before).astype(np.float32)
-    return out
+    end = out['end']
+    ended_before = np.cumsum(end, axis=-1) - end > 0
+    return Transition(mask=((absolute < self.next_index) & ~ended_before).astype(np.float32),
+                      **out)
 
   def state_dict(self):
     n = len(self)

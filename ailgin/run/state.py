@@ -1,6 +1,7 @@
-"""What a run carries from one step to the next (``RunState``) and when it does what
-(``Schedule``). The loops (ailgin.run.offpolicy, ailgin.run.onpolicy) read and advance a
-``RunState``; checkpoints hold it as the dict of ``to_dict`` (ailgin.run.checkpoints)."""
+"""What a run carries from one step to the next (``RunState``), when it does what
+(``Schedule``) and what its loop works with (``Loop``). The loops (ailgin.run.offpolicy,
+ailgin.run.onpolicy) read and advance a ``RunState``; checkpoints hold it as the dict of
+``to_dict`` (ailgin.run.checkpoints)."""
 import dataclasses
 from typing import Any, Optional
 
@@ -62,3 +63,19 @@ class Schedule:
     steps = tuple(int(round(k * num_env_steps / num_evaluations))
                   for k in range(1, num_evaluations + 1))
     return cls(num_env_steps, steps, checkpoint_interval, log_interval)
+
+
+@dataclasses.dataclass(frozen=True)
+class Loop:
+  """The parts a training loop works with, built by ailgin.run.experiment.Experiment."""
+  config: Any  # The run's ailgin.run.configs.Config.
+  seed: int  # Training episode i resets with a seed of (seed, TRAIN_STREAM, i).
+  envs: tuple  # The training environments: one off-policy, C7 for PPO.
+  agent: Any  # The ailgin.agent.Agent.
+  replay: Any  # Its FifoReplay (PPO: the discriminator's replay of policy transitions, C43).
+  sampler: Any  # The ailgin.run.offpolicy.BatchSampler of the updates' minibatches.
+  normalizer: Any  # C55's ailgin.normalization.Normalizer.
+  evaluator: Any  # The ailgin.run.evaluation.Evaluator.
+  recorder: Any  # The ailgin.run.metrics.Recorder.
+  checkpoint: Any  # checkpoint(state) saves the run.
+  schedule: Schedule

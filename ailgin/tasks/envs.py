@@ -176,6 +176,11 @@ def check_spaces(task, env):
                              'high > low (actions are scaled to [-1, 1]).')
 
 
+def dims(env):
+  """(observation size, action size) of an env of 1-D Box spaces (check_spaces)."""
+  return env.observation_space.shape[0], env.action_space.shape[0]
+
+
 @gin.configurable
 def make_env(task=gin.REQUIRED, seed=None):
   """Builds ``task`` with actions scaled to [-1, 1]; ``seed`` seeds the action space too.
