@@ -16,23 +16,26 @@ trained to maximize Q(absorbing, .) finds an overestimated one: falling then pay
 The network inputs of the absorbing state are normalized like any observation's
 (``ailgin.normalization``).
 """
+from typing import Dict
 import jax.numpy as jnp
 import numpy as np
+from ailgin.types import Array
 
 
-def add_flag(obs):
+def add_flag(obs: Array) -> np.ndarray:
   obs = np.asarray(obs, np.float32)
   return np.concatenate([obs, np.zeros(obs.shape[:-1] + (1,), np.float32)], axis=-1)
 
 
-def absorbing_obs(obs_dim):
+def absorbing_obs(obs_dim: int) -> np.ndarray:
   """The absorbing observation (with indicator) for raw observations of size ``obs_dim``."""
   state = np.zeros(obs_dim + 1, np.float32)
   state[-1] = 1.0
   return state
 
 
-def process(obs, actions, next_obs, terminals, explicit_absorbing_state):
+def process(obs: Array, actions: Array, next_obs: Array, terminals: Array,
+            explicit_absorbing_state: bool) -> Dict[str, np.ndarray]:
   """Turns raw transitions into (obs, action, next_obs, terminal) with the indicator column.
 
   Args: arrays with a leading transition axis; ``terminals`` is true where the environment
@@ -60,12 +63,12 @@ def process(obs, actions, next_obs, terminals, explicit_absorbing_state):
           'terminal': np.zeros(len(order), np.float32)}
 
 
-def zero_action_at_absorbing(actions, obs):
+def zero_action_at_absorbing(actions: Array, obs: Array) -> Array:
   """``actions`` [..., A] with those at absorbing observations ``obs`` [..., D+1] set to zero."""
   return actions * (1.0 - obs[..., -1:])
 
 
-def ordinary_mean(values, obs):
+def ordinary_mean(values: Array, obs: Array) -> Array:
   """Mean of ``values`` [...] over the ordinary (non-absorbing) observations ``obs``; 0 if none."""
   weights = 1.0 - obs[..., -1]
   return jnp.sum(weights * values) / jnp.maximum(jnp.sum(weights), 1.0)

@@ -5,17 +5,20 @@ C44 discriminator steps (each on C7 expert + C7 policy transitions), then one RL
 rewards are recomputed from the current discriminator. Observations are normalized (C55) inside
 the update with the statistics passed in, so the same compiled function serves every step.
 """
+from typing import Any, Callable, Optional, Tuple
 import jax
 import jax.numpy as jnp
 import optax
+import numpy as np
 
 from ailgin import absorbing, gradient, normalization, types
+from ailgin.types import Array, Info, Params, Stats, Transition
 
 BC_LEARNING_RATE = 1e-4
 BC_BATCH_SIZE = 256
 
 
-def normalize_batch(stats, batch):
+def normalize_batch(stats: Stats, batch: Any) -> Any:
   """A batch (a Transition or PPO's Rollout) with its observations and next observations
   normalized (C55)."""
   return batch._replace(obs=normalization.normalize(stats, batch.obs),
@@ -26,7 +29,9 @@ def _mean_info(infos):
   return jax.tree.map(jnp.mean, infos)
 
 
-def discriminator_steps(discriminator, disc_state, expert, policy, stats, key, logp_fn=None):
+def discriminator_steps(discriminator: Any, disc_state: Any, expert: Transition, policy: Transition,
+                        stats: Stats, key: Array,
+                        logp_fn: Optional[Callable] = None) -> Tuple[Any, Info]:
   """The discriminator steps before one RL update (C44, both loops): a scan over [k, B, ...]
   expert and policy batches, normalized with ``stats``; returns the state and mean info."""
   def step(state, x):
@@ -48,10 +53,10 @@ class Agent:
     reward_fn: logits -> rewards (C30, C31).
   """
 
-  def __init__(self, rl, discriminator, reward_fn):
+  def __init__(self, rl: Any, discriminator: Any, reward_fn: Optional[Callable]):
     self.rl = rl
     self.discriminator = discriminator
-    self.reward_fn = reward_fn
+    self.reward_fn: Any = reward_fn  # None without a discriminator.
     self.trace_count = 0  # Incremented when the update is traced; tests check it stays 1.
     self.update = jax.jit(self._update)
     self.act = jax.jit(self._act, static_argnums=(4,))
@@ -67,7 +72,7 @@ class Agent:
     obs = jnp.concatenate([obs, jnp.zeros(1, obs.dtype)])[None]  # Ordinary state: flag 0.
     return self._act(policy_params, stats, obs, sub, 'stochastic')[0], key
 
-  def rewards(self, disc_state, batch, logp_fn=None):
+  def rewards(self, disc_state: Any, batch: Any, logp_fn: Optional[Callable] = None) -> Array:
     """The imitation reward of every transition of ``batch`` from the current discriminator.
 
     D4PG's batches hold n-step windows [B, n, ...]: each step of a window gets its own reward.
@@ -78,7 +83,8 @@ class Agent:
     logits = self.discriminator.logits(disc_state, pairs, logp_fn)
     return self.reward_fn(logits).reshape(batch.reward.shape)
 
-  def absorbing_reward(self, disc_state, stats, logp_fn=None):
+  def absorbing_reward(self, disc_state: Any, stats: Stats,
+                       logp_fn: Optional[Callable] = None) -> Array:
     """r(absorbing, 0, absorbing) under ``disc_state``, its input normalized with ``stats``."""
     flag_dim = self.discriminator.obs_dim
     state = normalization.normalize(stats, jnp.asarray(absorbing.absorbing_obs(flag_dim - 1))[None])
@@ -87,7 +93,8 @@ class Agent:
                             mask=None, next_obs=state, obs=state, reward=zero, terminal=zero)
     return self.rewards(disc_state, loop, logp_fn)[0]
 
-  def reward_info(self, disc_state, batch, stats, logp_fn=None):
+  def reward_info(self, disc_state: Any, batch: Any, stats: Stats,
+                  logp_fn: Optional[Callable] = None) -> Info:
     """What shows an absorbing-state failure coming: mean reward of the ordinary transitions
     of ``batch`` (normalized, rewards filled in) beside that of the absorbing self-loop."""
     weights = 1.0 - batch.obs[..., -1]
@@ -128,7 +135,7 @@ class Agent:
     return rl_state, disc_state, _mean_info(infos)
 
 
-def with_policy(rl_state, policy_params):
+def with_policy(rl_state: Any, policy_params: Params) -> Any:
   """``rl_state`` with its policy, and the target copy of the policy where it has one (TD3,
   D4PG), set to ``policy_params``: after BC every target starts from the pretrained policy."""
   if hasattr(rl_state, 'target_policy_params'):
@@ -136,13 +143,15 @@ def with_policy(rl_state, policy_params):
   return rl_state.replace(policy_params=policy_params)
 
 
-def bc_loss(rl, policy_params, obs, actions):
+def bc_loss(rl: Any, policy_params: Params, obs: Array, actions: Array) -> Array:
   """MSE between the policy's mode and the demonstrated action."""
   pred = rl.mode(policy_params, obs)
   return jnp.mean(jnp.sum((pred - actions) ** 2, axis=-1))
 
 
-def pretrain_bc(rl, policy_params, expert, stats, rng, num_steps, chunk=1000):
+def pretrain_bc(rl: Any, policy_params: Params, expert: Transition, stats: Stats,
+                rng: np.random.Generator, num_steps: int,
+                chunk: int = 1000) -> Tuple[Params, float]:
   """Behavior cloning (C34): ``num_steps`` Adam steps, lr 1e-4, batch 256, MSE loss.
 
   ``expert`` holds the demonstration transitions (absorbing ones excluded by the caller);

@@ -9,6 +9,7 @@ work, and a later binding wins.
 import difflib
 import logging
 import os
+from typing import Any, List, Optional, Sequence
 
 
 import gin
@@ -49,7 +50,7 @@ RUN_SETTING_MINIMUM = {'num_env_steps': 1, 'num_evaluations': 1, 'eval_episodes'
                        'subsampling': 1}
 
 
-def check_run_settings():
+def check_run_settings() -> None:
   """Each integer run setting an integer at or above its minimum, and no more evaluations than
   env steps; a ConfigError naming the setting otherwise."""
   values = {}
@@ -71,7 +72,7 @@ class _DropNoise(logging.Filter):
   """Hides gin's per-candidate 'Path not found' lines while it searches include paths, and
   JAX's notice that this machine has no TPU."""
 
-  def filter(self, record):
+  def filter(self, record: logging.LogRecord) -> bool:
     return not (record.pathname.endswith('resource_reader.py')
                 or 'Unable to initialize backend' in str(record.msg))
 
@@ -84,13 +85,13 @@ class ConfigError(ValueError):
   """A configuration that cannot run; raised before any training."""
 
 
-def import_configurables():
+def import_configurables() -> None:
   import importlib  # pylint: disable=import-outside-toplevel
   for module in CONFIGURABLE_MODULES:
     importlib.import_module(module)
 
 
-def gin_literal(value):
+def gin_literal(value: Any) -> str:
   if isinstance(value, float) and value == float('inf'):
     return "'inf'"
   return repr(value)
@@ -111,18 +112,18 @@ def _macros():
   return rows + [(name, (target,), default) for name, (target, default, _) in RUN_SETTINGS.items()]
 
 
-def defaults_str():
+def defaults_str() -> str:
   """Gin text binding every choice and run-setting macro to its default."""
   return '\n'.join(f'{name} = {gin_literal(default)}' for name, _, default in _macros())
 
 
-def wiring_str():
+def wiring_str() -> str:
   """Gin text pointing each registered consumer parameter at its macro."""
   return '\n'.join(f'{t} = %{name}' for name, targets, _ in _macros() for t in targets
                    if _registered(t))
 
 
-def find_data_file(path):
+def find_data_file(path: str) -> str:
   """``path`` as given if it exists, else relative to the repository root (shipped data)."""
   if os.path.exists(path) or os.path.isabs(path):
     return path
@@ -130,7 +131,7 @@ def find_data_file(path):
   return candidate if os.path.exists(candidate) else path
 
 
-def find_gin_file(path, beside=None):
+def find_gin_file(path: str, beside: Optional[str] = None) -> str:
   """A gin file: beside the file that includes it (``beside``, a directory) first, then as
   given (absolute, or relative to the working directory), then under gin/, launch/ and the
   repository root."""
@@ -151,7 +152,7 @@ def _statements(text, filename):
     raise ConfigError(f'Cannot parse gin {filename}: {e}') from e
 
 
-def expand(path, stack=(), allow_dynamic_registration=False):
+def expand(path: str, stack: tuple = (), allow_dynamic_registration: bool = False) -> str:
   """The text of gin file ``path`` with each ``include`` replaced by the text of the file it
   names (found beside the including file first, see ``find_gin_file``), recursively; an include
   cycle is a ConfigError naming it. Macro names are checked on the way (``_check_macro_names``).
@@ -171,7 +172,7 @@ def expand(path, stack=(), allow_dynamic_registration=False):
 
 
 # The modules the gin files and bindings of the last ``parse`` import (a run records them).
-GIN_IMPORTS = []
+GIN_IMPORTS: List[str] = []
 
 
 def _check_macro_names(text, filename, allow_dynamic_registration=False):
@@ -205,7 +206,8 @@ def _check_macro_names(text, filename, allow_dynamic_registration=False):
                           f'{", ".join(sorted(RUN_SETTINGS))}.')
 
 
-def parse(gin_files=(), gin_bindings=(), finalize=True, allow_dynamic_registration=False):
+def parse(gin_files: Sequence[str] = (), gin_bindings: Sequence[str] = (), finalize: bool = True,
+          allow_dynamic_registration: bool = False) -> dict:
   """Clears gin and parses defaults, wiring, ``gin_files`` and ``gin_bindings``, then validates.
 
   With ``finalize`` (a run) it also checks the configuration can run and locks gin. Gin files
@@ -239,7 +241,7 @@ def parse(gin_files=(), gin_bindings=(), finalize=True, allow_dynamic_registrati
   return choices
 
 
-def query(selector):
+def query(selector: str) -> Any:
   """The value gin gives ``selector`` (a parameter or "%macro"), macros followed."""
   value = gin.query_parameter(selector)
   while (isinstance(value, gin_config.ConfigurableReference)
@@ -248,7 +250,7 @@ def query(selector):
   return value
 
 
-def resolve():
+def resolve() -> dict:
   """Choice name -> value its consumer receives (macros resolved; None where not bound)."""
   out = {}
   for c in registry.CHOICES:
@@ -261,7 +263,7 @@ def resolve():
   return out
 
 
-def is_active(choice, values):
+def is_active(choice: registry.Choice, values: dict) -> bool:
   if choice.condition is None:
     return True
   parent, allowed = choice.condition
@@ -269,7 +271,7 @@ def is_active(choice, values):
   return is_active(parent_choice, values) and values.get(parent) in allowed
 
 
-def coerce(choice, value):
+def coerce(choice: registry.Choice, value: Any) -> Any:
   """Checks ``value`` against the choice's type and options; returns the canonical value."""
   where = f'C{choice.cnum} {choice.name}'
   if value is None and choice.default is None:
@@ -290,15 +292,16 @@ def coerce(choice, value):
       raise ConfigError(f'{where} cannot be infinite.')
     value = float(value)
   elif choice.type is str:
-    if value not in choice.options:
-      close = difflib.get_close_matches(str(value), choice.options, n=1)
+    options = choice.options or ()
+    if value not in options:
+      close = difflib.get_close_matches(str(value), options, n=1)
       hint = f' Did you mean {close[0]!r}?' if close else ''
       raise ConfigError(f'{where} got {value!r}.{hint} Allowed: '
-                        f'{", ".join(repr(o) for o in choice.options)}.')
+                        f'{", ".join(repr(o) for o in options)}.')
   return value
 
 
-def validate(values):
+def validate(values: dict) -> None:
   """Checks every choice value and the incompatible combinations."""
   for c in registry.CHOICES:
     values[c.name] = coerce(c, values[c.name])
@@ -314,7 +317,7 @@ def validate(values):
       values[c.name] = c.conditional_default(values)
 
 
-def check_runnable(values):
+def check_runnable(values: dict) -> None:
   """What a run needs beyond valid values: a known task and a normalization mode (task
   dependent, C55)."""
   from ailgin.tasks import envs  # pylint: disable=import-outside-toplevel
@@ -328,7 +331,7 @@ def check_runnable(values):
                       "'online'.")
 
 
-def record(values):
+def record(values: dict) -> dict:
   """The run record of every choice: C-number -> {name, value, active}."""
   return {f'C{c.cnum}': {'name': c.name, 'value': values[c.name],
                          'active': is_active(c, values)} for c in registry.CHOICES}

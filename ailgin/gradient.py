@@ -1,10 +1,13 @@
 """One gradient step, as every learner takes it (jaxrl2's updaters): the gradient of a loss,
 the optimizer's update, the update applied."""
+from typing import Any, Callable
 import jax
 import optax
+from ailgin.types import Params
 
 
-def step(loss_fn, params, opt_state, optimizer, *args, has_aux=False):
+def step(loss_fn: Callable, params: Params, opt_state: Any, optimizer: optax.GradientTransformation,
+         *args: Any, has_aux: bool = False) -> tuple:
   """A step of ``optimizer`` on ``loss_fn(params, *args)``: (new params, new optimizer state, and
   the loss's auxiliary output with ``has_aux``, else the loss)."""
   if has_aux:

@@ -32,19 +32,19 @@ class Choice:
   values_parent: Optional[str] = None  # Keys of per-parent value sets (default: the condition's).
 
   @property
-  def default_note(self):
+  def default_note(self) -> str:
     """How a default of None is resolved (the listing's default column)."""
     if self.default_by is None:
       return self.note
     parent, table = self.default_by
-    by_value = {}
+    by_value: dict = {}
     for value, default in table.items():
       by_value.setdefault(default, []).append(value)
     either = lambda vals: ', '.join(vals[:-1]) + ' or ' * (len(vals) > 1) + vals[-1]
     rule = '; '.join(f'{d!r} with {parent} {either(vals)}' for d, vals in by_value.items())
     return f'{self.note}: {rule}' if self.note else rule
 
-  def conditional_default(self, values):
+  def conditional_default(self, values: dict) -> Any:
     """This choice's default given the other choices' ``values`` (None without default_by)."""
     if self.default_by is None:
       return None
@@ -52,13 +52,13 @@ class Choice:
     return table[values[parent]]
 
   @property
-  def parent(self):
+  def parent(self) -> Optional[str]:
     """The choice whose value selects this one's per-parent value set, if any."""
     if self.values_parent:
       return self.values_parent
     return self.condition[0] if self.condition else None
 
-  def sweep_values(self, experiment):
+  def sweep_values(self, experiment: str) -> Any:
     """The union of the experiment's value sets, or None where it does not sweep the choice."""
     spec = self.values.get(experiment)
     if spec is None:
@@ -72,7 +72,7 @@ class Choice:
       return union
     return list(spec)
 
-  def condition_str(self):
+  def condition_str(self) -> str:
     if self.condition is None:
       return 'always'
     parent, vals = self.condition

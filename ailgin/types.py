@@ -24,7 +24,7 @@ class Transition(NamedTuple):
   """
   action: Array
   end: Array
-  mask: Optional[Array]
+  mask: Array  # None except on n-step windows.
   next_obs: Array
   obs: Array
   reward: Array

@@ -1,4 +1,6 @@
+import dataclasses
 import glob
+import hashlib
 import importlib
 import json
 import os
@@ -135,6 +137,49 @@ def test_reward_bindings_reach_make_reward_fn():
                     "obs_normalization = 'none'"], finalize=False)
   fn = rewards.make_reward_fn()
   np.testing.assert_allclose(fn(jnp.array([-1.0, 2.0])), [0.36787944, -1.0], rtol=1e-6)
+
+
+FIXTURE_9E36739 = os.path.join(os.path.dirname(__file__), 'data', 'config-9e36739-hopper.gin')
+# The bindings with which 9e36739's ailgin-train wrote that config text (its checkpoint hash).
+FIXTURE_BINDINGS = ['num_env_steps=3000', 'num_evaluations=1', 'eval_episodes=2',
+                    'min_replay_size=1000', 'bc_steps=10']
+
+
+def test_a_run_config_rewritten_as_9e36739_wrote_it_matches_that_codes_text():
+  """A checkpoint's config hash is of gin.config_str(); 9e36739 bound these fields as
+  Experiment.<x>. legacy_config_str must give that code's text exactly (the line wrapping
+  included: ImitationConfig.discriminator_to_rl_updates_ratio wraps, Experiment's does not), or
+  its checkpoints would be refused."""
+  from ailgin.run import configs  # pylint: disable=import-outside-toplevel
+  config.parse(['launch/hopper.gin'], FIXTURE_BINDINGS)
+  with open(FIXTURE_9E36739) as f:
+    old = f.read()
+  text = gin.config_str()
+  assert text != old and 'ImitationConfig.discriminator_to_rl_updates_ratio = \\\n' in text
+  assert configs.legacy_config_str(text) == old
+  assert configs.config_hashes()[1] == hashlib.sha256(old.encode()).hexdigest()
+  config.parse(['launch/hopper.gin'], FIXTURE_BINDINGS[1:] + ['num_env_steps=3001'])
+  assert configs.config_hashes()[1] != hashlib.sha256(old.encode()).hexdigest()
+
+
+@pytest.mark.parametrize('binding,new', [('Experiment.num_env_steps = 10', 'RunConfig'),
+                                         ('Experiment.batch_size = 64', 'ReplayConfig'),
+                                         ('Experiment.expert_replay = 1.0', 'ImitationConfig')])
+def test_a_binding_of_experiment_fails_naming_its_new_place(binding, new):
+  name = binding.split('.')[1].split(' ')[0]
+  with pytest.raises(config.ConfigError, match=rf'Experiment\.{name} is no longer a binding; it '
+                     rf'is now {new}\.{name} \(or the macro {name}\)'):
+    config.parse(['env/hopper.gin'], [binding], finalize=False)
+
+
+def test_the_run_configs_are_frozen_and_bound_by_gin():
+  from ailgin.run import configs  # pylint: disable=import-outside-toplevel
+  config.parse(['env/hopper.gin'], ['discount = 0.99', 'RunConfig.log_interval = 7',
+                                    'batch_size = 64'], finalize=False)
+  cfg = configs.Config.from_gin()
+  assert (cfg.run.discount, cfg.run.log_interval, cfg.replay.batch_size) == (0.99, 7, 64)
+  with pytest.raises(dataclasses.FrozenInstanceError):
+    cfg.run.discount = 0.9  # type: ignore[misc]
 
 
 def test_underlying_gin_parameter_works_and_later_bindings_win():

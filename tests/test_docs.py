@@ -58,4 +58,7 @@ def test_the_readme_is_short_and_its_test_command_is_ci_s():
   readme = _read('README.md')
   assert len(readme.splitlines()) <= 200
   assert 'python -m pytest -q tests' in readme
-  assert 'python3 -m pytest -q tests' in _read('.ci/run')
+  ci = _read('.ci/run')
+  assert 'python3 -m pytest -q tests' in ci
+  for check in ('ruff check .', 'mypy ailgin'):
+    assert f'python -m {check}' in readme and f'python3 -m {check}' in ci, check

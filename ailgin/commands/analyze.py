@@ -31,6 +31,7 @@ expert score). Cells where a task has fewer than --min_runs runs are flagged
 import os
 import sys
 import time
+from typing import Any, List, Optional, Sequence, Tuple
 
 from absl import app
 from absl import flags
@@ -73,7 +74,7 @@ FLAGS = flags.FLAGS
 class Progress:
   """One line per stage on stderr, rewritten at most twice a second."""
 
-  def __init__(self, stream=sys.stderr):
+  def __init__(self, stream: Any = sys.stderr):
     self.stream, self.last = stream, 0.0
 
   def __call__(self, stage, done, total):
@@ -96,18 +97,21 @@ def _split(text, flag, form):
   return head, tail
 
 
-def parse_pairs(pairs):
+def parse_pairs(pairs: Sequence[str]) -> List[Tuple[str, str]]:
   return [_split(p, 'pairs', 'choice_a:choice_b') for p in pairs]
 
 
-def parse_best_variant(text):
+def parse_best_variant(text: Optional[str]) -> Optional[Tuple[str, List[str]]]:
   choice, variants = _split(text, 'best_variant', 'choice:variant1,variant2')
   return choice, variants.split(',')
 
 
-def analyze(source, out, score='avg', failed='exclude', choices=None, pairs=(),
-            num_interactions=3, num_halves=20, bootstrap_reps=1000, min_runs=20, num_curves=5,
-            seed=0, figures=True, progress=None, best_variant=None, cells=(), reruns=False):
+def analyze(source: Any, out: str, score: str = 'avg', failed: str = 'exclude',
+            choices: Optional[Sequence[str]] = None, pairs: Sequence[Tuple[str, str]] = (),
+            num_interactions: int = 3, num_halves: int = 20, bootstrap_reps: int = 1000,
+            min_runs: int = 20, num_curves: int = 5, seed: int = 0, figures: bool = True,
+            progress: Any = None, best_variant: Optional[Tuple[str, List[str]]] = None,
+            cells: Optional[Sequence[str]] = (), reruns: bool = False) -> Tuple[dict, dict]:
   """Runs every analysis of ``source`` (a path, a list of paths analysed as one, or a DataFrame)
   into directory ``out``; returns the tables and the summary (with each stage's seconds)."""
   seconds = {}
@@ -173,7 +177,7 @@ def analyze(source, out, score='avg', failed='exclude', choices=None, pairs=(),
   return tables, summary
 
 
-def main(argv):
+def main(argv: Sequence[str]) -> None:
   if len(argv) > 1:
     raise app.UsageError(f'Unexpected arguments: {argv[1:]}')
   if not FLAGS.results:
@@ -194,7 +198,7 @@ def main(argv):
         f'{c["unscored"]} without a {FLAGS.score} score) -> {out}/report.html')
 
 
-def console_main():
+def console_main() -> None:
   cli.run(main, __doc__, __name__, shared=('out',))
 
 

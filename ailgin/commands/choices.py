@@ -8,6 +8,7 @@
 """
 import json
 import sys
+from typing import List, Optional, Sequence
 
 from absl import app
 from absl import flags
@@ -24,7 +25,7 @@ flags.DEFINE_multi_string('filter', [], 'Keep choices whose name contains TEXT o
 FLAGS = flags.FLAGS
 
 
-def matches(choice, patterns):
+def matches(choice: registry.Choice, patterns: Sequence[str]) -> bool:
   if not patterns:
     return True
   for p in patterns:
@@ -35,7 +36,8 @@ def matches(choice, patterns):
   return False
 
 
-def rows(patterns=(), experiments=registry.EXPERIMENTS, resolved=None):
+def rows(patterns: Sequence[str] = (), experiments: Sequence[str] = registry.EXPERIMENTS,
+         resolved: Optional[dict] = None) -> List[dict]:
   """JSON-ready rows of the selected choices."""
   out = []
   for c in registry.CHOICES:
@@ -67,7 +69,7 @@ def _fmt(v):
   return str(v)
 
 
-def render(data, fmt, experiment):
+def render(data: List[dict], fmt: str, experiment: Optional[str]) -> str:
   if fmt == 'json':
     return json.dumps(data, indent=2)
   headers = ['C', 'name', 'gin', 'default', 'condition']
@@ -96,7 +98,7 @@ def render(data, fmt, experiment):
                    [fmt_line(line) for line in table])
 
 
-def main(argv):
+def main(argv: Sequence[str]) -> None:
   if len(argv) > 1:
     raise app.UsageError(f'Unexpected arguments: {argv[1:]}')
   resolved = None
@@ -113,7 +115,7 @@ def main(argv):
   print(render(data, FLAGS.format, FLAGS.experiment))
 
 
-def console_main():
+def console_main() -> None:
   cli.run(main, __doc__, __name__, shared=('gin_files', 'gin_bindings'))
 
 

@@ -1,6 +1,7 @@
 """What the command-line entry points share: flags and --help."""
 import os
 import sys
+from typing import Callable, Optional, Sequence, Tuple
 
 from absl import app
 from absl import flags
@@ -24,19 +25,20 @@ PORTABLE_COPY = flags.DEFINE_string(
 VERBOSE = flags.DEFINE_boolean(
     'verbose', False, 'On an error, show its Python traceback instead of one line.')
 GIN_FLAGS = ('gin_files', 'gin_bindings', 'workdir')
-def require_workdir():
+def require_workdir() -> str:
   if not WORKDIR.value:
     raise app.UsageError('--workdir is required.')
   return WORKDIR.value
 
 
-def require_out():
+def require_out() -> str:
   if not OUT.value:
     raise app.UsageError('--out is required.')
   return OUT.value
 
 
-def run(main, doc, module, shared=GIN_FLAGS):
+def run(main: Callable, doc: Optional[str], module: str,
+        shared: Tuple[str, ...] = GIN_FLAGS) -> None:
   """``app.run(main)`` for a console script: ``--help`` shows ``doc``, the flags defined in
   ``module`` (absl lists only the main module's, which is pip's wrapper here) and the ``shared``
   flags of this module it uses."""
@@ -57,7 +59,8 @@ def run(main, doc, module, shared=GIN_FLAGS):
   app.run(lambda argv: one_line_errors(main, argv, program))
 
 
-def one_line_errors(main, argv, program, verbose=None):
+def one_line_errors(main: Callable, argv: Sequence[str], program: str,
+                    verbose: Optional[bool] = None) -> None:
   """Runs ``main(argv)``; an error it did not turn into a message itself ends the command with
   one line naming it and a non-zero exit, its traceback only with --verbose."""
   try:
@@ -75,7 +78,7 @@ def one_line_errors(main, argv, program, verbose=None):
     sys.exit(f'{program}: {type(e).__name__}{where}: {message} (--verbose shows the traceback)')
 
 
-def one_line(error):
+def one_line(error: BaseException) -> str:
   """An error's message without the context lines gin appends ("In call to configurable ...")."""
   lines = str(error).splitlines()
   return '\n'.join(line for line in lines if not line.strip().startswith('In call to configurable'))

@@ -23,6 +23,7 @@ score that of a uniform random policy on ``--task``; ``--update_scores`` records
 import json
 import os
 import sys
+from typing import Any, Callable, Dict, List, Sequence
 
 from absl import app
 from absl import flags
@@ -67,7 +68,7 @@ flags.DEFINE_string('scores_file', None, 'The score table --update_scores writes
 FLAGS = flags.FLAGS
 
 
-def load_expert(workdir):
+def load_expert(workdir: str) -> tuple:
   """(task, policy_fn(obs [E, d] raw) -> actions, env steps trained, params, stats) of an
   expert run's last checkpoint."""
   if not os.path.isfile(os.path.join(workdir, 'config.gin')):
@@ -99,9 +100,9 @@ def load_expert(workdir):
           params, stats)
 
 
-def rollout(env, policy_fn, seed):
+def rollout(env: Any, policy_fn: Callable, seed: int) -> dict:
   obs, _ = env.reset(seed=seed)
-  traj = {k: [] for k in demos.FIELDS}
+  traj: Dict[str, list] = {k: [] for k in demos.FIELDS}
   done = False
   while not done:
     action = policy_fn(obs[None])[0]
@@ -113,7 +114,7 @@ def rollout(env, policy_fn, seed):
           for k, v in traj.items()}
 
 
-def score_episodes(task, policy_fn, stream):
+def score_episodes(task: str, policy_fn: Callable, stream: int) -> np.ndarray:
   """Returns of ``policy_fn`` over --score_episodes episodes of ``task``, their reset seeds from
   seed stream ``stream`` of --rollout_seed (evaluation.SCORE_STREAM, SELECTION_STREAM)."""
   score_envs = [envs.make_env(task) for _ in range(FLAGS.score_episodes)]
@@ -122,14 +123,14 @@ def score_episodes(task, policy_fn, stream):
   return evaluation.run_episodes(score_envs, policy_fn, seeds)
 
 
-def record_scores(key, entry):
+def record_scores(key: str, entry: dict) -> None:
   print(json.dumps({key: entry}, indent=2))
   if FLAGS.update_scores:
     path = evaluation.update_scores(key, entry, FLAGS.scores_file)
     print(f'wrote row {key!r} of {path}')
 
 
-def score_dataset(path, task):
+def score_dataset(path: str, task: str) -> None:
   """The row of a dataset: its mean return as the expert's; without ``path``, the random score
   alone (the expert score stays what it was, or null until the dataset is scored)."""
   rand = evaluation.random_returns(task, FLAGS.score_episodes, FLAGS.rollout_seed)
@@ -154,13 +155,13 @@ def score_dataset(path, task):
       'how': how + f'; expert: mean return of the {len(returns)} trajectories of {name}'})
 
 
-def steadiest(rows):
+def steadiest(rows: List[dict]) -> dict:
   """The evaluation row with the highest mean - std: a demonstrator's episodes should all be
   good, not good on average (an expert at 5,000 +- 700 is worse than one at 4,800 +- 100)."""
   return max(rows, key=lambda r: r['mean'] - r['std'])
 
 
-def pick_snapshot(workdir):
+def pick_snapshot(workdir: str) -> str:
   """The prefix of the expert run's snapshot to roll out (see --pick_snapshot); writes the
   evaluation of every candidate to <workdir>/policies/selection.json."""
   prefixes = expert_policy.snapshots(workdir)
@@ -186,7 +187,7 @@ def pick_snapshot(workdir):
   return best['snapshot']
 
 
-def main(argv):
+def main(argv: Sequence[str]) -> None:
   del argv
   try:
     make()
@@ -194,7 +195,7 @@ def main(argv):
     sys.exit(f'ailgin-demos: {cli.one_line(e)}')
 
 
-def user_policy(spec, task):
+def user_policy(spec: str, task: str) -> Callable:
   """The callable ``module:function`` of --policy (observation -> action in the task's own
   bounds) as a policy_fn over a batch of observations, its actions mapped into [-1, 1]."""
   module, _, name = spec.partition(':')
@@ -208,7 +209,7 @@ def user_policy(spec, task):
       env.action_space.shape)) for o in obs])
 
 
-def make():
+def make() -> None:
   """The command: demonstrations and scores from the source the flags name."""
   sources = [bool(FLAGS.expert_workdir), bool(FLAGS.expert), bool(FLAGS.policy),
              bool(FLAGS.dataset or FLAGS.score_key) and not FLAGS.policy]
@@ -268,7 +269,7 @@ def make():
       'how': f'{runio.command_line(sys.argv)}; expert: {what}; random: uniform actions in [-1, 1]'})
 
 
-def console_main():
+def console_main() -> None:
   cli.run(main, __doc__, __name__, shared=('out',))
 
 

@@ -23,6 +23,7 @@ ones out (they start again, and end as uninterrupted runs would), so the sweep's
 """
 import os
 import sys
+from typing import Sequence
 
 from absl import app
 from absl import flags
@@ -59,7 +60,7 @@ flags.DEFINE_string('export', None,
 FLAGS = flags.FLAGS
 
 
-def main(argv):
+def main(argv: Sequence[str]) -> None:
   if len(argv) > 1:
     raise app.UsageError(f'Unexpected arguments: {argv[1:]}')
   # Absolute once, here: runs start in other directories (and on other nodes).
@@ -117,7 +118,7 @@ def main(argv):
     print(summary(rows))
 
 
-def console_main():
+def console_main() -> None:
   cli.run(main, __doc__, __name__, shared=('workdir', 'portable_copy'))
 
 

@@ -15,6 +15,7 @@ with N env steps of each of its policy snapshots (an expert run's).
 """
 import os
 import sys
+from typing import Sequence
 
 from absl import app
 from absl import flags
@@ -41,7 +42,7 @@ flags.DEFINE_boolean(
 FLAGS = flags.FLAGS
 
 
-def write_run_record(workdir, choices):
+def write_run_record(workdir: str, choices: dict) -> None:
   os.makedirs(workdir, exist_ok=True)
   runio.atomic_write(os.path.join(workdir, 'command.txt'), runio.command_line(sys.argv) + '\n')
   runio.atomic_write(os.path.join(workdir, 'config.gin'), gin.config_str())
@@ -50,8 +51,9 @@ def write_run_record(workdir, choices):
                    envs.import_record(config.query('%task'), config.GIN_IMPORTS))
 
 
-def run(workdir, seed, gin_files=(), gin_bindings=(), progress=True, refill_per_snapshot=0,
-        allow_dynamic_registration=False):
+def run(workdir: str, seed: int, gin_files: Sequence[str] = (), gin_bindings: Sequence[str] = (),
+        progress: bool = True, refill_per_snapshot: int = 0,
+        allow_dynamic_registration: bool = False) -> dict:
   """Parses the configuration, writes the run record, and trains; returns the scores. A workdir
   holding another run's checkpoint is refused before its record is overwritten."""
   envs.add_recorded_paths(workdir)
@@ -74,7 +76,7 @@ def run(workdir, seed, gin_files=(), gin_bindings=(), progress=True, refill_per_
 EXPERT_FRAGMENT = 'expert/sac.gin'
 
 
-def main(argv, extra_files=()):
+def main(argv: Sequence[str], extra_files: Sequence[str] = ()) -> None:
   if len(argv) > 1:
     raise app.UsageError(f'Unexpected arguments: {argv[1:]}')
   processes.die_with_parent()
@@ -103,11 +105,11 @@ def main(argv, extra_files=()):
 SHARED_FLAGS = cli.GIN_FLAGS + ('portable_copy',)
 
 
-def console_main():
+def console_main() -> None:
   cli.run(main, __doc__, __name__, SHARED_FLAGS)
 
 
-def expert_console_main():
+def expert_console_main() -> None:
   cli.run(lambda argv: main(argv, (EXPERT_FRAGMENT,)), __doc__, __name__, SHARED_FLAGS)
 
 

@@ -1,7 +1,7 @@
 """The discriminator: parameterization and training (C35-C42, C45-C54); its regularizers are
 the table of ailgin.discriminator.regularizers."""
 import dataclasses
-from typing import Any, Optional
+from typing import Any, Callable, Optional, Tuple
 
 import flax
 import gin
@@ -11,6 +11,7 @@ import jax.numpy as jnp
 from ailgin import gradient, registry
 from ailgin.discriminator import net as discriminator_net, regularizers
 from ailgin.rl import networks
+from ailgin.types import Array, Info, Params, Transition
 
 
 @flax.struct.dataclass
@@ -46,7 +47,7 @@ class Discriminator:
   weight_decay: float  # C53
   entropy_coef: float  # C54
 
-  def resolved_learning_rate(self):
+  def resolved_learning_rate(self) -> float:
     if self.learning_rate is None:  # App. D's per-regularizer value.
       c42 = registry.BY_NAME['gail_discriminator_learning_rate']
       return c42.conditional_default({'regularizer': self.regularizer})
@@ -56,7 +57,7 @@ class Discriminator:
 class DiscriminatorLearner:
   """Pure init / logits / update functions of the discriminator ``config``."""
 
-  def __init__(self, config: Discriminator, obs_dim, action_dim, discount):
+  def __init__(self, config: Discriminator, obs_dim: int, action_dim: int, discount: float):
     if config.input not in discriminator_net.INPUTS:
       raise ValueError(f'Unknown gail_input {config.input!r}; allowed: {discriminator_net.INPUTS}')
     self.regularizer = reg = regularizers.get(config.regularizer)
@@ -74,7 +75,7 @@ class DiscriminatorLearner:
                                                   discount)
     self.optimizer = reg.optimizer(config.resolved_learning_rate(), config)
 
-  def init(self, key):
+  def init(self, key: Array) -> DiscriminatorState:
     obs = jnp.zeros((1, self.obs_dim))
     variables = self.net.init(key, obs, jnp.zeros((1, self.action_dim)), obs)
     params = variables['params']
@@ -86,7 +87,8 @@ class DiscriminatorLearner:
                                    train=train, rngs={'dropout': key}, mutable=['spectral'])
     return out, new_vars.get('spectral', {})
 
-  def logits(self, state, batch, logp_fn=None):
+  def logits(self, state: DiscriminatorState, batch: Any,
+             logp_fn: Optional[Callable] = None) -> Array:
     """Evaluation-mode logits h (no dropout, no state update), shifted by -log pi with C40."""
     return self.eval_logits(state.params, state.spectral, batch, logp_fn)
 
@@ -98,24 +100,28 @@ class DiscriminatorLearner:
       return f - logp_fn(batch.obs, batch.action) * ordinary
     return f
 
-  def train_logits(self, params, spectral, batch, key, logp_fn=None):
+  def train_logits(self, params: Params, spectral: Any, batch: Any, key: Array,
+                   logp_fn: Optional[Callable] = None) -> Tuple[Array, Any]:
     """Training-mode logits (dropout with ``key``) and the updated spectral-norm state."""
     f, spectral = self._apply(params, spectral, batch, True, key)
     return self._shift(f, batch, logp_fn), spectral
 
-  def eval_logits(self, params, spectral, batch, logp_fn=None):
+  def eval_logits(self, params: Params, spectral: Any, batch: Any,
+                  logp_fn: Optional[Callable] = None) -> Array:
     """Evaluation-mode logits of ``params`` (no dropout, spectral state left as it is)."""
     unused = jax.random.PRNGKey(0)  # No dropout in evaluation mode.
     return self._shift(self._apply(params, spectral, batch, False, unused)[0], batch, logp_fn)
 
-  def loss(self, params, spectral, expert, policy, key, logp_fn=None):
+  def loss(self, params: Params, spectral: Any, expert: Transition, policy: Transition, key: Array,
+           logp_fn: Optional[Callable] = None) -> Tuple[Array, Any]:
     """The regularized training loss (C45) for one batch of expert and one of policy ones."""
     logits_fn = regularizers.Logits(
         train=lambda state, batch, k: self.train_logits(params, state, batch, k, logp_fn),
         eval=lambda state, batch: self.eval_logits(params, state, batch, logp_fn))
     return self.regularizer.loss(self.config, logits_fn, spectral, expert, policy, key)
 
-  def update(self, state, expert, policy, key, logp_fn=None):
+  def update(self, state: DiscriminatorState, expert: Transition, policy: Transition, key: Array,
+             logp_fn: Optional[Callable] = None) -> Tuple[DiscriminatorState, Info]:
     params, opt_state, (spectral, info) = gradient.step(
         self.loss, state.params, state.opt_state, self.optimizer, state.spectral, expert, policy,
         key, logp_fn, has_aux=True)

@@ -2,9 +2,11 @@
 
 Labels: expert = 1, policy = 0; ``D = sigmoid(logit)`` is the probability of *expert*.
 """
+from typing import Any, Callable, Tuple
 import jax
 import jax.numpy as jnp
 from jax.nn import softplus
+from ailgin.types import Array
 
 def _neg_log_d(logits):  # -ln D
   return softplus(-logits)
@@ -12,16 +14,17 @@ def _neg_log_d(logits):  # -ln D
 def _neg_log_one_minus_d(logits):  # -ln(1 - D)
   return softplus(logits)
 
-def cross_entropy(expert_logits, policy_logits):
+def cross_entropy(expert_logits: Array, policy_logits: Array) -> Array:
   """Standard discriminator loss: mean of -ln D(expert) and -ln(1 - D(policy)) over both batches."""
   losses = jnp.concatenate([_neg_log_d(expert_logits), _neg_log_one_minus_d(policy_logits)])
   return jnp.mean(losses)
 
-def soft_cross_entropy(logits, labels):
+def soft_cross_entropy(logits: Array, labels: Array) -> Array:
   """Mean of -y ln D - (1 - y) ln(1 - D) for soft labels ``y`` (used by mixup)."""
   return jnp.mean(labels * _neg_log_d(logits) + (1.0 - labels) * _neg_log_one_minus_d(logits))
 
-def pugail(expert_logits, policy_logits, positive_class_prior, beta):
+def pugail(expert_logits: Array, policy_logits: Array, positive_class_prior: float,
+           beta: float) -> Array:
   """Positive-unlabeled loss (PUGAIL, C49, C50).
 
   eta * mean(-ln D(expert)) + max(-beta, mean(-ln(1 - D(policy))) - eta * mean(-ln(1 - D(expert)))).
@@ -36,7 +39,7 @@ def pugail(expert_logits, policy_logits, positive_class_prior, beta):
     negative_risk = jnp.maximum(-beta, negative_risk)
   return positive_risk + negative_risk
 
-def entropy_bonus(logits, coef):
+def entropy_bonus(logits: Array, coef: float) -> Array:
   """coef * mean(D ln D + (1 - D) ln(1 - D)): the negative Bernoulli entropy, added to the loss."""
   log_d = -softplus(-logits)
   log_one_minus_d = -softplus(logits)
@@ -49,7 +52,8 @@ def _mix(eps, expert_inputs, policy_inputs):
     return e * x_e + (1.0 - e) * x_p
   return jax.tree.map(mix_leaf, expert_inputs, policy_inputs)
 
-def gradient_penalty(logit_fn, expert_inputs, policy_inputs, key, target, coef):
+def gradient_penalty(logit_fn: Callable, expert_inputs: Any, policy_inputs: Any, key: Array,
+                     target: float, coef: float) -> Array:
   """Gradient penalty (C46, C47): coef * mean((||grad_x h(x_hat)||_2 - target)^2).
 
   x_hat = eps * x_E + (1 - eps) * x_pi with eps ~ U[0, 1] drawn once per (expert, policy) pair;
@@ -66,7 +70,7 @@ def gradient_penalty(logit_fn, expert_inputs, policy_inputs, key, target, coef):
   norm = jnp.sqrt(sq_norm + 1e-12)
   return coef * jnp.mean((norm - target) ** 2)
 
-def mixup(expert_inputs, policy_inputs, key, alpha):
+def mixup(expert_inputs: Any, policy_inputs: Any, key: Array, alpha: float) -> Tuple[Any, Array]:
   """Mixup (C48): each expert sample mixed with the policy sample of the same index.
 
   Returns ``(mixed_inputs, labels)`` with lambda ~ Beta(alpha, alpha) per pair, mixed inputs

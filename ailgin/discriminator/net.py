@@ -4,11 +4,12 @@ from typing import Callable
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+from ailgin.types import Array
 
 INPUTS = ('s', 'sa', 'ss', 'sas')
 
 
-def lecun_uniform_scaled(scale):
+def lecun_uniform_scaled(scale: float) -> Callable:
   base = nn.initializers.lecun_uniform()
   return lambda key, shape, dtype=jnp.float32: scale * base(key, shape, dtype)
 
@@ -68,7 +69,7 @@ class DiscriminatorMLP(nn.Module):
     return last(x, update_stats=train)[..., 0]
 
 
-def select_inputs(kind, obs, action, next_obs):
+def select_inputs(kind: str, obs: Array, action: Array, next_obs: Array) -> Array:
   parts = {'s': [obs], 'sa': [obs, action], 'ss': [obs, next_obs], 'sas': [obs, action, next_obs]}
   return jnp.concatenate(parts[kind], axis=-1)
 

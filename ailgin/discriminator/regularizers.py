@@ -13,7 +13,7 @@ batches, with or without a penalty term that reads the pass (``classification``)
 three name the same regularizers).
 """
 import dataclasses
-from typing import Any, Callable, NamedTuple
+from typing import Any, Callable, NamedTuple, Optional, Tuple
 
 import jax
 import jax.numpy as jnp
@@ -21,6 +21,7 @@ import optax
 
 from ailgin.discriminator import losses
 from ailgin.types import Transition
+from ailgin.types import Array
 
 
 class Logits(NamedTuple):
@@ -39,7 +40,7 @@ class Pass(NamedTuple):
   key: jax.Array  # The penalty's own.
 
 
-def classification(risk, penalty=None):
+def classification(risk: Callable, penalty: Optional[Callable] = None) -> Callable:
   """The loss ``risk(config, expert_logits, policy_logits)`` on one training pass over both
   batches, plus ``penalty(config, pass)`` where given."""
   def loss(cfg, logits_fn, state, expert, policy, key):
@@ -77,7 +78,8 @@ def _entropy_bonus(cfg, p):
   return losses.entropy_bonus(p.logits, cfg.entropy_coef)
 
 
-def mixup_loss(cfg, logits_fn, state, expert, policy, key):
+def mixup_loss(cfg: Any, logits_fn: Logits, state: Any, expert: Transition, policy: Transition,
+               key: Array) -> Tuple[Array, Any]:
   """C48: cross-entropy to soft labels on mixed expert / policy pairs."""
   k_drop, k_reg = jax.random.split(key)
   mixed, labels = losses.mixup(expert, policy, k_reg, cfg.mixup_alpha)
@@ -93,12 +95,12 @@ gradient_penalty_loss = classification(_cross_entropy, _gradient_penalty)
 entropy_loss = classification(_cross_entropy, _entropy_bonus)
 
 
-def adam(learning_rate, cfg):
+def adam(learning_rate: float, cfg: Any) -> optax.GradientTransformation:
   del cfg
   return optax.adam(learning_rate)
 
 
-def adamw(learning_rate, cfg):
+def adamw(learning_rate: float, cfg: Any) -> optax.GradientTransformation:
   """C53: decoupled weight decay."""
   return optax.adamw(learning_rate, weight_decay=cfg.weight_decay)
 
@@ -124,7 +126,7 @@ REGULARIZERS = {
 }
 
 
-def get(name):
+def get(name: str) -> Regularizer:
   if name not in REGULARIZERS:
     raise ValueError(f'Unknown regularizer {name!r}; allowed: {tuple(REGULARIZERS)}')
   return REGULARIZERS[name]

@@ -3,27 +3,29 @@
 ``h`` is the discriminator logit and ``D = sigmoid(h)`` the probability that a transition
 comes from the *expert* (the paper's convention, App. C.2).
 """
+from typing import Callable
 import gin
 import jax.numpy as jnp
 from jax.nn import softplus
+from ailgin.types import Array
 
 
-def neg_log_one_minus_d(logits):
+def neg_log_one_minus_d(logits: Array) -> Array:
   """r = -ln(1 - D) = softplus(h): the original GAIL reward, always positive."""
   return softplus(logits)
 
 
-def airl(logits):
+def airl(logits: Array) -> Array:
   """r = ln D - ln(1 - D) = h: the AIRL reward (the logit itself, not h/2)."""
   return logits
 
 
-def log_d(logits):
+def log_d(logits: Array) -> Array:
   """r = ln D = -softplus(-h): always negative."""
   return -softplus(-logits)
 
 
-def fairl(logits):
+def fairl(logits: Array) -> Array:
   """r = -h * exp(h): the FAIRL reward."""
   return -logits * jnp.exp(logits)
 
@@ -36,7 +38,7 @@ REWARDS = {
 }
 
 
-def clip(rewards, max_magnitude):
+def clip(rewards: Array, max_magnitude: float) -> Array:
   """Clips rewards to [-max_magnitude, max_magnitude]; infinity leaves them unchanged."""
   max_magnitude = float(max_magnitude)
   if max_magnitude == float('inf'):
@@ -45,7 +47,7 @@ def clip(rewards, max_magnitude):
 
 
 @gin.configurable
-def make_reward_fn(kind, max_magnitude):
+def make_reward_fn(kind: str, max_magnitude: float) -> Callable:
   """Returns ``logits -> rewards`` for reward ``kind`` (C30) clipped at C31."""
   if kind not in REWARDS:
     raise ValueError(f'Unknown gail_reward {kind!r}; allowed: {sorted(REWARDS)}')

@@ -10,14 +10,16 @@ Its hyperparameters are a gin-configurable frozen dataclass: the paper's choices
 registry, the rest dataclass defaults (``TD3.policy_delay = 3``). A new algorithm is its module,
 one line of ``LEARNERS`` and its rows in the registry (C8's options and its choices).
 """
+from typing import Any, Dict, Tuple
 from ailgin.rl import d4pg, ppo, sac, td3
 
 # C8 value -> (hyperparameter configurable, learner).
-LEARNERS = {'sac': (sac.SAC, sac.SACLearner), 'td3': (td3.TD3, td3.TD3Learner),
-            'd4pg': (d4pg.D4PG, d4pg.D4PGLearner), 'ppo': (ppo.PPO, ppo.PPOLearner)}
+LEARNERS: Dict[str, Tuple[Any, Any]] = {
+    'sac': (sac.SAC, sac.SACLearner), 'td3': (td3.TD3, td3.TD3Learner),
+    'd4pg': (d4pg.D4PG, d4pg.D4PGLearner), 'ppo': (ppo.PPO, ppo.PPOLearner)}
 
 
-def get(name):
+def get(name: str) -> Tuple[Any, Any]:
   """(config class, learner class) of C8 value ``name``."""
   if name not in LEARNERS:
     raise ValueError(f'direct_rl_algorithm={name!r} has no learner; available: {sorted(LEARNERS)}')

@@ -5,6 +5,7 @@ is recomputed for every step of the window, and target networks copied in full e
 training batches.
 """
 import dataclasses
+from typing import Any, Tuple
 import flax.linen as nn
 import gin
 import jax
@@ -14,6 +15,7 @@ import optax
 from ailgin import absorbing, gradient
 from ailgin.rl import networks, td3
 from ailgin.rl.td3 import DeterministicPolicy, noisy_act
+from ailgin.types import Array, Info, Params, Transition
 
 
 @gin.configurable
@@ -39,7 +41,7 @@ class DistributionalCritic(nn.Module):
     return self.spec.critic_mlp(self.num_atoms)(jnp.concatenate([obs, actions], axis=-1))
 
 
-def categorical_projection(target_atoms, probs, support):
+def categorical_projection(target_atoms: Array, probs: Array, support: Array) -> Array:
   """Projects the distribution with mass ``probs`` [B, K] at ``target_atoms`` [B, K] onto the
   evenly spaced ``support`` [K] (C51): each atom's mass is split linearly between its two
   neighbouring support points; atoms beyond the edges give all their mass to the edge."""
@@ -51,7 +53,8 @@ def categorical_projection(target_atoms, probs, support):
   return jnp.sum(weights * probs[:, None, :], axis=-1)
 
 
-def n_step_return(rewards, terminals, mask, discount):
+def n_step_return(rewards: Array, terminals: Array, mask: Array,
+                  discount: float) -> Tuple[Array, Array]:
   """For windows [B, n]: (sum_k discount^k r_k over the valid steps, bootstrap discount).
 
   ``mask`` marks the valid steps (a prefix: the window stops at an episode end). The bootstrap
@@ -69,26 +72,28 @@ class D4PGLearner:
   on_policy = False  # Trained from the replay.
   stochastic = False  # Deterministic: no log-probability, so no C40.
 
-  def __init__(self, config: D4PG, spec: networks.NetworkSpec, obs_dim, action_dim, discount):
+  def __init__(self, config: D4PG, spec: networks.NetworkSpec, obs_dim: int, action_dim: int,
+               discount: float):
     self.config, self.discount = config, discount
     self.obs_dim, self.action_dim = obs_dim, action_dim
     self.window = config.n_step  # The replay serves n-step windows (see FifoReplay).
-    self.policy = DeterministicPolicy(action_dim, spec)
-    self.critic = DistributionalCritic(spec, config.num_atoms)
+    self.policy: Any = DeterministicPolicy(action_dim, spec)
+    self.critic: Any = DistributionalCritic(spec, config.num_atoms)
     self.support = jnp.linspace(-config.vmax, config.vmax, config.num_atoms)
     self.optimizer = optax.adam(config.learning_rate)
 
-  def init(self, key):
+  def init(self, key: Array) -> td3.ActorCriticState:
     policy_params, critic_params = td3.init_actor_critic(self.policy, self.critic, key,
                                                          self.obs_dim, self.action_dim)
     return td3.ActorCriticState(policy_params, policy_params, critic_params, critic_params,
                      self.optimizer.init(policy_params), self.optimizer.init(critic_params),
                      jnp.zeros((), jnp.int32))
 
-  def mode(self, policy_params, obs):
+  def mode(self, policy_params: Params, obs: Array) -> Array:
     return self.policy.apply(policy_params, obs)
 
-  def critic_loss(self, critic_params, state, batch):
+  def critic_loss(self, critic_params: Params, state: td3.ActorCriticState,
+                  batch: Transition) -> Tuple[Array, Info]:
     """Cross-entropy to the projected n-step target. ``batch`` fields have a window axis n."""
     ret, boot = n_step_return(batch.reward, batch.terminal, batch.mask, self.discount)
     m = jnp.sum(batch.mask, axis=1).astype(jnp.int32)
@@ -103,12 +108,13 @@ class D4PGLearner:
     q = jnp.sum(jax.nn.softmax(logits) * self.support, axis=-1)
     return loss, {'critic_loss': loss, 'q_mean': q.mean()}
 
-  def policy_loss(self, policy_params, critic_params, obs):
+  def policy_loss(self, policy_params: Params, critic_params: Params, obs: Array) -> Array:
     action = self.policy.apply(policy_params, obs)
     probs = jax.nn.softmax(self.critic.apply(critic_params, obs, action))
     return -absorbing.ordinary_mean(jnp.sum(probs * self.support, axis=-1), obs)
 
-  def update(self, state: td3.ActorCriticState, batch, key):
+  def update(self, state: td3.ActorCriticState, batch: Transition,
+             key: Array) -> Tuple[td3.ActorCriticState, Info]:
     del key
     critic_params, critic_opt, info = gradient.step(
         self.critic_loss, state.critic_params, state.critic_opt, self.optimizer, state, batch,
@@ -124,5 +130,5 @@ class D4PGLearner:
                       policy_opt, critic_opt, step)
     return state, {**info, 'policy_loss': loss}
 
-  def act(self, policy_params, obs, key, behavior):
+  def act(self, policy_params: Params, obs: Array, key: Array, behavior: str) -> Array:
     return noisy_act(self.policy.apply(policy_params, obs), key, behavior, self.config.sigma)

@@ -1,11 +1,12 @@
 """Flax networks of the agent: MLPs, the tanh-Gaussian policy, twin critics (C1-C5)."""
 import dataclasses
-from typing import Callable, Sequence
+from typing import Any, Callable, Optional, Sequence, Tuple
 
 import flax.linen as nn
 import gin
 import jax
 import jax.numpy as jnp
+from ailgin.types import Array, Params
 
 ACTIVATIONS = {
     'relu': nn.relu,
@@ -17,7 +18,7 @@ ACTIVATIONS = {
 }
 
 
-def activation_fn(name):
+def activation_fn(name: str) -> Callable:
   if name not in ACTIVATIONS:
     raise ValueError(f'Unknown activation {name!r}; allowed: {sorted(ACTIVATIONS)}')
   return ACTIVATIONS[name]
@@ -39,7 +40,7 @@ class NetworkSpec:
   activation: str
   critic_layer_norm: bool = False
 
-  def critic_mlp(self, out, name=None):
+  def critic_mlp(self, out: int, name: Optional[str] = None) -> nn.Module:
     """The MLP of a critic (Q or V) with ``out`` outputs."""
     return MLP([self.critic_layer_size] * self.num_critic_layers, out,
                activation_fn(self.activation), self.critic_layer_norm, name=name)
@@ -65,14 +66,14 @@ LOG_2 = jnp.log(2.0)
 class TanhGaussian:
   """tanh(N(mu, softplus(rho) + 0.001)) as in the paper (App. C.1): a batch of distributions."""
 
-  def __init__(self, mu, rho):
+  def __init__(self, mu: Array, rho: Array):
     self.mu = mu
     self.std = jax.nn.softplus(rho) + 0.001
 
-  def sample_pre_tanh(self, key):
+  def sample_pre_tanh(self, key: Array) -> Array:
     return self.mu + self.std * jax.random.normal(key, self.mu.shape)
 
-  def log_prob_pre_tanh(self, u):
+  def log_prob_pre_tanh(self, u: Array) -> Array:
     """log density of a = tanh(u), with the change of variables of tanh."""
     z = (u - self.mu) / self.std
     normal_logp = -0.5 * z ** 2 - jnp.log(self.std) - 0.5 * jnp.log(2 * jnp.pi)
@@ -80,19 +81,19 @@ class TanhGaussian:
     log_det = 2.0 * (LOG_2 - u - jax.nn.softplus(-2.0 * u))
     return jnp.sum(normal_logp - log_det, axis=-1)
 
-  def sample_and_log_prob(self, key):
+  def sample_and_log_prob(self, key: Array) -> Tuple[Array, Array]:
     u = self.sample_pre_tanh(key)
     return jnp.tanh(u), self.log_prob_pre_tanh(u)
 
-  def log_prob(self, actions):
+  def log_prob(self, actions: Array) -> Array:
     clipped = jnp.clip(actions, -1.0 + 1e-6, 1.0 - 1e-6)
     return self.log_prob_pre_tanh(jnp.arctanh(clipped))
 
-  def mode(self):
+  def mode(self) -> Array:
     return jnp.tanh(self.mu)
 
 
-def tanh_gaussian_act(dist, key, behavior):
+def tanh_gaussian_act(dist: TanhGaussian, key: Array, behavior: str) -> Array:
   """C29: ``stochastic`` samples, ``mode`` is tanh(mu), ``average`` the mean of 5 samples."""
   if behavior == 'mode':
     return dist.mode()
@@ -107,18 +108,19 @@ def tanh_gaussian_act(dist, key, behavior):
 
 class TanhGaussianPolicy:
   """The policy side of a learner whose ``self.policy`` is a ``Policy`` (SAC, PPO)."""
+  policy: Any
 
-  def dist(self, policy_params, obs):
+  def dist(self, policy_params: Params, obs: Array) -> TanhGaussian:
     return TanhGaussian(*self.policy.apply(policy_params, obs))
 
-  def mode(self, policy_params, obs):
+  def mode(self, policy_params: Params, obs: Array) -> Array:
     """The deterministic action (the mode), what behavior cloning fits."""
     return self.dist(policy_params, obs).mode()
 
-  def log_prob(self, policy_params, obs, actions):
+  def log_prob(self, policy_params: Params, obs: Array, actions: Array) -> Array:
     return self.dist(policy_params, obs).log_prob(actions)
 
-  def act(self, policy_params, obs, key, behavior):
+  def act(self, policy_params: Params, obs: Array, key: Array, behavior: str) -> Array:
     """Actions for a batch of (normalized) observations; ``behavior`` is C29's value."""
     return tanh_gaussian_act(self.dist(policy_params, obs), key, behavior)
 

@@ -5,7 +5,7 @@ each split into C11 minibatches: clipped surrogate with epsilon C12, entropy cos
 with learning rate C14, GAE with lambda C15 and discount C6.
 """
 import dataclasses
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Tuple
 
 import flax
 import gin
@@ -15,6 +15,7 @@ import optax
 
 from ailgin import gradient
 from ailgin.rl import networks
+from ailgin.types import Array, Info, Params
 
 
 @gin.configurable
@@ -46,7 +47,8 @@ class PPOState:
   opt_state: Any
 
 
-def gae(rewards, values, next_values, terminals, ends, discount, lam):
+def gae(rewards: Array, values: Array, next_values: Array, terminals: Array, ends: Array,
+        discount: float, lam: float) -> Tuple[Array, Array]:
   """Generalized advantage estimation over the time axis (axis 0) of [T, ...] arrays.
 
   delta_t = r_t + discount * (1 - terminal_t) * V(s_{t+1}) - V(s_t);
@@ -66,7 +68,7 @@ def gae(rewards, values, next_values, terminals, ends, discount, lam):
   return adv, adv + values
 
 
-def clipped_surrogate(ratio, advantages, epsilon):
+def clipped_surrogate(ratio: Array, advantages: Array, epsilon: float) -> Array:
   """-mean(min(ratio * A, clip(ratio, 1 - eps, 1 + eps) * A))."""
   return -jnp.mean(jnp.minimum(ratio * advantages,
                                jnp.clip(ratio, 1.0 - epsilon, 1.0 + epsilon) * advantages))
@@ -76,30 +78,31 @@ class PPOLearner(networks.TanhGaussianPolicy):
   on_policy = True  # Trained on its own fresh rollouts (ailgin.run.onpolicy).
   stochastic = True  # Has log-probabilities: C40 applies.
 
-  def __init__(self, config: PPO, spec: networks.NetworkSpec, obs_dim, action_dim, discount):
+  def __init__(self, config: PPO, spec: networks.NetworkSpec, obs_dim: int, action_dim: int,
+               discount: float):
     self.config, self.discount = config, discount
     self.obs_dim, self.action_dim = obs_dim, action_dim
     self.window = None
-    self.policy = networks.Policy(action_dim, spec)
-    self.value = spec.critic_mlp(1)
+    self.policy: Any = networks.Policy(action_dim, spec)
+    self.value: Any = spec.critic_mlp(1)
     self.optimizer = optax.adam(config.learning_rate)
 
-  def init(self, key):
+  def init(self, key: Array) -> PPOState:
     k1, k2 = jax.random.split(key)
     obs = jnp.zeros((1, self.obs_dim))
     params = (self.policy.init(k1, obs), self.value.init(k2, obs))
     return PPOState(params[0], params[1], self.optimizer.init(params))
 
-  def values(self, value_params, obs):
+  def values(self, value_params: Params, obs: Array) -> Array:
     return self.value.apply(value_params, obs)[..., 0]
 
-  def sample(self, policy_params, obs, key):
+  def sample(self, policy_params: Params, obs: Array, key: Array) -> Tuple[Array, Array, Array]:
     """(action, pre-tanh sample, log prob) of training actions."""
     dist = self.dist(policy_params, obs)
     u = dist.sample_pre_tanh(key)
     return jnp.tanh(u), u, dist.log_prob_pre_tanh(u)
 
-  def loss(self, params, batch):
+  def loss(self, params: Tuple[Params, Params], batch: Batch) -> Tuple[Array, Info]:
     policy_params, value_params = params
     dist = self.dist(policy_params, batch.obs)
     logp = dist.log_prob_pre_tanh(batch.pre_tanh)
@@ -113,7 +116,7 @@ class PPOLearner(networks.TanhGaussianPolicy):
     loss = policy_loss + value_loss - self.config.entropy_cost * entropy
     return loss, {'policy_loss': policy_loss, 'value_loss': value_loss, 'entropy': entropy}
 
-  def update(self, state: PPOState, batch, key):
+  def update(self, state: PPOState, batch: Batch, key: Array) -> Tuple[PPOState, Info]:
     """C10 epochs of C11 minibatches over ``batch`` (flat [N, ...] transitions)."""
     n = batch.obs.shape[0]
     m = self.config.num_minibatches

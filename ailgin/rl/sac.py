@@ -1,6 +1,6 @@
 """Soft Actor-Critic with an entropy constraint (C16-C18), as a pure update function."""
 import dataclasses
-from typing import Any
+from typing import Any, Tuple
 
 import flax
 import gin
@@ -10,6 +10,7 @@ import optax
 
 from ailgin import absorbing, gradient
 from ailgin.rl import networks
+from ailgin.types import Array, Info, Params, Transition
 
 
 @flax.struct.dataclass
@@ -44,18 +45,19 @@ class SACLearner(networks.TanhGaussianPolicy):
   on_policy = False  # Trained from the replay.
   stochastic = True  # Has log-probabilities: C40 applies.
 
-  def __init__(self, config: SAC, spec: networks.NetworkSpec, obs_dim, action_dim, discount):
+  def __init__(self, config: SAC, spec: networks.NetworkSpec, obs_dim: int, action_dim: int,
+               discount: float):
     self.config = config
     self.discount = discount
     self.window = None  # One-step transitions.
     self.action_dim = action_dim
     self.obs_dim = obs_dim
-    self.policy = networks.Policy(action_dim, spec)
-    self.critic = networks.TwinCritic(spec)
+    self.policy: Any = networks.Policy(action_dim, spec)
+    self.critic: Any = networks.TwinCritic(spec)
     self.optimizer = optax.adam(config.learning_rate)
     self.target_entropy = action_dim * config.target_entropy_per_dimension
 
-  def init(self, key):
+  def init(self, key: Array) -> SACState:
     k1, k2 = jax.random.split(key)
     obs = jnp.zeros((1, self.obs_dim))
     act = jnp.zeros((1, self.action_dim))
@@ -66,7 +68,8 @@ class SACLearner(networks.TanhGaussianPolicy):
                     self.optimizer.init(policy_params), self.optimizer.init(critic_params),
                     self.optimizer.init(log_alpha))
 
-  def critic_loss(self, critic_params, state, batch, key):
+  def critic_loss(self, critic_params: Params, state: SACState, batch: Transition,
+                  key: Array) -> Tuple[Array, Info]:
     alpha = jnp.exp(state.log_alpha)
     next_obs = batch.next_obs
     next_actions, next_logp = self.dist(state.policy_params, next_obs).sample_and_log_prob(key)
@@ -80,7 +83,8 @@ class SACLearner(networks.TanhGaussianPolicy):
     loss = jnp.mean((q - jax.lax.stop_gradient(target)[None]) ** 2)
     return loss, {'critic_loss': loss, 'q_mean': q.mean()}
 
-  def policy_loss(self, policy_params, state, batch, key):
+  def policy_loss(self, policy_params: Params, state: SACState, batch: Transition,
+                  key: Array) -> Tuple[Array, Info]:
     alpha = jnp.exp(state.log_alpha)
     actions, logp = self.dist(policy_params, batch.obs).sample_and_log_prob(key)
     q = self.critic.apply(state.critic_params, batch.obs, actions).min(0)
@@ -88,16 +92,16 @@ class SACLearner(networks.TanhGaussianPolicy):
     loss = absorbing.ordinary_mean(alpha * logp - q, batch.obs)
     return loss, {'policy_loss': loss, 'entropy': -absorbing.ordinary_mean(logp, batch.obs)}
 
-  def alpha_loss(self, log_alpha, entropy):
+  def alpha_loss(self, log_alpha: Array, entropy: Array) -> Array:
     return log_alpha * (entropy - self.target_entropy)
 
-  def update(self, state: SACState, batch, key):
+  def update(self, state: SACState, batch: Transition, key: Array) -> Tuple[SACState, Info]:
     """One minibatch: critics, then policy, then temperature, then the target critics."""
     k_critic, k_policy = jax.random.split(key)
     critic_params, critic_opt, info = gradient.step(
         self.critic_loss, state.critic_params, state.critic_opt, self.optimizer, state, batch,
         k_critic, has_aux=True)
-    state = state.replace(critic_params=critic_params, critic_opt=critic_opt)
+    state = state.replace(critic_params=critic_params, critic_opt=critic_opt)  # type: ignore[attr-defined]
     policy_params, policy_opt, p_info = gradient.step(
         self.policy_loss, state.policy_params, state.policy_opt, self.optimizer, state, batch,
         k_policy, has_aux=True)
@@ -106,6 +110,7 @@ class SACLearner(networks.TanhGaussianPolicy):
                                             self.optimizer, entropy)
 
     target = optax.incremental_update(critic_params, state.target_critic_params, self.config.tau)
-    state = state.replace(policy_params=policy_params, policy_opt=policy_opt, log_alpha=log_alpha,
+    state = state.replace(  # type: ignore[attr-defined]
+        policy_params=policy_params, policy_opt=policy_opt, log_alpha=log_alpha,
                           alpha_opt=alpha_opt, target_critic_params=target)
     return state, {**info, **p_info, 'alpha': jnp.exp(log_alpha)}

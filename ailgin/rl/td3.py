@@ -1,6 +1,6 @@
 """TD3 (C19-C22): twin critics, target policy smoothing, delayed actor updates."""
 import dataclasses
-from typing import Any
+from typing import Any, Tuple
 
 import flax
 import flax.linen as nn
@@ -11,6 +11,7 @@ import optax
 
 from ailgin import absorbing, gradient
 from ailgin.rl import networks
+from ailgin.types import Array, Info, Params, Transition
 
 
 
@@ -55,20 +56,22 @@ class DeterministicPolicy(nn.Module):
                                  networks.activation_fn(self.spec.activation))(obs))
 
 
-def init_actor_critic(policy, critic, key, obs_dim, action_dim):
+def init_actor_critic(policy: nn.Module, critic: nn.Module, key: Array, obs_dim: int,
+                      action_dim: int) -> Tuple[Params, Params]:
   """Initial (policy params, critic params) of a deterministic actor and its critic."""
   k1, k2 = jax.random.split(key)
   obs, act = jnp.zeros((1, obs_dim)), jnp.zeros((1, action_dim))
   return policy.init(k1, obs), critic.init(k2, obs, act)
 
 
-def actor_optimizer(learning_rate, gradient_clipping):
+def actor_optimizer(learning_rate: float, gradient_clipping: float) -> optax.GradientTransformation:
   clip = float(gradient_clipping)
   adam = optax.adam(learning_rate)
   return adam if clip == float('inf') else optax.chain(optax.clip_by_global_norm(clip), adam)
 
 
-def smoothed_target(reward, terminal, discount, next_q1, next_q2):
+def smoothed_target(reward: Array, terminal: Array, discount: float, next_q1: Array,
+                    next_q2: Array) -> Array:
   """r + discount * (1 - terminal) * min(Q1', Q2') at the smoothed target action."""
   return reward + discount * (1.0 - terminal) * jnp.minimum(next_q1, next_q2)
 
@@ -77,26 +80,27 @@ class TD3Learner:
   on_policy = False  # Trained from the replay.
   stochastic = False  # Deterministic: no log-probability, so no C40.
 
-  def __init__(self, config: TD3, spec: networks.NetworkSpec, obs_dim, action_dim, discount):
+  def __init__(self, config: TD3, spec: networks.NetworkSpec, obs_dim: int, action_dim: int,
+               discount: float):
     self.config, self.discount = config, discount
     self.window = None  # One-step transitions.
     self.obs_dim, self.action_dim = obs_dim, action_dim
-    self.policy = DeterministicPolicy(action_dim, spec)
-    self.critic = networks.TwinCritic(spec)
+    self.policy: Any = DeterministicPolicy(action_dim, spec)
+    self.critic: Any = networks.TwinCritic(spec)
     self.policy_optimizer = actor_optimizer(config.policy_learning_rate, config.gradient_clipping)
     self.critic_optimizer = optax.adam(config.critic_learning_rate)
 
-  def init(self, key):
+  def init(self, key: Array) -> ActorCriticState:
     policy_params, critic_params = init_actor_critic(self.policy, self.critic, key, self.obs_dim,
                                                      self.action_dim)
     return ActorCriticState(policy_params, policy_params, critic_params, critic_params,
                     self.policy_optimizer.init(policy_params),
                     self.critic_optimizer.init(critic_params), jnp.zeros((), jnp.int32))
 
-  def mode(self, policy_params, obs):
+  def mode(self, policy_params: Params, obs: Array) -> Array:
     return self.policy.apply(policy_params, obs)
 
-  def target_action(self, state, next_obs, key):
+  def target_action(self, state: ActorCriticState, next_obs: Array, key: Array) -> Array:
     cfg = self.config
     shape = (next_obs.shape[0], self.action_dim)
     noise = jnp.clip(cfg.target_noise * jax.random.normal(key, shape),
@@ -104,7 +108,8 @@ class TD3Learner:
     action = jnp.clip(self.policy.apply(state.target_policy_params, next_obs) + noise, -1.0, 1.0)
     return absorbing.zero_action_at_absorbing(action, next_obs)
 
-  def critic_loss(self, critic_params, state, batch, key):
+  def critic_loss(self, critic_params: Params, state: ActorCriticState, batch: Transition,
+                  key: Array) -> Tuple[Array, Info]:
     next_a = self.target_action(state, batch.next_obs, key)
     q1n, q2n = self.critic.apply(state.target_critic_params, batch.next_obs, next_a)
     target = jax.lax.stop_gradient(
@@ -113,11 +118,12 @@ class TD3Learner:
     loss = jnp.mean((q - target[None]) ** 2)
     return loss, {'critic_loss': loss, 'q_mean': q.mean()}
 
-  def policy_loss(self, policy_params, critic_params, obs):
+  def policy_loss(self, policy_params: Params, critic_params: Params, obs: Array) -> Array:
     q1 = self.critic.apply(critic_params, obs, self.policy.apply(policy_params, obs))[0]
     return -absorbing.ordinary_mean(q1, obs)  # No actor update at absorbing states.
 
-  def update(self, state: ActorCriticState, batch, key):
+  def update(self, state: ActorCriticState, batch: Transition,
+             key: Array) -> Tuple[ActorCriticState, Info]:
     critic_params, critic_opt, info = gradient.step(
         self.critic_loss, state.critic_params, state.critic_opt, self.critic_optimizer, state,
         batch, key, has_aux=True)
@@ -141,11 +147,11 @@ class TD3Learner:
         policy_opt, critic_opt, state.step + 1)
     return state, {**info, 'policy_loss': policy_loss}
 
-  def act(self, policy_params, obs, key, behavior):
+  def act(self, policy_params: Params, obs: Array, key: Array, behavior: str) -> Array:
     return noisy_act(self.policy.apply(policy_params, obs), key, behavior, self.config.sigma)
 
 
-def noisy_act(action, key, behavior, sigma):
+def noisy_act(action: Array, key: Array, behavior: str, sigma: float) -> Array:
   """Behaviour of a deterministic policy (TD3, D4PG): ``stochastic`` adds N(0, sigma) noise
   (clipped to [-1, 1]); ``mode`` and ``average`` are the noise-free action, since the mode and
   the mean of a deterministic policy are its action."""

@@ -7,6 +7,7 @@ import json
 import math
 import os
 import shutil
+from typing import Any, Optional, Sequence
 
 import jax
 import numpy as np
@@ -91,10 +92,10 @@ def _decode(obj, arrays, structures, where):
   return obj
 
 
-def save_checkpoint(workdir, tree):
+def save_checkpoint(workdir: str, tree: Any) -> None:
   """Writes ``tree`` (dicts, lists, numbers, arrays and learner states) as one ``.npz`` of plain
   arrays plus its JSON description; no pickle, so loading runs no code."""
-  arrays = {}
+  arrays: dict = {}
   meta = {'format': CHECKPOINT_FORMAT, 'version': CHECKPOINT_VERSION,
           'tree': _encode(jax.device_get(tree), arrays)}
   _write(workdir, meta, arrays)
@@ -142,7 +143,7 @@ def _read(path, with_arrays=True):
   return meta, arrays
 
 
-def load_checkpoint(workdir, structures=None):
+def load_checkpoint(workdir: str, structures: Optional[dict] = None) -> Optional[dict]:
   """The tree ``save_checkpoint`` wrote, or None where ``workdir`` has no checkpoint.
 
   ``structures`` maps a path in the tree (``'/state/rl'``) to a pytree of the structure expected
@@ -156,7 +157,7 @@ def load_checkpoint(workdir, structures=None):
   return _decode(meta['tree'], arrays, structures or {}, '')
 
 
-def checkpoint_fields(workdir, names):
+def checkpoint_fields(workdir: str, names: Sequence[str]) -> Optional[list]:
   """The values of the plain top-level fields ``names`` of the workdir's checkpoint (None for a
   field it lacks), or None where there is no checkpoint; reads its description, not its arrays."""
   path = os.path.join(workdir, CHECKPOINT)
@@ -174,7 +175,7 @@ def _replay_node(tree):
     raise CheckpointError('the checkpoint has no replay to leave out') from e
 
 
-def portable_copy(workdir, dst):
+def portable_copy(workdir: str, dst: str) -> int:
   """Copies the run in ``workdir`` to ``dst`` with an empty replay; returns the checkpoint's size.
 
   Every file of the run (its config, logs, TensorBoard events, policy snapshots) is copied as it
@@ -202,7 +203,8 @@ class Checkpointer:
   statistics, the numpy generator, and the hash of the gin config and the seed of the run it
   belongs to."""
 
-  def __init__(self, workdir, replay, running_stats, rng, config_hash, seed):
+  def __init__(self, workdir: str, replay: Any, running_stats: Any, rng: np.random.Generator,
+               config_hash: str, seed: int):
     self.workdir, self.replay, self.running_stats = workdir, replay, running_stats
     self.rng, self.config_hash, self.seed = rng, config_hash, seed
 

@@ -14,7 +14,7 @@ of that text).
 """
 import dataclasses
 import hashlib
-from typing import Optional
+from typing import List, Optional, Tuple
 
 import gin
 
@@ -71,7 +71,7 @@ class Config:
   @classmethod
   def from_gin(cls) -> 'Config':
     """The configuration gin binds now (ailgin.config.parse first)."""
-    return cls(RunConfig(), ReplayConfig(), ImitationConfig())  # pylint: disable=no-value-for-parameter
+    return cls(RunConfig(), ReplayConfig(), ImitationConfig())  # type: ignore[call-arg]
 
 
 CLASSES = (RunConfig, ReplayConfig, ImitationConfig)
@@ -109,10 +109,11 @@ def legacy_config_str(text: str) -> str:
   body = text.rstrip('\n')
   blocks = body.split('\n\n')
   names = {c.__name__ for c in CLASSES}
-  moved, kept = [], []
+  moved: List[str] = []
+  kept: List[Tuple[str, str]] = []  # (section name, or '' for imports and macros; text)
   for block in blocks:
     header = block.split('\n', 1)[0]
-    name = header[len('# Parameters for '):-1] if header.startswith('# Parameters for ') else None
+    name = header[len('# Parameters for '):-1] if header.startswith('# Parameters for ') else ''
     if name in names:
       moved += [_rename(s, 'Experiment') for s in _statements(block)]
     else:
@@ -120,9 +121,9 @@ def legacy_config_str(text: str) -> str:
   if moved:
     section = ('# Parameters for Experiment:\n# ' + '=' * 78 + '\n'
                + '\n'.join(sorted(moved, key=lambda s: s.split(' =', 1)[0])))
-    sections = [(n, b) for n, b in kept if n is not None] + [('Experiment', section)]
+    sections = [(n, b) for n, b in kept if n] + [('Experiment', section)]
     sections.sort(key=lambda nb: nb[0].lower())
-    kept = [(n, b) for n, b in kept if n is None] + sections
+    kept = [(n, b) for n, b in kept if not n] + sections
   return '\n\n'.join(b for _, b in kept) + text[len(body):]
 
 

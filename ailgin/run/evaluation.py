@@ -2,12 +2,14 @@
 import fcntl
 import json
 import os
+from typing import Any, Callable, Optional, Sequence
 
 import jax
 import numpy as np
 
 from ailgin import absorbing
 from ailgin.run import runio
+from ailgin.types import Stats
 
 # The score table shipped with ailgin (read-only: ailgin never writes it unless a command is
 # given its path) and the user's, where ailgin-demos --update_scores and a run of an unscored task
@@ -17,7 +19,7 @@ SHIPPED_SCORES = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__
 SCORES_ENV = 'AILGIN_SCORES'
 
 
-def user_scores_path():
+def user_scores_path() -> str:
   """$AILGIN_SCORES, else $XDG_CONFIG_HOME/ailgin/scores.json (~/.config/ailgin/scores.json)."""
   if os.environ.get(SCORES_ENV):
     return os.path.abspath(os.environ[SCORES_ENV])
@@ -38,7 +40,7 @@ def _read_table(path):
   return table
 
 
-def load_scores():
+def load_scores() -> dict:
   """The shipped rows, each field of them replaced by the user table's, which adds rows too."""
   table = _read_table(SHIPPED_SCORES)
   for key, row in _read_table(user_scores_path()).items():
@@ -46,7 +48,7 @@ def load_scores():
   return table
 
 
-def update_scores(key, entry, path=None):
+def update_scores(key: str, entry: dict, path: Optional[str] = None) -> str:
   """Merges ``entry`` into row ``key`` of the score table ``path`` (the user's by default),
   under a lock, so that runs scoring tasks at once do not lose each other's rows."""
   path = path or user_scores_path()
@@ -59,7 +61,7 @@ def update_scores(key, entry, path=None):
   return path
 
 
-def expert_score(key):
+def expert_score(key: str) -> Optional[dict]:
   """The score-table row ``key`` (a task, or "<task>/<dataset>"), or None where it has no expert
   score yet (an Adroit dataset before its file was scored)."""
   entry = load_scores().get(key)
@@ -68,7 +70,7 @@ def expert_score(key):
   return entry
 
 
-def normalize(key, raw):
+def normalize(key: str, raw: float) -> Optional[float]:
   """(raw - random) / (expert - random) from the score table's row ``key``; None without one.
 
   Rows are keyed by task for the project's own demonstrations and by "<task>/<dataset>" where
@@ -80,7 +82,7 @@ def normalize(key, raw):
   return (raw - entry['random']) / (entry['expert'] - entry['random'])
 
 
-def random_returns(task, episodes, seed):
+def random_returns(task: str, episodes: int, seed: int) -> np.ndarray:
   """Returns of a uniform random policy on ``task``: one episode per env, each reset with a seed
   of (``seed``, SCORE_STREAM, i) and sampling actions from its own seeded action space."""
   from ailgin.tasks import envs  # pylint: disable=import-outside-toplevel
@@ -98,12 +100,12 @@ TRAIN_STREAM, EVAL_STREAM, DEMO_STREAM, SCORE_STREAM, SELECTION_STREAM = range(5
 REFILL_STREAM = 4  # A run's refill of a portable copy's replay (offpolicy.refill).
 
 
-def episode_seed(*parts):
+def episode_seed(*parts: int) -> int:
   """A reset seed determined by the run seed and the episode's position, nothing else."""
   return int(np.random.SeedSequence([int(p) for p in parts]).generate_state(1)[0])
 
 
-def run_episodes(envs, policy_fn, seeds):
+def run_episodes(envs: Sequence[Any], policy_fn: Callable, seeds: Sequence[int]) -> np.ndarray:
   """Runs one episode in each env in lockstep; ``policy_fn(raw obs [E, d]) -> actions [E, a]``.
 
   Returns the undiscounted environment returns, one per env.
@@ -128,12 +130,13 @@ class Evaluator:
   normalized with the score table's row ``score_key``; ``snapshot(state, stats, result)``, where
   given, keeps each evaluated policy (expert runs, ailgin.run.expert_policy)."""
 
-  def __init__(self, envs, seed, behavior, score_key, act, snapshot=None):
+  def __init__(self, envs: Sequence[Any], seed: int, behavior: str, score_key: str, act: Callable,
+               snapshot: Optional[Callable] = None):
     self.envs, self.seed, self.behavior, self.score_key = envs, seed, behavior, score_key
     self.act = act  # act(policy_params, stats, obs with flag, key, behavior) -> actions.
     self.snapshot = snapshot
 
-  def evaluate(self, state, stats):
+  def evaluate(self, state: Any, stats: Stats) -> dict:
     """Evaluates ``state``'s policy, appends the result to ``state.evals`` and returns it."""
     index = len(state.evals)
     key = jax.random.fold_in(jax.random.PRNGKey(self.seed), 1_000_000 + index)

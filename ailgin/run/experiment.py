@@ -9,6 +9,7 @@ TD3, D4PG) or ailgin.run.onpolicy (PPO).
 """
 import contextlib
 import sys
+from typing import Any, List, Optional, Tuple
 
 import jax
 import numpy as np
@@ -20,13 +21,14 @@ from ailgin.run import (checkpoints, configs, evaluation, expert_policy, metrics
                         onpolicy, replay as replay_lib)
 from ailgin.run.state import Loop, RunState, Schedule
 from ailgin.tasks import demos, envs
+from ailgin.types import Stats
 
 
 # A task's first run scores its random policy as ailgin-demos does by default.
 SCORE_EPISODES, SCORE_SEED = 50, 12345
 
 
-def scores(task, score_key, evals):
+def scores(task: str, score_key: str, evals: List[dict]) -> dict:
   """Area under the curve (mean of the evaluations) and final evaluation, raw and normalized."""
   raw = [e['return'] for e in evals]
   norm = [e['normalized_return'] for e in evals]
@@ -43,7 +45,7 @@ def scores(task, score_key, evals):
 class Experiment:
   """One run: its configuration (from gin, ailgin.run.configs) and the parts built from it."""
 
-  def __init__(self, workdir, seed, progress=True):
+  def __init__(self, workdir: str, seed: int, progress: bool = True):
     self.workdir, self.seed, self.progress = workdir, seed, progress
     self.config = cfg = configs.Config.from_gin()
     run, imitation = cfg.run, cfg.imitation
@@ -54,7 +56,8 @@ class Experiment:
     self.env = envs.make_env(run.task, seed=seed)
     self.obs_dim, self.action_dim = envs.dims(self.env)
     self.rng = np.random.default_rng(seed)
-    self.expert = self.demo_obs = None
+    self.expert: Optional[types.Transition] = None
+    self.demo_obs: Optional[np.ndarray] = None
     if imitation.imitation:
       self.make_demonstrations()
       self._score_if_unscored(imitation.demonstrations)
@@ -66,7 +69,7 @@ class Experiment:
     self.evaluator = self.make_evaluator()
     self.checkpoint = self.make_checkpointer()
 
-  def make_demonstrations(self):
+  def make_demonstrations(self) -> None:
     """Loads and selects the demonstrations (C32 absorbing processing); sets ``expert`` (their
     transitions), ``demo_obs`` and ``demo_returns``."""
     imitation = self.config.imitation
@@ -91,20 +94,22 @@ class Experiment:
     self.demo_returns = ([float(t['rewards'].sum()) for t in trajectories] if has_rewards
                          else None)
 
-  def make_learners(self):
+  def make_learners(self) -> Tuple[Any, Any, agent_lib.Agent]:
     """The RL learner (C8), the discriminator (None without imitation) and the agent."""
     flag_dim = self.obs_dim + 1
     config_cls, learner_cls = rl_lib.get(self.config.run.direct_rl_algorithm)
-    rl = learner_cls(config_cls(), networks.NetworkSpec(), flag_dim, self.action_dim,
+    rl = learner_cls(config_cls(), networks.NetworkSpec(),  # type: ignore[call-arg]
+                     flag_dim, self.action_dim,
                      self.config.run.discount)
     disc = reward_fn = None
     if self.config.imitation.imitation:
-      disc = discriminator.DiscriminatorLearner(discriminator.Discriminator(), flag_dim,
+      disc = discriminator.DiscriminatorLearner(
+          discriminator.Discriminator(), flag_dim,  # type: ignore[call-arg]
                                                 self.action_dim, self.config.run.discount)
       reward_fn = rewards.make_reward_fn()
     return rl, disc, agent_lib.Agent(rl, disc, reward_fn)
 
-  def make_replay(self):
+  def make_replay(self) -> replay_lib.FifoReplay:
     """The FIFO replay of RL transitions (C28) and the discriminator's (C43), one buffer."""
     replay, imitation = self.config.replay, self.config.imitation
     capacity = min(max(replay.max_replay_size,
@@ -112,7 +117,7 @@ class Experiment:
                    2 * self.schedule.num_env_steps)
     return replay_lib.FifoReplay(capacity, self.obs_dim + 1, self.action_dim)
 
-  def make_normalizer(self):
+  def make_normalizer(self) -> normalization.Normalizer:
     """C55's normalizer; fixed statistics come from the demonstrations."""
     mode, imitation = self.config.run.obs_normalization, self.config.imitation
     normalizer = normalization.Normalizer(mode, self.obs_dim, self.demo_obs)
@@ -127,7 +132,7 @@ class Experiment:
       normalizer.running.update(self.demo_obs)
     return normalizer
 
-  def make_sampler(self):
+  def make_sampler(self) -> offpolicy.BatchSampler:
     """The minibatches of the updates (C7, C28, C33 for the off-policy learners, C43)."""
     replay, imitation = self.config.replay, self.config.imitation
     expert_rl = (offpolicy.expert_batch_size(replay.batch_size, imitation.expert_replay)
@@ -136,7 +141,7 @@ class Experiment:
                                   replay.max_replay_size, imitation.gail_max_replay_size,
                                   expert_rl, self.rl.window)
 
-  def make_evaluator(self):
+  def make_evaluator(self) -> evaluation.Evaluator:
     """C29's evaluation; expert runs (policy_snapshots) keep the policy of every evaluation."""
     run = self.config.run
     snapshots = (expert_policy.snapshot_writer(self.workdir, run.eval_episodes)
@@ -145,11 +150,11 @@ class Experiment:
                                 self.seed, run.eval_behavior_policy_type, self.score_key,
                                 self.agent.act, snapshots)
 
-  def make_checkpointer(self):
+  def make_checkpointer(self) -> checkpoints.Checkpointer:
     return checkpoints.Checkpointer(self.workdir, self.replay, self.normalizer.running,
                                     self.rng, configs.config_hashes()[0], self.seed)
 
-  def make_loop(self, recorder):
+  def make_loop(self, recorder: Optional[metrics.Recorder]) -> Loop:
     """The bundle the loop of this run's learner works with (PPO: C7 environments)."""
     train_envs = (self.env,)
     if self.on_policy:
@@ -193,11 +198,11 @@ class Experiment:
             'rewards): returns are not normalized; ailgin-analyze --score=raw_avg reads them.',
             file=sys.stderr)
 
-  def stats(self):
+  def stats(self) -> Stats:
     """The normalization statistics of the raw observations now (C55)."""
     return self.normalizer.stats()
 
-  def fresh_state(self):
+  def fresh_state(self) -> RunState:
     """The state of a new run: fresh learners, the policy pretrained by BC where C34 says so."""
     key = jax.random.PRNGKey(self.seed)
     key, k_rl, k_disc = jax.random.split(key, 3)
@@ -206,6 +211,7 @@ class Experiment:
     bc_loss = None
     imitation = self.config.imitation
     if imitation.imitation and imitation.pretrain_with_bc:
+      assert self.expert is not None  # Imitation loads demonstrations.
       real = self.expert.obs[:, -1] == 0  # Absorbing transitions are not demonstrated.
       expert = types.index(self.expert, real)
       params, bc_loss = agent_lib.pretrain_bc(self.rl, rl_state.policy_params, expert,
@@ -213,7 +219,7 @@ class Experiment:
       rl_state = agent_lib.with_policy(rl_state, params)
     return RunState(rl=rl_state, disc=disc_state, key=key, bc_loss=bc_loss)
 
-  def load_checkpoint(self):
+  def load_checkpoint(self) -> Optional[dict]:
     """The workdir's checkpoint with its learner states rebuilt (None where there is none)."""
     key = jax.random.PRNGKey(0)
     structures = {'/state/rl': self.rl.init(key)}
@@ -221,7 +227,7 @@ class Experiment:
       structures['/state/disc'] = self.disc.init(key)
     return checkpoints.load_checkpoint(self.workdir, structures)
 
-  def check_checkpoint(self):
+  def check_checkpoint(self) -> None:
     """Raises ConfigError where the workdir holds the checkpoint of another run: one of another
     gin config, or of another seed (a checkpoint written before checkpoints kept their seed is
     taken to be this seed's)."""
@@ -267,7 +273,7 @@ class Experiment:
       raise ValueError(f'{len(state.evals)} evaluations at step {state.step}, where this '
                        f'schedule has {due}')
 
-  def refill(self, state, steps_per_snapshot):
+  def refill(self, state: RunState, steps_per_snapshot: int) -> None:
     """Refills the empty replay of a resumed run from its policy snapshots up to its step, then
     checkpoints (a run killed later resumes with this replay)."""
     prefixes = [p for p in expert_policy.snapshots(self.workdir)
@@ -285,13 +291,13 @@ class Experiment:
                      self.seed, self.config.imitation.explicit_absorbing_state)
     self.checkpoint(state)
 
-  def make_recorder(self, writer):
+  def make_recorder(self, writer: metrics.MetricsWriter) -> metrics.Recorder:
     imitation = self.config.imitation
     ratio = imitation.discriminator_to_rl_updates_ratio if imitation.imitation else 0
     return metrics.Recorder(writer, self.config.run.task, self.schedule.num_env_steps, ratio,
                             self.progress)
 
-  def run(self, refill_per_snapshot=0):
+  def run(self, refill_per_snapshot: int = 0) -> dict:
     """Trains to ``num_env_steps`` (resuming from the workdir's checkpoint) and returns scores.
 
     ``refill_per_snapshot``: where the checkpoint has no replay (a portable copy), first add

@@ -10,6 +10,7 @@ rather than be the last checkpoint (``ailgin-demos --pick_snapshot``).
 import io
 import json
 import os
+from typing import Any, Callable, Dict, List, Tuple
 
 import flax
 import gin
@@ -21,6 +22,7 @@ from ailgin import absorbing, config, normalization, rl
 from ailgin.rl import networks
 from ailgin.run import runio
 from ailgin.tasks import demos, envs
+from ailgin.types import Params, Stats
 
 # What builds an expert's policy network (C8 picks its learner: SAC, TD3, D4PG or PPO).
 POLICY_MACROS = ('task', 'direct_rl_algorithm', 'discount', 'num_policy_layers',
@@ -28,25 +30,26 @@ POLICY_MACROS = ('task', 'direct_rl_algorithm', 'discount', 'num_policy_layers',
 SNAPSHOT_DIR = 'policies'
 
 
-def learner(task):
+def learner(task: str) -> Any:
   """The expert's learner (C8 as bound) for ``task``, its networks from gin's bindings."""
   env = envs.make_env(task)
   obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
   config_cls, learner_cls = rl.get(gin.query_parameter('%direct_rl_algorithm'))
-  return learner_cls(config_cls(), networks.NetworkSpec(), obs_dim + 1, action_dim,
+  return learner_cls(config_cls(), networks.NetworkSpec(),  # type: ignore[call-arg]
+                     obs_dim + 1, action_dim,
                      gin.query_parameter('%discount'))
 
 
-def policy_fn(expert_learner, params, stats):
+def policy_fn(expert_learner: Any, params: Params, stats: Stats) -> Callable:
   """policy_fn(raw obs [E, d]) -> the policy's mode actions (C29 'mode')."""
   act = jax.jit(lambda o: expert_learner.mode(params, normalization.normalize(stats, o)))
   return lambda obs: np.asarray(act(jnp.asarray(absorbing.add_flag(obs))))
 
 
-def save(prefix, params, stats, metadata):
+def save(prefix: str, params: Params, stats: Stats, metadata: dict) -> None:
   """Writes ``<prefix>.npz`` (``params/<path>``, ``stats/mean``, ``stats/std``) and
   ``<prefix>.gin`` (POLICY_MACROS as bound now, ``metadata`` as comments), atomically."""
-  arrays = {f'params/{"/".join(k)}': np.asarray(v)
+  arrays: Dict[str, Any] = {f'params/{"/".join(k)}': np.asarray(v)
             for k, v in flax.traverse_util.flatten_dict(params).items()}
   arrays.update({f'stats/{k}': np.asarray(v) for k, v in stats.items()})
   buffer = io.BytesIO()
@@ -58,7 +61,7 @@ def save(prefix, params, stats, metadata):
   runio.atomic_write(prefix + '.gin', '\n'.join(lines) + '\n')
 
 
-def load(prefix):
+def load(prefix: str) -> tuple:
   """(task, policy_fn, params, stats) of a policy written by ``save``."""
   for ext in ('.npz', '.gin'):
     if not os.path.isfile(prefix + ext):
@@ -70,7 +73,7 @@ def load(prefix):
   return task, policy_fn(learner(task), params, stats), params, stats
 
 
-def read_arrays(prefix):
+def read_arrays(prefix: str) -> Tuple[Params, Stats]:
   """(params, stats) of ``<prefix>.npz``, as ``save`` wrote them."""
   try:
     with np.load(prefix + '.npz', allow_pickle=False) as f:
@@ -83,7 +86,7 @@ def read_arrays(prefix):
   return params, stats
 
 
-def metadata(prefix, key):
+def metadata(prefix: str, key: str) -> Any:
   """A provenance value ``save`` wrote as a ``# key: json`` comment of ``<prefix>.gin``."""
   with open(prefix + '.gin') as f:
     for line in f:
@@ -92,7 +95,7 @@ def metadata(prefix, key):
   return None
 
 
-def snapshots(workdir):
+def snapshots(workdir: str) -> List[str]:
   """Prefixes of the policy snapshots of an expert run, oldest first."""
   folder = os.path.join(workdir, SNAPSHOT_DIR)
   if not os.path.isdir(folder):
@@ -101,16 +104,16 @@ def snapshots(workdir):
           if name.endswith('.gin') and os.path.isfile(os.path.join(folder, name[:-4] + '.npz'))]
 
 
-def snapshot_step(prefix):
+def snapshot_step(prefix: str) -> int:
   """The env step at which the snapshot ``prefix`` was written."""
   return int(os.path.basename(prefix))
 
 
-def snapshot_prefix(workdir, step):
+def snapshot_prefix(workdir: str, step: int) -> str:
   return os.path.join(workdir, SNAPSHOT_DIR, f'{step:09d}')
 
 
-def snapshot_writer(workdir, eval_episodes):
+def snapshot_writer(workdir: str, eval_episodes: int) -> Callable:
   """snapshot(state, stats, result): writes the evaluated policy under <workdir>/policies/."""
   def snapshot(state, stats, result):
     with open(os.path.join(workdir, 'command.txt')) as f:

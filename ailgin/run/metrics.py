@@ -8,6 +8,7 @@ import math
 import os
 import sys
 import time
+from typing import Any, List, Optional, Sequence
 
 import gin
 import numpy as np
@@ -22,7 +23,7 @@ class MetricsWriter:
   ends with the same files as an uninterrupted one.
   """
 
-  def __init__(self, workdir, names=('train', 'eval')):
+  def __init__(self, workdir: str, names: Sequence[str] = ('train', 'eval')):
     self.workdir = workdir
     self.names = names
     self._tb = None
@@ -30,7 +31,7 @@ class MetricsWriter:
   def _paths(self, name):
     return (os.path.join(self.workdir, f'{name}.jsonl'), os.path.join(self.workdir, f'{name}.csv'))
 
-  def truncate(self, step):
+  def truncate(self, step: int) -> None:
     for name in self.names:
       jsonl, csv_path = self._paths(name)
       rows = self.read(name)
@@ -40,7 +41,7 @@ class MetricsWriter:
       if os.path.exists(csv_path):
         runio.atomic_write(csv_path, _csv_text(kept))
 
-  def read(self, name):
+  def read(self, name: str) -> List[dict]:
     jsonl, _ = self._paths(name)
     if not os.path.exists(jsonl):
       return []
@@ -50,13 +51,13 @@ class MetricsWriter:
     # by ailgin-sweep while the run goes on) or was cut off by a kill (dropped on resume).
     return [json.loads(line) for line in lines[:-1] if line.strip()]
 
-  def tensorboard(self, purge_step=None):
+  def tensorboard(self, purge_step: Optional[int] = None) -> Any:
     if self._tb is None:
       from tensorboardX import SummaryWriter  # pylint: disable=import-outside-toplevel
       self._tb = SummaryWriter(os.path.join(self.workdir, 'tb'), purge_step=purge_step)
     return self._tb
 
-  def write(self, name, row):
+  def write(self, name: str, row: dict) -> None:
     row = runio.jsonable({k: (float(v) if hasattr(v, 'dtype') else v) for k, v in row.items()})
     jsonl, csv_path = self._paths(name)
     with open(jsonl, 'a') as f:
@@ -69,7 +70,7 @@ class MetricsWriter:
         tb.add_scalar(f'{name}/{k}', v, row['step'])
     tb.flush()
 
-  def close(self):
+  def close(self) -> None:
     if self._tb is not None:
       tb, self._tb = self._tb, None
       tb.close()
@@ -95,12 +96,13 @@ class Recorder:
   Args: ``discriminator_ratio`` is C44 (discriminator steps per RL step), 0 without imitation.
   """
 
-  def __init__(self, writer, task, num_env_steps, discriminator_ratio, progress):
+  def __init__(self, writer: MetricsWriter, task: str, num_env_steps: int, discriminator_ratio: int,
+               progress: bool):
     self.writer, self.task, self.num_env_steps = writer, task, num_env_steps
     self.discriminator_ratio, self.progress = discriminator_ratio, progress
     self._last_print = 0.0
 
-  def update(self, state, info, rl_updates):
+  def update(self, state: Any, info: dict, rl_updates: int) -> None:
     """Keeps an update's logged values and counts its RL and discriminator gradient steps."""
     first_update = not state.last_info
     state.last_info = info
@@ -110,10 +112,10 @@ class Recorder:
       runio.atomic_write(os.path.join(self.writer.workdir, 'operative_config.gin'),
                    gin.operative_config_str())
 
-  def evaluation(self, result):
+  def evaluation(self, result: dict) -> None:
     self.writer.write('eval', result)
 
-  def train_row(self, state, steps_per_sec):
+  def train_row(self, state: Any, steps_per_sec: float) -> None:
     """Writes a train row (the episodes ended since the last one) and, every few seconds, the
     progress line."""
     ended, state.episodes = state.episodes, []
@@ -150,7 +152,7 @@ class NonFiniteLossError(RuntimeError):
   """A loss became NaN or infinite; the last good checkpoint is kept."""
 
 
-def check_finite(info, step, workdir):
+def check_finite(info: dict, step: int, workdir: str) -> None:
   """Raises NonFiniteLossError naming the non-finite logged values of an update."""
   bad = [k for k, v in info.items() if not math.isfinite(v)]
   if bad:

@@ -7,20 +7,24 @@ its parts (a ``Loop``) from ailgin.run.experiment.
 """
 import math
 import time
+from typing import Any, Dict, Optional, Sequence, Tuple
 
 import jax
 import numpy as np
 
 from ailgin import absorbing, types
 from ailgin.run import evaluation, metrics
+from ailgin.types import Params, Stats, Transition, UpdateBatches
+from ailgin.run.state import Loop, RunState
+from ailgin.run.replay import FifoReplay
 
 
-def updates_per_env_step(samples_per_insert, batch_size):
+def updates_per_env_step(samples_per_insert: int, batch_size: int) -> float:
   """RL batches per env step by the paper's rule (C27 vs C7): spi / B, fractional when B > spi."""
   return samples_per_insert / batch_size
 
 
-def update_calls_due(state, grad_updates_per_batch):
+def update_calls_due(state: RunState, grad_updates_per_batch: int) -> int:
   """Update calls (each of C56 = N updates) that the accumulated credit pays for now.
 
   After every env step past the warm-up the credit grows by C27 / C7 (``updates_per_env_step``);
@@ -33,7 +37,7 @@ def update_calls_due(state, grad_updates_per_batch):
   return calls
 
 
-def expert_batch_size(batch_size, expert_replay):
+def expert_batch_size(batch_size: int, expert_replay: float) -> int:
   """Expert transitions in each RL minibatch of ``batch_size`` for policy:expert ratio C33.
 
   round(C7 / (C33 + 1)), floored at one so that a finite C33 always replays the demonstrations:
@@ -46,7 +50,7 @@ def expert_batch_size(batch_size, expert_replay):
   return max(1, int(round(batch_size / (ratio + 1.0))))
 
 
-def one_step_windows(batch, window):
+def one_step_windows(batch: Transition, window: int) -> Transition:
   """Demonstrations are subsampled, not sequences: as n-step windows they have one valid step."""
   def pad(x):
     return np.concatenate([x[:, :, None], np.zeros(x.shape[:2] + (window - 1,) + x.shape[2:],
@@ -64,8 +68,9 @@ class BatchSampler:
   batches.
   """
 
-  def __init__(self, replay, expert, rng, batch_size, max_replay_size, gail_max_replay_size,
-               expert_rl=0, window=None):
+  def __init__(self, replay: FifoReplay, expert: Optional[Transition], rng: np.random.Generator,
+               batch_size: int, max_replay_size: int, gail_max_replay_size: int, expert_rl: int = 0,
+               window: Optional[int] = None):
     self.replay, self.expert, self.rng = replay, expert, rng
     self.batch_size, self.expert_rl, self.window = batch_size, expert_rl, window
     self.max_replay_size, self.gail_max_replay_size = max_replay_size, gail_max_replay_size
@@ -73,7 +78,7 @@ class BatchSampler:
   def _expert(self, shape):
     return types.index(self.expert, self.rng.integers(0, len(self.expert.obs), size=shape))
 
-  def rl(self, n):
+  def rl(self, n: int) -> Transition:
     b = self.batch_size - self.expert_rl
     if self.window:
       rl = self.replay.sample_sequences(self.rng, (n, b), self.max_replay_size, self.window)
@@ -86,7 +91,8 @@ class BatchSampler:
       rl = types.concatenate(rl, expert, axis=1)
     return rl
 
-  def discriminator(self, shape):
+  def discriminator(self,
+                    shape: Sequence[int]) -> Tuple[Optional[Transition], Optional[Transition]]:
     """(expert, policy) transitions of ``shape`` + (C7,), or (None, None) without
     demonstrations."""
     if self.expert is None:
@@ -95,14 +101,15 @@ class BatchSampler:
     return (self._expert(shape),
             self.replay.sample(self.rng, shape, self.gail_max_replay_size))
 
-  def update_batches(self, n, discriminator_steps):
+  def update_batches(self, n: int, discriminator_steps: int) -> UpdateBatches:
     """The batches of one update call: N RL minibatches, N x C44 discriminator ones."""
     rl = self.rl(n)
     expert, policy = self.discriminator((n, discriminator_steps))
     return types.UpdateBatches(expert=expert, policy=policy, rl=rl)
 
 
-def update(state, agent, batches, stats, num_updates, workdir):
+def update(state: RunState, agent: Any, batches: UpdateBatches, stats: Stats, num_updates: int,
+           workdir: str) -> Dict[str, float]:
   """One update call (``num_updates`` fused updates); returns its logged values as floats."""
   state.key, key = jax.random.split(state.key)
   state.rl, state.disc, info = agent.update(state.rl, state.disc, batches, stats,
@@ -112,8 +119,9 @@ def update(state, agent, batches, stats, num_updates, workdir):
   return info
 
 
-def add_step(replay, obs, action, next_obs, reward, terminated, truncated,
-             explicit_absorbing_state):
+def add_step(replay: FifoReplay, obs: np.ndarray, action: np.ndarray, next_obs: np.ndarray,
+             reward: float, terminated: bool, truncated: bool,
+             explicit_absorbing_state: bool) -> None:
   """Adds one env step to the replay (two transitions where C32 adds the absorbing one)."""
   t = absorbing.process(obs[None], action[None], next_obs[None], [terminated],
                         explicit_absorbing_state)
@@ -125,7 +133,8 @@ def add_step(replay, obs, action, next_obs, reward, terminated, truncated,
   replay.add(types.transitions(**t, reward=rewards, end=end))
 
 
-def refill(replay, env, agent, policies, steps_per_policy, seed, explicit_absorbing_state):
+def refill(replay: FifoReplay, env: Any, agent: Any, policies: Sequence[Tuple[Params, Stats]],
+           steps_per_policy: int, seed: int, explicit_absorbing_state: bool) -> None:
   """Adds ``steps_per_policy`` env steps of each policy's exploration behaviour to the replay.
 
   ``policies`` is a list of (params, normalization stats), e.g. an expert run's snapshots: a
@@ -150,14 +159,14 @@ def refill(replay, env, agent, policies, steps_per_policy, seed, explicit_absorb
         obs, _ = env.reset(seed=evaluation.episode_seed(seed, evaluation.REFILL_STREAM, i, episode))
 
 
-def reset(env, seed, state, normalizer):
+def reset(env: Any, seed: int, state: RunState, normalizer: Any) -> np.ndarray:
   """Starts the next training episode; its first observation joins online statistics."""
   obs, _ = env.reset(seed=evaluation.episode_seed(seed, evaluation.TRAIN_STREAM, state.episode))
   normalizer.observe(obs[None])
   return obs
 
 
-def train(state, loop):
+def train(state: RunState, loop: Loop) -> None:
   """Trains from ``state`` (a RunState, fresh or restored; advanced in place) to the schedule's
   ``num_env_steps`` with the parts of ``loop`` (a Loop of one env), then checkpoints.
 

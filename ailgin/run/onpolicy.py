@@ -12,7 +12,7 @@ absorbing -> absorbing transition under the current discriminator.
 """
 import sys
 import time
-from typing import NamedTuple
+from typing import Any, Callable, Dict, NamedTuple, Sequence, Tuple
 
 import jax
 import jax.numpy as jnp
@@ -22,6 +22,7 @@ from ailgin import absorbing, agent as agent_lib, normalization, types
 from ailgin.rl import ppo
 from ailgin.run import evaluation, metrics
 from ailgin.tasks import envs as envs_lib
+from ailgin.run.state import Loop, RunState
 
 
 class Steps(NamedTuple):
@@ -49,7 +50,7 @@ class Rollout(NamedTuple):
   terminal: types.Array
 
 
-def make_update(agent, discount):
+def make_update(agent: Any, discount: float) -> Tuple[Callable, Callable]:
   """The jitted iteration update of ``agent`` (whose learner is PPO) and its jitted sampler."""
   learner, disc = agent.rl, agent.discriminator
   gamma, lam = discount, learner.config.gae_lambda
@@ -87,12 +88,12 @@ def make_update(agent, discount):
   return jax.jit(update), sample
 
 
-def disc_steps_per_iteration(discriminator_steps, ppo_config):
+def disc_steps_per_iteration(discriminator_steps: int, ppo_config: ppo.PPO) -> int:
   """C44 discriminator steps per RL gradient step; PPO takes C10 x C11 of those."""
   return discriminator_steps * ppo_config.num_epochs * ppo_config.num_minibatches
 
 
-def fresh_env_state(envs, seed, normalizer):
+def fresh_env_state(envs: Sequence[Any], seed: int, normalizer: Any) -> dict:
   """The parallel environments' first observations and episode counters."""
   n = len(envs)
   obs = np.stack([env.reset(seed=evaluation.episode_seed(seed, evaluation.TRAIN_STREAM, i))[0]
@@ -102,7 +103,8 @@ def fresh_env_state(envs, seed, normalizer):
           'sims': None}
 
 
-def collect(envs, state, sample, stats, unroll_length, seed, normalizer):
+def collect(envs: Sequence[Any], state: RunState, sample: Callable, stats: types.Stats,
+            unroll_length: int, seed: int, normalizer: Any) -> Steps:
   """C9 steps of every environment with the current policy; returns [T, B] arrays.
 
   Actions are sampled with the normalization ``stats`` the update will use too (online
@@ -127,7 +129,7 @@ def collect(envs, state, sample, stats, unroll_length, seed, normalizer):
     for i in np.flatnonzero(term | trunc):
       state.end_episode(es['returns'][i], es['lengths'][i])
       es['returns'][i], es['lengths'][i] = 0.0, 0
-      obs[i] = envs[i].reset(
+      obs[i] = envs[int(i)].reset(
           seed=evaluation.episode_seed(seed, evaluation.TRAIN_STREAM, es['next_episode']))[0]
       es['next_episode'] += 1
       normalizer.observe(obs[i][None])
@@ -136,7 +138,7 @@ def collect(envs, state, sample, stats, unroll_length, seed, normalizer):
   return Steps(*(np.stack(field) for field in zip(*out)))
 
 
-def to_transitions(roll, explicit_absorbing_state):
+def to_transitions(roll: Steps, explicit_absorbing_state: bool) -> Tuple[Rollout, types.Transition]:
   """[T, B] rollout -> the update's inputs and the discriminator replay's transitions."""
   obs, nxt = absorbing.add_flag(roll.obs), absorbing.add_flag(roll.next_obs)
   term = roll.terminated
@@ -155,8 +157,9 @@ def to_transitions(roll, explicit_absorbing_state):
   return rollout, replay
 
 
-def iteration(state, envs, seed, update, sample, unroll_length, replay, sampler, disc_steps,
-              normalizer, explicit_absorbing_state):
+def iteration(state: RunState, envs: Sequence[Any], seed: int, update: Callable, sample: Callable,
+              unroll_length: int, replay: Any, sampler: Any, disc_steps: int, normalizer: Any,
+              explicit_absorbing_state: bool) -> Dict[str, float]:
   """One iteration: collect C7 x C9 steps, add them to the discriminator's replay, then the
   fused update (``disc_steps`` discriminator steps, then PPO); returns the logged values."""
   stats = normalizer.stats()
@@ -169,11 +172,11 @@ def iteration(state, envs, seed, update, sample, unroll_length, replay, sampler,
   return {k: float(v) for k, v in info.items()}
 
 
-def save_envs(envs, state):
+def save_envs(envs: Sequence[Any], state: RunState) -> None:
   state.envs['sims'] = [envs_lib.get_state(env) for env in envs]
 
 
-def restore_envs(envs, state, seed, normalizer):
+def restore_envs(envs: Sequence[Any], state: RunState, seed: int, normalizer: Any) -> None:
   """Continues each env's episode where it was saved; an env whose simulator state could not be
   read (envs.get_state: None) starts a new episode instead, its interrupted one dropped."""
   es = state.envs
@@ -192,7 +195,7 @@ def restore_envs(envs, state, seed, normalizer):
     normalizer.observe(es['obs'][i][None])
 
 
-def train(state, loop):
+def train(state: RunState, loop: Loop) -> None:
   """Trains from ``state`` (a RunState, fresh or restored, its ``envs`` set where it was saved;
   advanced in place) to the schedule's ``num_env_steps`` with the parts of ``loop`` (a Loop of
   C7 environments, whose episodes reset with seeds of (``loop.seed``, TRAIN_STREAM, i)), then

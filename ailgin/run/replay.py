@@ -4,6 +4,7 @@ The RL replay (C28) and the discriminator's replay of policy transitions (C43) s
 stream of agent transitions and differ only in how many recent ones they keep, so one store
 of capacity max(C28, C43) serves both: each samples uniformly from its own window.
 """
+from typing import Sequence
 import numpy as np
 
 from ailgin.types import STORED, Transition
@@ -13,7 +14,7 @@ class FifoReplay:
   """Transitions (ailgin.types) of ``obs_dim``-sized observations (absorbing indicator
   included) and ``action_dim``-sized actions, float32; ``data`` holds them by field."""
 
-  def __init__(self, capacity, obs_dim, action_dim):
+  def __init__(self, capacity: int, obs_dim: int, action_dim: int):
     self.capacity = int(capacity)
     shapes = {'obs': (obs_dim,), 'next_obs': (obs_dim,), 'action': (action_dim,)}
     self.data = {k: np.zeros((self.capacity,) + shapes.get(k, ()), np.float32) for k in STORED}
@@ -29,7 +30,7 @@ class FifoReplay:
       self.data[k][idx] = getattr(transitions, k)
     self.next_index += n
 
-  def sample(self, rng, shape, window):
+  def sample(self, rng: np.random.Generator, shape: Sequence[int], window: int) -> Transition:
     """Uniform sample of ``shape`` transitions from the last ``window`` added."""
     size = min(len(self), int(window))
     if size == 0:
@@ -38,7 +39,8 @@ class FifoReplay:
     idx = (self.next_index - 1 - offsets) % self.capacity
     return Transition(mask=None, **{k: v[idx] for k, v in self.data.items()})
 
-  def sample_sequences(self, rng, shape, window, n):
+  def sample_sequences(self, rng: np.random.Generator, shape: Sequence[int], window: int,
+                       n: int) -> Transition:
     """Windows of ``n`` consecutive transitions starting uniformly in the last ``window``.
 
     Returns fields of shape ``shape + (n,) + field shape`` and ``mask``: true for the steps
@@ -56,12 +58,12 @@ class FifoReplay:
     return Transition(mask=((absolute < self.next_index) & ~ended_before).astype(np.float32),
                       **out)
 
-  def state_dict(self):
+  def state_dict(self) -> dict:
     n = len(self)
     idx = (self.next_index - n + np.arange(n)) % self.capacity  # Oldest first.
     return {'next_index': self.next_index, 'data': {k: v[idx] for k, v in self.data.items()}}
 
-  def load_state_dict(self, state):
+  def load_state_dict(self, state: dict) -> None:
     """Restores ``state_dict``'s output; ValueError where it does not fit this replay."""
     data, next_index = state.get('data'), state.get('next_index')
     if not isinstance(data, dict) or set(data) != set(self.data):

@@ -7,11 +7,12 @@ import math
 import os
 import shlex
 import tempfile
+from typing import Any, Sequence, Union
 
 import numpy as np
 
 
-def atomic_write(path, data):
+def atomic_write(path: str, data: Union[str, bytes]) -> None:
   """Writes ``data`` (str or bytes) to ``path`` through a temporary file and ``os.replace``."""
   directory = os.path.dirname(os.path.abspath(path))
   os.makedirs(directory, exist_ok=True)
@@ -34,7 +35,7 @@ def atomic_write(path, data):
 TMP_PREFIX = '.ailgin-'  # Of atomic_write's temporary files.
 
 
-def remove_stale_temporaries(directory):
+def remove_stale_temporaries(directory: str) -> int:
   """Removes what interrupted atomic writes (a kill between write and rename) left in
   ``directory`` and its subdirectories (policies/); returns how many. Only a run's own process
   writes its directory, so at its start every such file is stale."""
@@ -46,7 +47,7 @@ def remove_stale_temporaries(directory):
   return len(stale)
 
 
-def command_line(argv):
+def command_line(argv: Sequence[str]) -> str:
   """The command as a user would type it: console-script or ``python -m`` form, then the args."""
   program = os.path.basename(argv[0])
   if program.endswith('.py'):
@@ -58,7 +59,7 @@ def command_line(argv):
   return ' '.join([program] + [shlex.quote(a) for a in argv[1:]])
 
 
-def jsonable(value):
+def jsonable(value: Any) -> Any:
   """``value`` as standard JSON: infinities as 'inf' / '-inf', NaN as null (JSON has neither)."""
   if isinstance(value, float) and math.isinf(value):
     return 'inf' if value > 0 else '-inf'
@@ -73,11 +74,11 @@ def jsonable(value):
   return value
 
 
-def write_json(path, obj):
+def write_json(path: str, obj: Any) -> None:
   atomic_write(path, json.dumps(jsonable(obj), indent=2, sort_keys=False, allow_nan=False) + '\n')
 
 
-def require_new_directory(path):
+def require_new_directory(path: str) -> None:
   """Raises FileExistsError where ``path`` is a directory with something in it."""
   if os.path.exists(path) and os.listdir(path):
     raise FileExistsError(f'{path} exists and is not empty; name a new directory.')

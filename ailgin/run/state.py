@@ -24,16 +24,16 @@ class RunState:
   rl_updates: int = 0  # RL gradient steps so far.
   discriminator_updates: int = 0  # Discriminator gradient steps so far.
   last_info: dict = dataclasses.field(default_factory=dict)  # The last update's logged values.
-  envs: Optional[dict] = None  # PPO's parallel environments (ailgin.run.onpolicy).
+  envs: Any = None  # PPO's parallel environments, a dict (ailgin.run.onpolicy).
 
-  def end_episode(self, episode_return, length):
+  def end_episode(self, episode_return: float, length: int) -> None:
     """Records an ended training episode (logged with the next train row)."""
     self.last_return = float(episode_return)
     self.episodes.append((float(episode_return), int(length)))
     self.since_eval.append(int(length))
     self.episode += 1
 
-  def to_dict(self):
+  def to_dict(self) -> dict:
     """The checkpoint form: a dict of the fields (``envs`` only where there are some)."""
     out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
     if out['envs'] is None:
@@ -41,7 +41,7 @@ class RunState:
     return out
 
   @classmethod
-  def from_dict(cls, data):
+  def from_dict(cls, data: dict) -> 'RunState':
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = set(data) - names
     if unknown:
@@ -58,7 +58,8 @@ class Schedule:
   log_interval: int  # Env steps between train rows (off-policy; on-policy logs every iteration).
 
   @classmethod
-  def spread(cls, num_env_steps, num_evaluations, checkpoint_interval, log_interval):
+  def spread(cls, num_env_steps: int, num_evaluations: int, checkpoint_interval: int,
+             log_interval: int) -> 'Schedule':
     """``num_evaluations`` evaluations evenly spread over the run, the last at its end."""
     steps = tuple(int(round(k * num_env_steps / num_evaluations))
                   for k in range(1, num_evaluations + 1))

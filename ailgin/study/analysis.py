@@ -24,6 +24,7 @@ figures over task groups (GROUPS). Everything random (halves, bootstrap) is seed
 import math
 import warnings
 import zlib
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 import pandas as pd
@@ -41,7 +42,7 @@ INTERACTION_COLUMNS = ['choice_a', 'value_a', 'choice_b', 'value_b', 'group', 'p
                        'p95_mean', 'p95_std', 'n_runs', 'few_runs']
 
 
-def select_runs(df, score='avg', failed='exclude'):
+def select_runs(df: pd.DataFrame, score: str = 'avg', failed: str = 'exclude') -> pd.DataFrame:
   """The runs analysed and a count of what was left out.
 
   ``failed``: 'exclude' drops runs whose status is not 'done'; 'zero' scores them 0 (the
@@ -73,7 +74,7 @@ def select_runs(df, score='avg', failed='exclude'):
   return out[~unscored].reset_index(drop=True), counts
 
 
-def task_groups(tasks):
+def task_groups(tasks: Sequence[str]) -> Dict[str, Tuple[str, ...]]:
   """Group name -> tasks present: 'all', then the paper's groups that have a task here."""
   groups = {'all': tuple(tasks)}
   for name, members in GROUPS.items():
@@ -90,7 +91,7 @@ def _value_order(values):
     return sorted(values)
 
 
-def interpolated_quantile(sorted_scores, q):
+def interpolated_quantile(sorted_scores: np.ndarray, q: float) -> float:
   """Quantile ``q`` of ascending scores by linear interpolation (numpy's default method)."""
   n = len(sorted_scores)
   if n == 0:
@@ -108,7 +109,7 @@ class Prepared:
   lists the value strings of choice j in order (numeric order where they are numbers).
   """
 
-  def __init__(self, runs, score, choices=None):
+  def __init__(self, runs: pd.DataFrame, score: str, choices: Optional[Sequence[str]] = None):
     self.score = score
     self.choices = list(choices if choices is not None else results.choice_columns(runs))
     unknown = [c for c in self.choices if c not in runs.columns]
@@ -131,16 +132,17 @@ class Prepared:
         codes[:, j] = pd.Index(self.values[j], dtype=object).get_indexer(sub[c])
       self.codes[task] = codes
 
-  def column(self, task, j):
+  def column(self, task: str, j: int) -> np.ndarray:
     return self.codes[task][:, j]
 
-  def combined(self, task, ja, jb):
+  def combined(self, task: str, ja: int, jb: int) -> np.ndarray:
     """Codes of the pair (A, B) as one choice: a * len(B) + b where both are active."""
     a, b = self.codes[task][:, ja].astype(np.int32), self.codes[task][:, jb].astype(np.int32)
     return np.where((a >= 0) & (b >= 0), a * len(self.values[jb]) + b, -1)
 
 
-def grouped_quantiles(scores, codes, num_values, q, order=None):
+def grouped_quantiles(scores: np.ndarray, codes: np.ndarray, num_values: int, q: float,
+                      order: Optional[np.ndarray] = None) -> Tuple[np.ndarray, np.ndarray]:
   """Quantile ``q`` of ``scores`` (ascending) per code 0..num_values-1 and the counts.
 
   ``order`` may be a precomputed stable argsort of ``codes``; the scores within each code
@@ -218,7 +220,8 @@ def _nanmean_std(halves):
     return np.nanmean(halves, axis=0), np.nanstd(halves, axis=0)
 
 
-def conditional_percentile(prep, q=0.95, num_halves=20, seed=0, min_runs=20, progress=None):
+def conditional_percentile(prep: Prepared, q: float = 0.95, num_halves: int = 20, seed: int = 0,
+                           min_runs: int = 20, progress: Optional[Callable] = None) -> pd.DataFrame:
   """The paper's conditional 95th percentile of every choice.
 
   Columns: choice, value, group (a task or a task group), p95_all (all runs), p95_mean and
@@ -241,7 +244,8 @@ def conditional_percentile(prep, q=0.95, num_halves=20, seed=0, min_runs=20, pro
                                      'p95_std', 'n_runs', 'few_runs'])
 
 
-def interaction(prep, choice_a, choice_b, q=0.95, num_halves=20, seed=0, min_runs=20):
+def interaction(prep: Prepared, choice_a: str, choice_b: str, q: float = 0.95, num_halves: int = 20,
+                seed: int = 0, min_runs: int = 20) -> pd.DataFrame:
   """Conditional percentile of choice A (panels) x choice B (bars), on runs with both active.
 
   Columns: choice_a, value_a, choice_b, value_b, group, p95_all, p95_mean, p95_std, n_runs,
@@ -270,7 +274,7 @@ def _index(prep, choice):
   return prep.choices.index(choice)
 
 
-def top_ratio(prep, fraction=0.05):
+def top_ratio(prep: Prepared, fraction: float = 0.05) -> pd.DataFrame:
   """Per task: frequency of each value among the top ``fraction`` of the runs where the choice
   is active, over its frequency among all those runs. Columns: choice, value, task,
   top5_ratio, n_top, n_runs."""
@@ -296,7 +300,7 @@ def top_ratio(prep, fraction=0.05):
   return pd.DataFrame(rows, columns=['choice', 'value', 'task', 'top5_ratio', 'n_top', 'n_runs'])
 
 
-def quantile_table(runs):
+def quantile_table(runs: pd.DataFrame) -> pd.DataFrame:
   """The appendix tables: per task and score (final, avg), the 90/95/99% quantiles and max."""
   rows = []
   for task, sub in runs.groupby('task', sort=True):
@@ -307,7 +311,7 @@ def quantile_table(runs):
   return pd.DataFrame(rows, columns=['task', 'score', 'q90', 'q95', 'q99', 'max', 'n_runs'])
 
 
-def importance(percentiles, group='all'):
+def importance(percentiles: pd.DataFrame, group: str = 'all') -> pd.DataFrame:
   """Choices ranked by the spread (max - min) of ``p95_all`` across their values in ``group``.
 
   Columns: choice, importance, best_value, best_p95, worst_value, worst_p95, num_values.
@@ -325,7 +329,7 @@ def importance(percentiles, group='all'):
   return out.sort_values('importance', ascending=False, kind='stable').reset_index(drop=True)
 
 
-def sets(runs, choice_a, choice_b):
+def sets(runs: pd.DataFrame, choice_a: str, choice_b: str) -> bool:
   """Whether ``choice_a`` sets ``choice_b`` in these runs: ``choice_b`` takes two values or more,
   and all runs with one value of ``choice_a`` share one value of ``choice_b`` (App. D's C42 per
   C45 regularizer in the regularizer comparison). Then B's statistics repeat A's, and an
@@ -335,10 +339,10 @@ def sets(runs, choice_a, choice_b):
   return bool((runs.groupby(choice_a)[choice_b].nunique() == 1).all())
 
 
-def set_by(runs, pairs):
+def set_by(runs: pd.DataFrame, pairs: Sequence[Tuple[str, str]]) -> Dict[str, str]:
   """{B: A} for the pairs (A, B) of which one choice ``sets`` the other in ``runs`` (where each
   sets the other, the pair's second is set by its first)."""
-  out = {}
+  out: Dict[str, str] = {}
   for a, b in pairs:
     if sets(runs, a, b):
       out.setdefault(b, a)
@@ -347,7 +351,7 @@ def set_by(runs, pairs):
   return out
 
 
-def interaction_strength(table):
+def interaction_strength(table: pd.DataFrame) -> float:
   """Departure from additivity of a two-way table [A, B] of percentiles: the largest
   |P[a, b] - row mean - column mean + grand mean| over the cells (nan where < 2 x 2)."""
   table = np.asarray(table, np.float64)
@@ -360,7 +364,9 @@ def interaction_strength(table):
   return float(np.abs(resid).max())
 
 
-def strongest_interactions(prep, top=5, q=0.95, group='all', candidates=None, progress=None):
+def strongest_interactions(prep: Prepared, top: int = 5, q: float = 0.95, group: str = 'all',
+                           candidates: Optional[Sequence[str]] = None,
+                           progress: Optional[Callable] = None) -> pd.DataFrame:
   """Pairs of choices ranked by ``interaction_strength`` of their point-estimate table in
   ``group``; pairs whose full grid of values is not observed are skipped. Columns:
   choice_a, choice_b, strength."""
@@ -384,7 +390,8 @@ def strongest_interactions(prep, top=5, q=0.95, group='all', candidates=None, pr
   return out.head(top).reset_index(drop=True)
 
 
-def weighted_trimmed_mean(values, counts, proportion=0.25):
+def weighted_trimmed_mean(values: np.ndarray, counts: np.ndarray,
+                          proportion: float = 0.25) -> np.ndarray:
   """scipy.stats.trim_mean of the sample holding ``counts[i]`` copies of ``values[i]``
   (``values`` ascending; ``counts`` may be [reps, n] for many samples at once): floor(p N)
   items are cut from each end, N = sum of counts."""
@@ -426,7 +433,8 @@ def _iqm_interval(strata_counts, reps, ci):
   return tuple(float(x) for x in np.quantile(samples, [alpha, 1 - alpha]))
 
 
-def stratified_bootstrap_iqm(strata, reps=1000, seed=0, max_atoms=50, ci=0.95):
+def stratified_bootstrap_iqm(strata: Sequence[np.ndarray], reps: int = 1000, seed: int = 0,
+                             max_atoms: int = 50, ci: float = 0.95) -> Tuple[float, float, float]:
   """IQM of the pooled runs and its percentile interval from a stratified bootstrap.
 
   ``strata``: one array of scores per task; each bootstrap sample redraws every task's runs
@@ -441,7 +449,8 @@ def stratified_bootstrap_iqm(strata, reps=1000, seed=0, max_atoms=50, ci=0.95):
   return float(weighted_trimmed_mean(pooled, np.ones(len(pooled)))), low, high
 
 
-def iqm(prep, reps=1000, seed=0, max_atoms=50, ci=0.95, progress=None):
+def iqm(prep: Prepared, reps: int = 1000, seed: int = 0, max_atoms: int = 50, ci: float = 0.95,
+        progress: Optional[Callable] = None) -> pd.DataFrame:
   """Interquartile mean per choice value and task group with stratified-bootstrap intervals.
 
   A task's resamples are drawn once per value and shared by every group holding the task.
@@ -471,7 +480,7 @@ def iqm(prep, reps=1000, seed=0, max_atoms=50, ci=0.95, progress=None):
                                      'n_runs'])
 
 
-def expected_max(sorted_scores, k):
+def expected_max(sorted_scores: np.ndarray, k: int) -> float:
   """E[max of k draws with replacement] from the empirical distribution of ascending scores:
   sum_i s_(i) ((i / n)^k - ((i - 1) / n)^k)."""
   n = len(sorted_scores)
@@ -481,7 +490,8 @@ def expected_max(sorted_scores, k):
   return float(np.sum(sorted_scores * ((i / n) ** k - ((i - 1) / n) ** k)))
 
 
-def expected_best(prep, budgets=(1, 2, 4, 8, 16, 32, 64), groups=None):
+def expected_best(prep: Prepared, budgets: Sequence[int] = (1, 2, 4, 8, 16, 32, 64),
+                  groups: Optional[Sequence[str]] = None) -> pd.DataFrame:
   """Expected best score of k configurations drawn at random with each value, per task,
   averaged over the tasks of each group. Columns: choice, value, group, k, expected_best."""
   groups = groups or list(prep.groups)
@@ -498,11 +508,11 @@ def expected_best(prep, budgets=(1, 2, 4, 8, 16, 32, 64), groups=None):
   return pd.DataFrame(rows, columns=['choice', 'value', 'group', 'k', 'expected_best'])
 
 
-def top_configurations(runs, num=5, score='avg'):
+def top_configurations(runs: pd.DataFrame, num: int = 5, score: str = 'avg') -> pd.DataFrame:
   """Per task, the ``num`` configurations with the best mean ``score`` over seeds, with their
   mean normalized evaluation curve. Returns {task: [(config_id, score, curve array)]}."""
   curve_cols = _curve_columns(runs)
-  out = {}
+  out: Dict[str, list] = {}
   if 'config_id' not in runs.columns:
     return out
   for task, sub in runs.groupby('task', sort=True):
@@ -521,12 +531,12 @@ def _curve_columns(runs):
 CELL_COLUMNS = ('eval_index', 'env_steps', 'normalized_return', 'episode_length', 'n_runs')
 
 
-def cell_choices(cells):
+def cell_choices(cells: pd.DataFrame) -> List[str]:
   """The choices a cell_curves table is keyed by, in order."""
   return [c for c in cells.columns if c not in ('task', *CELL_COLUMNS)]
 
 
-def cell_curves(runs, choices):
+def cell_curves(runs: pd.DataFrame, choices: Sequence[str]) -> pd.DataFrame:
   """Per task and combination of the ``choices``' values (a cell): the mean over its runs of
   the normalized return and of the training-episode length at each evaluation (the paper's
   reward-function x absorbing-state figure reads both).
@@ -546,7 +556,8 @@ def cell_curves(runs, choices):
   return pd.DataFrame(rows, columns=['task', *choices, *CELL_COLUMNS])
 
 
-def best_variants(runs, choice, variants, score='avg'):
+def best_variants(runs: pd.DataFrame, choice: str, variants: Sequence[str],
+                  score: str = 'avg') -> pd.DataFrame:
   """The paper's comparison at the best configuration (e.g. of regularizers): per task and value
   of ``choice``, the combination of the ``variants`` choices with the best mean ``score`` over
   its runs (seeds), with that mean, the std, the number of runs and the mean normalized curve.

@@ -7,6 +7,7 @@ import socket
 import sys
 import threading
 import time
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 from ailgin.run import runio
 from ailgin.study import processes
@@ -15,17 +16,17 @@ from ailgin.study import processes
 class LocalExecutor:
   """Up to ``workers`` runs at once, each a subprocess of this machine."""
 
-  def __init__(self, index, workers, cores_per_run=1):
+  def __init__(self, index: Any, workers: int, cores_per_run: int = 1):
     self.index, self.cores_per_run, self.cwd = index, cores_per_run, os.getcwd()
     self.pool = concurrent.futures.ThreadPoolExecutor(max_workers=workers)
 
-  def submit(self, rid, args, log_path):
+  def submit(self, rid: str, args: List[str], log_path: str) -> Any:
     def job():
       self.index.set(rid, status='running', started=time.time(), error=None)
       processes.execute_run(args, log_path, self.cores_per_run, self.cwd)
     return self.pool.submit(job)
 
-  def shutdown(self):
+  def shutdown(self) -> None:
     self.pool.shutdown()
 
 
@@ -41,7 +42,7 @@ class SweepNotSeen(RuntimeError):
   """A Ray node that does not see what a run needs at the driver's paths: the sweep directory
   (its token) or a gin file."""
 
-  def __init__(self, node, host, path):
+  def __init__(self, node: str, host: str, path: str):
     super().__init__(node, host, path)
     self.node, self.host, self.path = node, host, path
 
@@ -49,7 +50,8 @@ class SweepNotSeen(RuntimeError):
     return f'node {self.node[:8]} on host {self.host} does not see {self.path}'
 
 
-def ray_run(check, needed, args, log_path, cores_per_run, cwd, env):
+def ray_run(check: Tuple[str, str], needed: Sequence[str], args: List[str], log_path: str,
+            cores_per_run: int, cwd: str, env: Dict[str, str]) -> None:
   """A run as a Ray task: ``execute_run`` once this node reads the driver's token at ``check``
   (token path, token) and has every path of ``needed``; else SweepNotSeen, before anything is
   written."""
@@ -77,8 +79,9 @@ class RayExecutor:
   gin files is reported once (a line to ``out``) and given no more runs; its run goes to
   another."""
 
-  def __init__(self, index, address=None, cpus_per_run=1, gpus_per_run=0, max_retries=3,
-               num_cpus=None, cores_per_run=0, out=None):
+  def __init__(self, index: Any, address: Optional[str] = None, cpus_per_run: float = 1,
+               gpus_per_run: float = 0, max_retries: int = 3, num_cpus: Optional[int] = None,
+               cores_per_run: int = 0, out: Any = None):
     try:
       import ray  # pylint: disable=import-outside-toplevel
     except ImportError as e:
@@ -88,7 +91,8 @@ class RayExecutor:
     self.needs = {'CPU': cpus_per_run, 'GPU': gpus_per_run}
     self.check = (os.path.join(os.path.dirname(index.path), NODE_CHECK), os.urandom(16).hex())
     runio.atomic_write(*self.check)
-    self.unseen, self.lock = set(), threading.Lock()  # Nodes given no more runs.
+    self.unseen: set = set()
+    self.lock = threading.Lock()  # Nodes given no more runs.
     if not ray.is_initialized():  # No address: a Ray of this process, not a cluster found.
       ray.init(address=address or 'local', num_cpus=num_cpus, include_dashboard=False,
                log_to_driver=False)
@@ -96,9 +100,9 @@ class RayExecutor:
         num_cpus=cpus_per_run, num_gpus=gpus_per_run, max_retries=max_retries,
         retry_exceptions=False)
 
-  def submit(self, rid, args, log_path):
+  def submit(self, rid: str, args: List[str], log_path: str) -> Any:
     self.index.set(rid, status='running', started=time.time(), error=None)  # Queued or running.
-    outer = concurrent.futures.Future()
+    outer: concurrent.futures.Future = concurrent.futures.Future()
     self._start(outer, args, log_path)
     return outer
 
@@ -140,5 +144,5 @@ class RayExecutor:
         return
     self._start(outer, args, log_path)
 
-  def shutdown(self):
+  def shutdown(self) -> None:
     self.ray.shutdown()

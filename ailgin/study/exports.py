@@ -3,12 +3,13 @@ columns of ailgin.study.schema) and the portable copy that carries a sweep to an
 import json
 import os
 import shutil
+from typing import List, Tuple
 
 from ailgin.run import checkpoints, runio
 from ailgin.study import schema, sweeps
 
 
-def portable_copy(workdir, dst):
+def portable_copy(workdir: str, dst: str) -> Tuple[int, int]:
   """Copies the sweep in ``workdir`` to ``dst`` in a few MB: each finished run's files without its
   checkpoint (its result.json marks it finished); returns (finished, left out) counts. A started
   run is left out and starts again from the beginning, so that it ends as an uninterrupted run of
@@ -33,7 +34,7 @@ def portable_copy(workdir, dst):
   return finished, left_out
 
 
-def export(rows, path):
+def export(rows: List[dict], path: str) -> None:
   """The analysis table (CSV or Parquet by extension): one row per run, one column per sampled
   choice (its value as text, empty where inactive), evaluations, normalized scores, the mean
   training-episode length before each evaluation (``ep_len_<i>``), status."""
@@ -46,7 +47,7 @@ def export(rows, path):
     if r['result']:
       num_evals = max(num_evals, len(json.loads(r['result'])['evals']))
   order = {c.name: c.cnum for c in sweeps.registry.CHOICES}
-  choice_names.sort(key=order.get)
+  choice_names.sort(key=lambda name: order[name])
   records = []
   for r in rows:
     sampled = json.loads(r['config'])

@@ -5,12 +5,13 @@ import os
 import re
 import sqlite3
 import time
+from typing import Dict, List, Optional, Sequence, Tuple
 
 from ailgin.run import metrics
 from ailgin.study import processes, store
 
 
-def unrecorded_finished(workdir, rows):
+def unrecorded_finished(workdir: str, rows: List[dict]) -> List[str]:
   """The runs whose directory holds a result.json that ``rows`` (the index) does not record as
   done: copied in (a portable copy has no index) or finished as their driver died. The sweep's
   command records them (``run_sweep``)."""
@@ -20,11 +21,11 @@ def unrecorded_finished(workdir, rows):
                 if rid not in done and os.path.exists(os.path.join(runs, rid, 'result.json')))
 
 
-def summary(rows, workdir=None):
+def summary(rows: List[dict], workdir: Optional[str] = None) -> str:
   """'done: 3, pending: 12, running: 2': the runs per status in the index; with ``workdir``,
   the running ones split by what their logs say (``run_state``): queued, waiting for a core,
   running."""
-  counts = {}
+  counts: Dict[str, int] = {}
   for r in rows:
     status = r['status']
     if status == 'running' and workdir is not None:
@@ -33,7 +34,7 @@ def summary(rows, workdir=None):
   return ', '.join(f'{k}: {v}' for k, v in sorted(counts.items())) or 'no runs'
 
 
-def run_state(rundir, marks=None):
+def run_state(rundir: str, marks: Optional[List[str]] = None) -> str:
   """What a run the index marks running is doing, from its log.txt's ``marks`` (``_log_marks``)
   and metrics: 'queued' (no attempt yet: Ray has not given it a worker), 'waiting for a core'
   or 'running'."""
@@ -43,7 +44,7 @@ def run_state(rundir, marks=None):
   return 'waiting for a core' if marks and marks[-1].startswith(processes.WAITING) else 'running'
 
 
-def run_steps(rundir):
+def run_steps(rundir: str) -> Tuple[int, Optional[int]]:
   """(env steps a run has logged, env steps it runs in all or None before it starts), from its
   own files (the total from the config.gin it writes at its start, which binds every macro)."""
   try:
@@ -66,7 +67,7 @@ def _log_marks(rundir):
   return marks[starts[-1]:] if starts else []
 
 
-def attempt_lines(workdir):
+def attempt_lines(workdir: str) -> List[str]:
   """A line per lost attempt the index records (a run retried after its worker or node died)."""
   path = os.path.join(workdir, store.INDEX)
   if not os.path.exists(path):
@@ -80,7 +81,7 @@ def attempt_lines(workdir):
           'or node died), retried' for a in rows if a['outcome'] == 'lost']
 
 
-def run_lines(workdir, rows):
+def run_lines(workdir: str, rows: List[dict]) -> List[str]:
   """One line per running or failed run: how far it got (env steps of its total, its last
   evaluation) or its error."""
   lines = []
@@ -116,16 +117,16 @@ class DriverProgress:
   rate and the time left are known within minutes of the start, not at the first finished run,
   and a run resumed half-way counts half."""
 
-  def __init__(self, workdir, run_ids):
+  def __init__(self, workdir: str, run_ids: Sequence[str]):
     self.workdir, self.run_ids = workdir, set(run_ids)
-    self.first = {}  # Run id -> share done when this driver first saw it running.
-    self.finished = []
+    self.first: Dict[str, float] = {}  # Run id -> share done when this driver first saw it running.
+    self.finished: List[str] = []
 
-  def share(self, rid):
+  def share(self, rid: str) -> float:
     step, total = run_steps(os.path.join(self.workdir, 'runs', rid))
     return min(step / total, 1.0) if total else 0.0
 
-  def done_and_left(self, rows):
+  def done_and_left(self, rows: List[dict]) -> Tuple[float, float]:
     """(runs' worth done by this driver, runs' worth left) given the index ``rows``."""
     done = sum(1.0 - self.first.get(rid, 0.0) for rid in self.finished)
     left = 0.0
@@ -141,11 +142,12 @@ class DriverProgress:
         left += 1.0
     return done, left
 
-  def line(self, rows, elapsed):
+  def line(self, rows: List[dict], elapsed: float) -> str:
     return progress_line(rows, *self.done_and_left(rows), elapsed, self.workdir)
 
 
-def progress_line(rows, runs_done, runs_left, elapsed, workdir=None):
+def progress_line(rows: List[dict], runs_done: float, runs_left: float, elapsed: float,
+                  workdir: Optional[str] = None) -> str:
   """'[sweep] done: 3, running: 2, ... | 1.5 runs/h | ~80 min left': the index's summary (its
   running runs told apart where ``workdir`` is given), this driver's rate (``runs_done`` in
   ``elapsed`` seconds) and the time ``runs_left`` take at it."""

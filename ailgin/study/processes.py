@@ -12,6 +12,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 from ailgin import config
 
@@ -19,7 +20,7 @@ from ailgin import config
 PARENT_PID_ENV = 'AILGIN_PARENT_PID'
 
 
-def die_with_parent():
+def die_with_parent() -> None:
   """Where the environment names a parent process (sweep runs): on Linux, ask for SIGTERM when
   it dies, so a killed sweep driver or worker leaves no orphan run behind to collide with its
   re-run; exit at once if it is already gone."""
@@ -36,7 +37,8 @@ CORE_LOCK_DIR = os.environ.get('AILGIN_CORE_LOCK_DIR',
                                os.path.join(tempfile.gettempdir(), 'ailgin-cores'))
 
 
-def claim_cores(count, poll_seconds=1.0, lock_dir=None, log=sys.stderr):
+def claim_cores(count: int, poll_seconds: float = 1.0, lock_dir: Optional[str] = None,
+                log: Any = sys.stderr) -> Tuple[List[int], List[Any]]:
   """Claims ``count`` of this process's CPUs for one run; returns (cores, lock files).
 
   A core is claimed by an exclusive flock on ``<lock_dir>/cpu<N>.lock`` (default
@@ -72,7 +74,7 @@ def claim_cores(count, poll_seconds=1.0, lock_dir=None, log=sys.stderr):
     time.sleep(poll_seconds)
 
 
-def pinned(cores):
+def pinned(cores: Sequence[int]) -> Tuple[Dict[str, str], List[str]]:
   """(environment, Python command) that run ``python ARGS`` on ``cores`` only: the command sets
   its own affinity, then execs the real one, so the affinity holds from the start and sizes
   XLA's CPU thread pools; the BLAS / OpenMP pools are sized to match. (Setting it between fork
@@ -84,7 +86,7 @@ def pinned(cores):
   return env, [sys.executable, '-c', code]
 
 
-def forward_import_paths(sweep_path):
+def forward_import_paths(sweep_path: str) -> None:
   """Sets PYTHONPATH for the runs this driver starts: this ailgin's directory first (a run runs
   the driver's code, a worktree's included), the entries it had (made absolute), and the sweep
   file's directory (for the user modules its launch files name: a ``module:EnvId`` task, a gin
@@ -116,10 +118,10 @@ ENDED, TIME_FORMAT = '[ailgin-sweep] attempt ended', '%Y-%m-%d %H:%M:%S'
 _ATTEMPT_LINE = re.compile(r'\[ailgin-sweep\] attempt on host (\S+) \(pid (\d+)\) at (.+)$')
 
 
-def attempts(rundir, since=0.0):
+def attempts(rundir: str, since: float = 0.0) -> List[tuple]:
   """The attempts a run's log.txt records from time ``since`` on: (host, pid, started, ended,
   exit code) each, ended and exit code None for one whose worker or node died before it ended."""
-  out = []
+  out: list = []
   try:
     with open(os.path.join(rundir, 'log.txt'), errors='replace') as f:
       lines = [line.rstrip('\n') for line in f if line.startswith('[ailgin-sweep] attempt')]
@@ -138,7 +140,7 @@ def attempts(rundir, since=0.0):
   return [tuple(a) for a in out]
 
 
-def run_environment(gpus_per_run=0):
+def run_environment(gpus_per_run: float = 0) -> Dict[str, str]:
   """The variables each run of this driver starts with on any node: FORWARDED_ENV and AILGIN_*
   as the driver has them (its core lock directory always), and where runs share GPUs, JAX told
   not to preallocate (its default takes 75% of a GPU) and, for a fraction of one, to keep to
@@ -153,7 +155,8 @@ def run_environment(gpus_per_run=0):
   return env
 
 
-def execute_run(args, log_path, cores_per_run=0, cwd=None, env=None, where=None):
+def execute_run(args: List[str], log_path: str, cores_per_run: int = 0, cwd: Optional[str] = None,
+                env: Optional[Dict[str, str]] = None, where: Optional[str] = None) -> None:
   """Runs ``python -m ailgin.commands.train args`` with this process's Python, appending its
   output to ``log_path``, on ``cores_per_run`` claimed cores (0: unpinned); raises RuntimeError
   with the run's own error line when it fails. Every executor calls this (the Ray one on a
@@ -164,7 +167,8 @@ def execute_run(args, log_path, cores_per_run=0, cwd=None, env=None, where=None)
   host), process, time; a wait for free cores is another."""
   python = [sys.executable]
   env = {**os.environ, **(env or {}), PARENT_PID_ENV: str(os.getpid())}  # Dies with this process.
-  cores, locks = None, []
+  cores: Optional[List[int]] = None
+  locks: list = []
   with open(log_path, 'a') as log:
     log.write(f'{ATTEMPT} host {where or socket.gethostname()} (pid {os.getpid()}) at '
               f'{time.strftime(TIME_FORMAT)}\n')

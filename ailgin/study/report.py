@@ -2,18 +2,20 @@
 import html
 import math
 import os
+from typing import Any, Callable, List, Optional, Sequence, Tuple
 
 import matplotlib
 
 matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # pylint: disable=wrong-import-position
 import numpy as np  # pylint: disable=wrong-import-position
+import pandas as pd
 
 from ailgin.run import runio  # pylint: disable=wrong-import-position
 from ailgin.study import analysis  # pylint: disable=wrong-import-position
 
 PANEL_W, PANEL_H = 2.4, 2.2
-COLORS = plt.get_cmap('tab10').colors
+COLORS = plt.get_cmap('tab10').colors  # type: ignore[attr-defined]
 
 
 def _color(i):
@@ -86,7 +88,9 @@ def _percentile_bars(ax, cell, title):
   return np.nanmax(mean + np.nan_to_num(std)), np.nanmin(mean - np.nan_to_num(std))
 
 
-def choice_figure(path, choice, values, percentiles, top5, groups, tasks, cols=5):
+def choice_figure(path: str, choice: str, values: Sequence[Any], percentiles: pd.DataFrame,
+                  top5: pd.DataFrame, groups: Sequence[str], tasks: Sequence[str],
+                  cols: int = 5) -> None:
   """Conditional 95th percentile (mean of the halves, std error bars) per group and task, then
   the top-5% ratio per task (dashed line: 1 = expert, resp. no over-representation)."""
   p_panels = list(groups) + list(tasks)
@@ -109,7 +113,9 @@ def choice_figure(path, choice, values, percentiles, top5, groups, tasks, cols=5
   _save(fig, path)
 
 
-def interaction_figure(path, table, choice_a, choice_b, values_a, values_b, groups):
+def interaction_figure(path: str, table: pd.DataFrame, choice_a: str, choice_b: str,
+                       values_a: Sequence[Any], values_b: Sequence[Any],
+                       groups: Sequence[str]) -> None:
   """One panel per (group, value of A); bars: values of B."""
   fig, axes = _grid(len(groups) * len(values_a), len(values_a))
   ranges = []
@@ -124,7 +130,7 @@ def interaction_figure(path, table, choice_a, choice_b, values_a, values_b, grou
   _save(fig, path)
 
 
-def curves_figure(path, curves):
+def curves_figure(path: str, curves: pd.DataFrame) -> None:
   tasks = sorted(curves)
   fig, axes = _grid(len(tasks), xlabels=True)
   for ax, task in zip(axes, tasks):
@@ -138,7 +144,8 @@ def curves_figure(path, curves):
   _save(fig, path)
 
 
-def best_variant_figure(path, best, choice, variants=()):
+def best_variant_figure(path: str, best: pd.DataFrame, choice: str,
+                        variants: Sequence[str] = ()) -> None:
   """Per task: the mean normalized curve of each value's best variant, against env steps where
   the results have them (else the evaluation index), labelled with the variant's values."""
   curve_cols = [c for c in best.columns if c.startswith('norm_eval_')]
@@ -163,7 +170,7 @@ def best_variant_figure(path, best, choice, variants=()):
   _save(fig, path)
 
 
-def cells_figure(path, cells, choices):
+def cells_figure(path: str, cells: pd.DataFrame, choices: Sequence[str]) -> None:
   """Per task: the mean normalized return (top) and training-episode length (bottom) of every
   cell against env steps (the evaluation index where the results lack them), one line per cell:
   a colour per value of the first choices, a line style per value of the last (of a single
@@ -196,7 +203,7 @@ def cells_figure(path, cells, choices):
   _save(fig, path)
 
 
-def importance_figure(path, importance):
+def importance_figure(path: str, importance: pd.DataFrame) -> None:
   labels = list(importance['choice'])
   fig, ax = plt.subplots(figsize=(6, 0.18 * len(labels) + 1))
   y = np.arange(len(labels))[::-1]
@@ -208,7 +215,8 @@ def importance_figure(path, importance):
   _save(fig, path)
 
 
-def budget_figure(path, budget, choices, group='all'):
+def budget_figure(path: str, budget: pd.DataFrame, choices: Sequence[str],
+                  group: str = 'all') -> None:
   fig, axes = _grid(len(choices), xlabels=True)
   for ax, choice in zip(axes, choices):
     sub = budget[(budget['choice'] == choice) & (budget['group'] == group)]
@@ -251,7 +259,8 @@ def _sources(summary):
   return text
 
 
-def write(out, prep, tables, pairs, curves, summary, progress):
+def write(out: str, prep: Any, tables: dict, pairs: Sequence[Tuple[str, str]],
+          curves: Optional[pd.DataFrame], summary: dict, progress: Callable) -> None:
   """Writes figures/ and report.md / report.html into ``out``."""
   fig_dir = os.path.join(out, 'figures')
   os.makedirs(fig_dir, exist_ok=True)
@@ -347,9 +356,10 @@ def write(out, prep, tables, pairs, curves, summary, progress):
   runio.atomic_write(os.path.join(out, 'report.html'), markdown_to_html(text))
 
 
-def markdown_to_html(text):
+def markdown_to_html(text: str) -> str:
   """The report's small Markdown subset (headings, images, pipe tables, paragraphs) as HTML."""
-  body, table = [], []
+  body: List[str] = []
+  table: List[str] = []
 
   def flush_table():
     if table:

@@ -2,6 +2,7 @@
 ailgin.study.schema), several as one, checked and typed for the analysis (ailgin.study.analysis):
 choice columns as strings ('' where inactive), scores as floats, the raw scores added."""
 import os
+from typing import List, Sequence, Union
 
 import numpy as np
 import pandas as pd
@@ -30,7 +31,7 @@ class ResultsError(ValueError):
   """A results table that cannot be analysed."""
 
 
-def read_results(path, reruns=False):
+def read_results(path: Union[str, Sequence[str]], reruns: bool = False) -> pd.DataFrame:
   """Reads an export (.csv or .parquet), or several (a list of paths, see ``combine``); choice
   columns become strings, '' where inactive."""
   if not isinstance(path, str):
@@ -55,7 +56,7 @@ def read_results(path, reruns=False):
   return clean(df, path)
 
 
-def combine(paths, reruns=False):
+def combine(paths: Sequence[str], reruns: bool = False) -> pd.DataFrame:
   """The exports of several sweeps as one table (a follow-up sweep beside the one it follows).
 
   Each file's run and configuration ids are prefixed with the name of the directory it is in
@@ -87,7 +88,7 @@ def combine(paths, reruns=False):
   return df
 
 
-def clean(df, source='the results table'):
+def clean(df: pd.DataFrame, source: str = 'the results table') -> pd.DataFrame:
   """Checks the columns and normalizes their types (choices as strings, scores as floats)."""
   missing = [c for c in ('task', 'status') + NORMALIZED_SCORES if c not in df.columns]
   if missing:
@@ -123,10 +124,10 @@ def clean(df, source='the results table'):
   return df
 
 
-def eval_columns(df, prefix):
+def eval_columns(df: pd.DataFrame, prefix: str) -> List[str]:
   return sorted((c for c in df.columns if c.startswith(prefix) and c[len(prefix):].isdigit()),
                 key=lambda c: int(c[len(prefix):]))
 
 
-def choice_columns(df):
+def choice_columns(df: pd.DataFrame) -> List[str]:
   return [c for c in df.columns if c not in RESERVED and not schema.is_eval_column(c)]

@@ -14,16 +14,18 @@ import re
 import shlex
 import sys
 import time
+from typing import Any, List, Optional, Sequence
 
 from ailgin.run import checkpoints
 from ailgin.study import executors, monitor, store, sweeps
 
 
-def run_id(config_id, task, seed):
+def run_id(config_id: int, task: str, seed: int) -> str:
   return f'c{config_id:06d}-{task}-s{seed}'
 
 
-def train_args(workdir, rid, seed, files, bindings):
+def train_args(workdir: str, rid: str, seed: int, files: Sequence[str],
+               bindings: Sequence[str]) -> List[str]:
   """The ailgin.commands.train arguments of one run (its directory is DIR/runs/<run id>)."""
   return ([f'--workdir={os.path.join(workdir, "runs", rid)}', f'--seed={seed}', '--noprogress']
           + [f'--gin_files={f}' for f in files] + [f'--gin_bindings={b}' for b in bindings])
@@ -40,7 +42,7 @@ def _sweep_runs(sweep, max_runs=None):
   return out
 
 
-def record(sweep, workdir, max_runs=None):
+def record(sweep: sweeps.Sweep, workdir: str, max_runs: Optional[int] = None) -> store.Index:
   """Records the sweep's runs in the index of ``workdir``: new ones pending, recorded ones
   checked against their configuration (RuntimeError where the directory holds another sweep),
   and as done the ones whose directory holds their result (copied in, or finished as their
@@ -60,7 +62,8 @@ def record(sweep, workdir, max_runs=None):
   return index
 
 
-def pending_runs(sweep, workdir, rows, max_runs=None):
+def pending_runs(sweep: sweeps.Sweep, workdir: str, rows: List[dict],
+                 max_runs: Optional[int] = None) -> List[tuple]:
   """The runs of the sweep that are not done, as (run id, seed, gin files, gin bindings), in the
   order they run: started ones first (they resume from their checkpoints), then every
   configuration's first seed before any configuration's second, so that a sweep stopped early
@@ -74,8 +77,9 @@ def pending_runs(sweep, workdir, rows, max_runs=None):
   return sorted(todo, key=lambda t: (not started(t[0]), seed_rank[t[1]]))  # Stable within.
 
 
-def run_sweep(sweep, workdir, workers=1, max_runs=None, dry_run=False, out=sys.stderr,
-              executor=None, progress_every=60.0, cores_per_run=1):
+def run_sweep(sweep: sweeps.Sweep, workdir: str, workers: int = 1, max_runs: Optional[int] = None,
+              dry_run: bool = False, out: Any = sys.stderr, executor: Any = None,
+              progress_every: float = 60.0, cores_per_run: int = 1) -> List[dict]:
   """Queues every unfinished run of ``sweep`` and runs them with ``executor`` (a function
   index -> executor; default: a LocalExecutor of ``workers``, each run on ``cores_per_run``
   cores of its own); returns the index rows. ``dry_run`` prints their commands instead,

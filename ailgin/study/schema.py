@@ -17,7 +17,7 @@ STATUS = 'status'
 _EVAL_COLUMN = re.compile(rf'({"|".join(name for name, _ in EVAL_COLUMNS)})_\d+')
 
 
-def is_eval_column(name):
+def is_eval_column(name: str) -> bool:
   """A per-evaluation column: eval_3, norm_eval_3, ep_len_3, step_3 (not C29's
   eval_behavior_policy_type, a choice)."""
   return _EVAL_COLUMN.fullmatch(name) is not None

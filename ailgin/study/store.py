@@ -6,6 +6,7 @@ import json
 import os
 import sqlite3
 import threading
+from typing import Any, List, Optional
 
 from ailgin.study import processes
 
@@ -35,7 +36,7 @@ class Index:
   """The sweep index; only the driver process writes it (its threads through one lock).
   ``read_only``: opens an existing index without writing anything (--status, --dry_run)."""
 
-  def __init__(self, workdir, read_only=False):
+  def __init__(self, workdir: str, read_only: bool = False):
     self.path = os.path.join(workdir, INDEX)
     self.lock = threading.Lock()
     try:
@@ -57,7 +58,7 @@ class Index:
                          'start the sweep\'s index afresh (finished runs are found again in '
                          'runs/).') from e
 
-  def claim(self, sweep_path):
+  def claim(self, sweep_path: str) -> None:
     """Records the sweep file this directory belongs to; RuntimeError naming both where it
     belongs to another."""
     name = os.path.basename(sweep_path)
@@ -68,23 +69,24 @@ class Index:
       raise RuntimeError(f'{os.path.dirname(self.path)} belongs to the sweep file {row[0]!r}, not '
                          f'{sweep_path!r}: use a new --workdir.')
 
-  def add(self, run_id, config_id, task, seed, sampled, spec):
+  def add(self, run_id: str, config_id: int, task: str, seed: int, sampled: dict,
+          spec: dict) -> None:
     """Adds a pending run, or checks that the one of this id has this configuration."""
     config = json.dumps(sampled)
-    spec = json.dumps(spec)
+    spec_json = json.dumps(spec)
     old = self.db.execute('SELECT config, spec FROM runs WHERE run_id = ?', (run_id,)).fetchone()
     if old is None:
       self.db.execute('INSERT INTO runs (run_id, config_id, task, seed, config, status, spec) '
                       "VALUES (?, ?, ?, ?, ?, 'pending', ?)",
-                      (run_id, config_id, task, seed, config, spec))
-    elif old[0] != config or old[1] not in (None, spec):
+                      (run_id, config_id, task, seed, config, spec_json))
+    elif old[0] != config or old[1] not in (None, spec_json):
       raise RuntimeError(f'{os.path.dirname(self.path)}: its run {run_id} was {old[0]} '
-                         f'{old[1] or ""}, this sweep\'s is {config} {spec}: the directory holds '
-                         'another sweep; use a new --workdir.')
+                         f'{old[1] or ""}, this sweep\'s is {config} {spec_json}: the directory '
+                         'holds another sweep; use a new --workdir.')
     elif old[1] is None:
-      self.db.execute('UPDATE runs SET spec = ? WHERE run_id = ?', (spec, run_id))
+      self.db.execute('UPDATE runs SET spec = ? WHERE run_id = ?', (spec_json, run_id))
 
-  def add_attempts(self, run_id, rundir, since, outcome):
+  def add_attempts(self, run_id: str, rundir: str, since: float, outcome: Optional[str]) -> None:
     """Records the attempts of a run that ended with ``outcome`` ('done' or 'failed'), as its
     log.txt has them from ``since`` (this driver's submission) on: the last with ``outcome``,
     each earlier one 'lost' (its worker or node died; Ray retried the run)."""
@@ -96,20 +98,20 @@ class Index:
                          outcome if i == len(found) - 1 else 'lost'))
       self.db.commit()
 
-  def attempt_rows(self):
+  def attempt_rows(self) -> List[dict]:
     with self.lock:
       cur = self.db.execute('SELECT run_id, host, pid, started, ended, outcome FROM attempts '
                             'ORDER BY run_id, started')
       keys = [d[0] for d in cur.description]
       return [dict(zip(keys, r)) for r in cur.fetchall()]
 
-  def set(self, run_id, **fields):
+  def set(self, run_id: str, **fields: Any) -> None:
     cols = ', '.join(f'{k} = ?' for k in fields)
     with self.lock:
       self.db.execute(f'UPDATE runs SET {cols} WHERE run_id = ?', (*fields.values(), run_id))
       self.db.commit()
 
-  def rows(self):
+  def rows(self) -> List[dict]:
     with self.lock:
       try:
         cur = self.db.execute('SELECT run_id, config_id, task, seed, config, status, error, '
@@ -119,11 +121,11 @@ class Index:
       keys = [d[0] for d in cur.description]
       return [dict(zip(keys, r)) for r in cur.fetchall()]
 
-  def commit(self):
+  def commit(self) -> None:
     self.db.commit()
 
 
-def claim_driver(workdir):
+def claim_driver(workdir: str) -> Any:
   """The lock (an exclusive flock on DIR/driver.lock, released when the returned file is closed
   or the process dies) that makes this process the sweep directory's one driver; RuntimeError
   when another process holds it."""
@@ -143,7 +145,7 @@ def claim_driver(workdir):
   return f
 
 
-def driver_running(workdir):
+def driver_running(workdir: str) -> bool:
   """Whether a process drives the sweep in ``workdir`` now."""
   try:
     claim_driver(workdir).close()
@@ -152,7 +154,7 @@ def driver_running(workdir):
   return False
 
 
-def read_index(workdir):
+def read_index(workdir: str) -> List[dict]:
   """The index rows of the sweep in ``workdir``, [] where it has no index yet (nothing written)."""
   if not os.path.exists(os.path.join(workdir, INDEX)):
     return []

@@ -30,6 +30,7 @@ import hashlib
 import math
 import os
 import tomllib
+from typing import Iterator, List, Sequence
 
 from ailgin import config, registry
 
@@ -57,7 +58,7 @@ def _depth(choice):
   return 0 if choice.parent is None else 1 + _depth(registry.BY_NAME[choice.parent])
 
 
-def load(path):
+def load(path: str) -> 'Sweep':
   """Reads and checks a sweep file."""
   try:
     with open(path, 'rb') as f:
@@ -127,7 +128,7 @@ def _draw(sampler_seed, k, name, n):
   return int.from_bytes(digest[:8], 'big') % n
 
 
-def sample(sweep, k):
+def sample(sweep: 'Sweep', k: int) -> dict:
   """Configuration ``k``: choice name -> value for every sampled choice active in it."""
   if sweep.grid:
     out = {}
@@ -144,6 +145,7 @@ def sample(sweep, k):
       continue
     spec = sweep.value_sets[c.name]
     if isinstance(spec, dict):
+      assert c.parent is not None  # A value set by parent value has a parent.
       spec = spec.get(context[c.parent])
       if spec is None:  # Not sampled under this parent value.
         continue
@@ -152,7 +154,7 @@ def sample(sweep, k):
   return out
 
 
-def recorded(sweep, k):
+def recorded(sweep: 'Sweep', k: int) -> dict:
   """What the index records of configuration ``k``: its sampled choices, and the value of each
   choice whose default depends on one of them (C42's learning rate where only C45 is swept: App.
   D's per-regularizer value, or the sweep's binding), so the analysis sees every value that
@@ -165,18 +167,18 @@ def recorded(sweep, k):
   return {**sampled, **extra}
 
 
-def gin_bindings(sweep, sampled):
+def gin_bindings(sweep: 'Sweep', sampled: dict) -> List[str]:
   """The gin bindings of one configuration: fixed overrides, then the sampled choices."""
   return [f'{n} = {config.gin_literal(v)}' for n, v in {**sweep.bindings, **sampled}.items()]
 
 
-def spec(sweep, bindings):
+def spec(sweep: 'Sweep', bindings: Sequence[str]) -> dict:
   """What a run's index row keeps of its configuration beyond its sampled choices: the names of
   the gin files after its launch file and its gin bindings (fixed overrides included)."""
   return {'gin_files': [os.path.basename(f) for f in sweep.gin_files], 'bindings': bindings}
 
 
-def runs(sweep):
+def runs(sweep: 'Sweep') -> Iterator[tuple]:
   """Every (config id, task, seed, gin files, gin bindings) of the sweep, config-major."""
   for k in range(sweep.num_configs):
     bindings = gin_bindings(sweep, sample(sweep, k))

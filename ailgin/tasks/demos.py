@@ -29,6 +29,7 @@ File layout (HDF5, written by ``save``):
 import json
 import os
 import tempfile
+from typing import List, Optional, Sequence, Tuple
 
 import gin
 import h5py
@@ -42,7 +43,7 @@ class DemonstrationError(ValueError):
   """A missing, corrupt or mismatched demonstration file."""
 
 
-def save(path, trajectories, metadata):
+def save(path: str, trajectories: Sequence[dict], metadata: dict) -> None:
   """Writes ``trajectories`` (list of dicts of FIELDS) and ``metadata`` atomically to ``path``."""
   os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
   fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)), suffix='.tmp')
@@ -72,7 +73,8 @@ def _attr(value):
 D4RL_KEYS = ('observations', 'actions', 'rewards', 'terminals', 'timeouts')
 
 
-def load(path, obs_dim=None, action_dim=None, action_bounds=None):
+def load(path: str, obs_dim: Optional[int] = None, action_dim: Optional[int] = None,
+         action_bounds: Optional[tuple] = None) -> Tuple[List[dict], dict]:
   """Reads all trajectories of an ailgin file, a D4RL file or a Minari dataset (id or directory).
 
   Checks every trajectory (lengths, finite values, the task's observation and action sizes);
@@ -145,7 +147,8 @@ def _to_unit_actions(path, trajectories, source, low, high):
 MIN_TRANSITIONS = 200  # Fewer kept expert transitions than this get a warning.
 
 
-def selection_warnings(trajectories, kept, num_demonstrations, subsampling):
+def selection_warnings(trajectories: Sequence[dict], kept: dict, num_demonstrations: int,
+                       subsampling: int) -> List[str]:
   """What ``select`` left that a user should know: few transitions, or, where at least half the
   trajectories end in a termination (a task of reaching a goal), none of those terminal
   transitions (the discriminator then never sees an episode end)."""
@@ -279,7 +282,8 @@ def _check(path, name, traj, obs_dim, action_dim):
 
 
 @gin.configurable
-def select(trajectories, rng, num_demonstrations=11, subsampling=20):
+def select(trajectories: Sequence[dict], rng: np.random.Generator, num_demonstrations: int = 11,
+           subsampling: int = 20) -> dict:
   """The first ``num_demonstrations`` trajectories, keeping every ``subsampling``-th transition.
 
   Each trajectory gets its own random offset in [0, subsampling), as in GAIL and DAC, and its

@@ -12,6 +12,7 @@ import importlib
 import json
 import os
 import sys
+from typing import Any, Optional, Sequence, Tuple
 
 import gin
 import gymnasium as gym
@@ -30,18 +31,18 @@ PROVIDERS = ('gymnasium_robotics',)
 class RescaleAction(gym.ActionWrapper):
   """Maps actions in [-1, 1] linearly onto the task's bounds (clipping out-of-range ones)."""
 
-  def __init__(self, env):
+  def __init__(self, env: Any):
     super().__init__(env)
     self.native_low = env.action_space.low.astype(np.float64)  # The task's own bounds.
     self.native_high = env.action_space.high.astype(np.float64)
     self.action_space = gym.spaces.Box(-1.0, 1.0, env.action_space.shape, np.float32)
 
-  def action(self, action):
+  def action(self, action: np.ndarray) -> np.ndarray:
     action = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
     return (self.native_low + (action + 1.0) * 0.5 * (self.native_high - self.native_low)
             ).astype(np.float32)
 
-  def to_unit(self, native_action):
+  def to_unit(self, native_action: np.ndarray) -> np.ndarray:
     """The inverse map: an action within the task's bounds -> [-1, 1] (clipped first)."""
     a = np.clip(np.asarray(native_action, np.float64), self.native_low, self.native_high)
     return (2.0 * (a - self.native_low) / (self.native_high - self.native_low) - 1.0
@@ -57,7 +58,7 @@ class CheckFinite(gym.Wrapper):
   or a reward the env returns, or an action it is given; the error names the env step and the
   coordinate. Nothing of that step reaches the replay, the statistics or a checkpoint."""
 
-  def __init__(self, env, task):
+  def __init__(self, env: Any, task: str):
     super().__init__(env)
     self.task, self.steps, self.episode_steps = task, 0, 0
 
@@ -71,13 +72,13 @@ class CheckFinite(gym.Wrapper):
           f'this env (step {self.episode_steps} of its episode); the run stops before it enters '
           'the replay, and its last checkpoint is good.')
 
-  def reset(self, **kwargs):
+  def reset(self, **kwargs: Any) -> tuple:
     obs, info = self.env.reset(**kwargs)
     self.episode_steps = 0
     self._check('the observation of a reset: observation', obs)
     return obs, info
 
-  def step(self, action):
+  def step(self, action: np.ndarray) -> tuple:
     self._check('action', action)
     obs, reward, terminated, truncated, info = self.env.step(action)
     self.steps += 1
@@ -87,7 +88,7 @@ class CheckFinite(gym.Wrapper):
     return obs, reward, terminated, truncated, info
 
 
-def import_module(name, what):
+def import_module(name: str, what: str) -> Any:
   """Imports the user module ``name``; ConfigError in one line where it cannot be."""
   try:
     return importlib.import_module(name)
@@ -103,7 +104,7 @@ def import_module(name, what):
 IMPORTS = 'imports.json'  # In a run directory: the user modules the run imported.
 
 
-def import_record(task, gin_imports=()):
+def import_record(task: str, gin_imports: Sequence[str] = ()) -> dict:
   """What a run records of the modules its configuration imported (IMPORTS): the module of a
   ``module:EnvId`` task and those of gin ``import`` statements, each with its file, and the
   directories they were imported from, which a resume puts on sys.path (``add_recorded_paths``).
@@ -120,7 +121,7 @@ def import_record(task, gin_imports=()):
   return {'cwd': os.getcwd(), 'modules': modules, 'paths': sorted(roots)}
 
 
-def add_recorded_paths(workdir):
+def add_recorded_paths(workdir: str) -> None:
   """Puts the import directories a run in ``workdir`` recorded on sys.path (after the others),
   so that resuming it or rolling it out works from any directory."""
   try:
@@ -133,12 +134,12 @@ def add_recorded_paths(workdir):
       sys.path.append(path)
 
 
-def env_id(task):
+def env_id(task: str) -> str:
   """The gymnasium id of ``task`` without its module part: the score table's key for it."""
   return task.rpartition(':')[2]
 
 
-def check_task(task):
+def check_task(task: str) -> str:
   """The gymnasium id of ``task`` (its module imported where it names one); ConfigError for an
   id nobody registered."""
   if not isinstance(task, str) or not task:
@@ -162,7 +163,7 @@ def check_task(task):
       f'{", ".join(PAPER_TASKS)}) or "module:EnvId", whose module registers EnvId.')
 
 
-def check_spaces(task, env):
+def check_spaces(task: str, env: Any) -> None:
   """Refuses what the agent cannot act in: it needs flat Box observations and actions with
   finite bounds."""
   obs, act = env.observation_space, env.action_space
@@ -176,13 +177,13 @@ def check_spaces(task, env):
                              'high > low (actions are scaled to [-1, 1]).')
 
 
-def dims(env):
+def dims(env: Any) -> Tuple[int, int]:
   """(observation size, action size) of an env of 1-D Box spaces (check_spaces)."""
   return env.observation_space.shape[0], env.action_space.shape[0]
 
 
 @gin.configurable
-def make_env(task=gin.REQUIRED, seed=None):
+def make_env(task: str = gin.REQUIRED, seed: Optional[int] = None) -> Any:
   """Builds ``task`` with actions scaled to [-1, 1]; ``seed`` seeds the action space too.
 
   Episodes end with gymnasium's (terminated, truncated): termination is a true end of the
@@ -196,7 +197,7 @@ def make_env(task=gin.REQUIRED, seed=None):
   return env
 
 
-def get_state(env):
+def get_state(env: Any) -> Optional[dict]:
   """What a checkpoint needs to continue ``env`` mid-episode, or None where its simulator
   state cannot be read: the time-limit counter and the simulator state (MuJoCo tasks: positions,
   velocities, actuator state, time and the model fields their resets randomize; classic-control
@@ -219,7 +220,7 @@ def get_state(env):
   return state
 
 
-def set_state(env, state):
+def set_state(env: Any, state: dict) -> None:
   u = env.unwrapped
   if state['elapsed'] is not None:
     env.set_wrapper_attr('_elapsed_steps', state['elapsed'])
