@@ -41,8 +41,14 @@ CASES = {
 }
 CASES.update({f'quickstart_{r}': (['launch/quickstart.gin'], TINY + [f"regularizer='{r}'"])
               for r in ('none', 'gp', 'mixup', 'pugail', 'dropout', 'weight_decay', 'entropy')})
-RESUME = ('hopper_sac_resumed', ['launch/hopper.gin'],
-          HOPPER + ['Experiment.checkpoint_interval=500'])
+RESUME = ('hopper_sac_resumed', ['launch/hopper.gin'], HOPPER)
+
+
+def checkpoint_every(checkout, steps):
+  """The binding of the checkpoint interval in ``checkout``: RunConfig's since ailgin/run/configs.py,
+  Experiment's before (the config hash of a checkpoint reads both alike)."""
+  new = os.path.exists(os.path.join(checkout, 'ailgin', 'run', 'configs.py'))
+  return f'{"RunConfig" if new else "Experiment"}.checkpoint_interval={steps}'
 
 
 def command(workdir, files, bindings):
@@ -93,13 +99,14 @@ def main(argv):
   if FLAGS.cases is None or RESUME[0] in FLAGS.cases:
     name, files, bindings = RESUME
     killed, whole = (os.path.join(FLAGS.out, side, name) for side in ('baseline', 'this'))
-    uninterrupted = start(ROOT, whole, files, bindings)
-    proc = start(FLAGS.baseline, killed, files, bindings)
+    this = bindings + [checkpoint_every(ROOT, 500)]
+    uninterrupted = start(ROOT, whole, files, this)
+    proc = start(FLAGS.baseline, killed, files, bindings + [checkpoint_every(FLAGS.baseline, 500)])
     while not os.path.exists(os.path.join(killed, 'checkpoint.npz')) and proc.poll() is None:
       time.sleep(0.2)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    finish(start(ROOT, killed, files, bindings), killed)
+    finish(start(ROOT, killed, files, this), killed)
     finish(uninterrupted, whole)
     diff = differences(outputs(killed), outputs(whole))
     failed |= bool(diff)

@@ -11,7 +11,7 @@ import scipy.stats
 
 from ailgin.commands import analyze
 from ailgin import config
-from ailgin.study import analysis, report, results, sweeps
+from ailgin.study import analysis, claims, report, results, sweeps
 
 # The synthetic tables live beside the benchmark that uses them too (bench/synthetic.py).
 _spec = importlib.util.spec_from_file_location(
@@ -442,3 +442,41 @@ def test_c29_is_a_choice_column_not_an_evaluation():
                                     'eval_0': [3.0], 'norm_eval_0': [0.5]}))
   assert results.choice_columns(df) == ['eval_behavior_policy_type']
   assert df['eval_behavior_policy_type'][0] == 'mode' and df['raw_avg'][0] == 3.0
+
+
+def test_analyze_reads_claims_against_planted_effects(planted, tmp_path):
+  """--claims: the planted gp effect and the (s, log_d) interaction are read as agreeing; the
+  interaction the `given` claim needs is analysed though not requested."""
+  path = tmp_path / 'claims.toml'
+  path.write_text('''
+[[claim]]
+id = "gp"
+statement = "gp is better than none"
+choice = "regularizer"
+kind = "better"
+better = ["gp"]
+worse = ["none"]
+
+[[claim]]
+id = "log_d-with-s"
+statement = "log_d is best with state-only input"
+choice = "gail_reward"
+kind = "best_in"
+best = ["log_d"]
+given = {gail_input = "s"}
+
+[[unaddressed]]
+statement = "Humanoid"
+why = "not in these runs"
+''')
+  out = str(tmp_path / 'analysis')
+  tables, summary = analyze.analyze(planted, out, choices=['regularizer', 'gail_input',
+                                                          'gail_reward'],
+                                    num_halves=4, bootstrap_reps=10, num_interactions=0,
+                                    min_runs=5, claims=claims.load(str(path)))
+  verdicts = dict(zip(tables['claims']['id'], tables['claims']['verdict']))
+  assert verdicts == {'gp': 'agrees', 'log_d-with-s': 'agrees'}
+  assert ['gail_input', 'gail_reward'] in summary['pairs']
+  assert pd.read_csv(os.path.join(out, 'claims.csv'))['verdict'].tolist() == ['agrees'] * 2
+  report = open(os.path.join(out, 'report.md')).read()
+  assert '## Claims' in report and '| Humanoid | not in these runs |' in report

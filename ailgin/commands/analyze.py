@@ -19,6 +19,8 @@ Writes to --out:
   best_variants.csv with --best_variant=C:V1,V2: task, C, V1, V2, mean, std, n_runs, norm_eval_*
   cells.csv         with --cells=A,B: task, A, B, eval_index, normalized_return, episode_length,
                     n_runs (means over each cell's runs: the curves of a grid sweep)
+  claims.csv        with --claims=FILE: id, statement, choice, given, kind, group, verdict,
+                    difference, detectable, figure, min_runs_per_value (ailgin.study.claims)
   summary.json      run counts, settings
   figures/*.png, report.md, report.html
 
@@ -39,7 +41,7 @@ import pandas as pd
 
 from ailgin.commands import cli
 from ailgin.run import runio
-from ailgin.study import analysis, results
+from ailgin.study import analysis, claims as claims_lib, results
 
 flags.DEFINE_list('results', None, 'The results table of ailgin-sweep --export (.csv or .parquet); '
                   'several, comma-separated, are analysed as one (run ids prefixed with their '
@@ -61,6 +63,9 @@ flags.DEFINE_string('best_variant', None, 'C:V1,V2: per task and value of choice
                     'comparison: regularizer:gail_discriminator_learning_rate,obs_normalization).')
 flags.DEFINE_list('cells', [], 'Choices whose value combinations (cells) get their mean curves of '
                   'normalized return and training-episode length (cells.csv, cells.png).')
+flags.DEFINE_string('claims', None, 'A claims file (TOML, ailgin.study.claims): the paper\'s '
+                    'statements, each read against these runs (claims.csv, the report\'s '
+                    'Claims section); the two-choice analyses their `given` needs are added.')
 flags.DEFINE_integer('num_interactions', 3, 'How many of the strongest interactions to add.')
 flags.DEFINE_integer('num_halves', 20, 'Random halves for the percentile error bars.')
 flags.DEFINE_integer('bootstrap_reps', 1000, 'Stratified bootstrap samples of the IQM.')
@@ -111,9 +116,11 @@ def analyze(source: Any, out: str, score: str = 'avg', failed: str = 'exclude',
             num_interactions: int = 3, num_halves: int = 20, bootstrap_reps: int = 1000,
             min_runs: int = 20, num_curves: int = 5, seed: int = 0, figures: bool = True,
             progress: Any = None, best_variant: Optional[Tuple[str, List[str]]] = None,
-            cells: Optional[Sequence[str]] = (), reruns: bool = False) -> Tuple[dict, dict]:
+            cells: Optional[Sequence[str]] = (), reruns: bool = False,
+            claims: Optional[claims_lib.Claims] = None) -> Tuple[dict, dict]:
   """Runs every analysis of ``source`` (a path, a list of paths analysed as one, or a DataFrame)
-  into directory ``out``; returns the tables and the summary (with each stage's seconds)."""
+  into directory ``out``, and reads ``claims`` against it; returns the tables and the summary
+  (with each stage's seconds)."""
   seconds = {}
 
   def stage(name, fn, *args):
@@ -137,7 +144,8 @@ def analyze(source: Any, out: str, score: str = 'avg', failed: str = 'exclude',
   tables['top5'] = stage('top_ratio', analysis.top_ratio, prep)
   tables['quantiles'] = stage('quantile_table', analysis.quantile_table, runs)
   present = lambda ps: [(a, b) for a, b in ps if a in prep.choices and b in prep.choices]
-  requested = present(pairs)
+  requested = present(list(pairs) + [p for p in (claims.pairs() if claims else [])
+                                      if p not in pairs])
   set_by = analysis.set_by(runs, requested + present((best_variant[0], v)
                                                       for v in best_variant[1])
                            if best_variant else requested)
@@ -157,6 +165,8 @@ def analyze(source: Any, out: str, score: str = 'avg', failed: str = 'exclude',
     tables['best_variants'] = analysis.best_variants(runs, best_variant[0], best_variant[1], score)
   if cells:
     tables['cells'] = analysis.cell_curves(runs, list(cells))
+  if claims:
+    tables['claims'] = claims_lib.evaluate(claims, tables, prep.tasks)
   for name, table in tables.items():
     _write_csv(table, os.path.join(out, f'{name}.csv'))
   summary = {'results': None if is_table else source, 'reruns': reruns,
@@ -168,6 +178,8 @@ def analyze(source: Any, out: str, score: str = 'avg', failed: str = 'exclude',
              'num_halves': num_halves, 'bootstrap_reps': bootstrap_reps, 'min_runs': min_runs,
              'seed': seed,
              'best_variant': best_variant and [best_variant[0], list(best_variant[1])],
+             'claims': claims and {'file': claims.path, 'tolerance': claims.tolerance,
+                                   'unaddressed': [list(u) for u in claims.unaddressed]},
              'stage_seconds': seconds}
   if figures:
     from ailgin.study import report  # pylint: disable=import-outside-toplevel
@@ -184,13 +196,14 @@ def main(argv: Sequence[str]) -> None:
     raise app.UsageError('--results is required.')
   out = cli.require_out()
   try:
+    claims = claims_lib.load(FLAGS.claims) if FLAGS.claims else None
     _, summary = analyze(FLAGS.results, out, FLAGS.score, FLAGS.failed, FLAGS.choices,
                          parse_pairs(FLAGS.pairs), FLAGS.num_interactions, FLAGS.num_halves,
                          FLAGS.bootstrap_reps, FLAGS.min_runs, FLAGS.num_curves, FLAGS.stats_seed,
                          FLAGS.figures, Progress(),
                          parse_best_variant(FLAGS.best_variant) if FLAGS.best_variant else None,
-                         FLAGS.cells, FLAGS.reruns)
-  except results.ResultsError as e:
+                         FLAGS.cells, FLAGS.reruns, claims)
+  except (results.ResultsError, claims_lib.ClaimsError) as e:
     sys.exit(f'ailgin-analyze: {e}')
   c = summary['counts']
   treated = 'excluded' if c['failed_treatment'] == 'exclude' else 'scored 0'

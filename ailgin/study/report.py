@@ -344,16 +344,37 @@ def write(out: str, prep: Any, tables: dict, pairs: Sequence[Tuple[str, str]],
            'evaluation.', '', '![cells](figures/cells.png)', '',
            _md_table(last, ['task', *choices, 'normalized_return', 'episode_length', 'n_runs']),
            '']
+  if 'claims' in tables:
+    md += _claims_section(tables['claims'], summary['claims'])
   md += ['## Interquartile mean (stratified bootstrap 95% CI), all tasks', '']
   iqm_all = tables['iqm'][tables['iqm']['group'] == 'all']
   md += [_md_table(iqm_all, ['choice', 'value', 'iqm', 'ci_low', 'ci_high', 'n_runs']), '']
   md += ['## Per choice', '']
   for j, choice in enumerate(prep.choices):
-    md += [f'### {choice}', '', f'![{choice}](figures/{figures[choice]})' if choice in figures
-           else f'One value in these runs ({prep.values[j][0]}): nothing to compare.', '']
+    if choice in figures:
+      body = f'![{choice}](figures/{figures[choice]})'
+    elif prep.values[j]:
+      body = f'One value in these runs ({prep.values[j][0]}): nothing to compare.'
+    else:
+      body = 'Inactive in every run (its parent choice never took the value it needs).'
+    md += [f'### {choice}', '', body, '']
   text = '\n'.join(md) + '\n'
   runio.atomic_write(os.path.join(out, 'report.md'), text)
   runio.atomic_write(os.path.join(out, 'report.html'), markdown_to_html(text))
+
+
+def _claims_section(table: pd.DataFrame, info: dict) -> List[str]:
+  md = ['## Claims', '',
+        f'Each statement of `{info["file"]}` read on the conditional 95th percentile (mean over '
+        'the random halves): agrees / disagrees where the difference it rests on exceeds what '
+        'these runs can detect (2 sqrt(std_a² + std_b²)), not resolved where it does not, few '
+        f'runs where a value it reads has fewer than --min_runs runs on a task. Tolerance of '
+        f'"do not matter" / "matters": {info["tolerance"]:g}.', '',
+        _md_table(table, ['id', 'statement', 'given', 'verdict', 'figure']), '']
+  if info['unaddressed']:
+    md += ['### Not addressed by these runs', '', '| statement | why |', '|---|---|']
+    md += [f'| {s} | {w} |' for s, w in info['unaddressed']] + ['']
+  return md
 
 
 def markdown_to_html(text: str) -> str:
