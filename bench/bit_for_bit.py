@@ -45,8 +45,8 @@ RESUME = ('hopper_sac_resumed', ['launch/hopper.gin'], HOPPER)
 
 
 def checkpoint_every(checkout, steps):
-  """The binding of the checkpoint interval in ``checkout``: RunConfig's since ailgin/run/configs.py,
-  Experiment's before (the config hash of a checkpoint reads both alike)."""
+  """The binding of the checkpoint interval in ``checkout``: RunConfig's since
+  ailgin/run/configs.py, Experiment's before (a checkpoint's config hash reads both alike)."""
   new = os.path.exists(os.path.join(checkout, 'ailgin', 'run', 'configs.py'))
   return f'{"RunConfig" if new else "Experiment"}.checkpoint_interval={steps}'
 
