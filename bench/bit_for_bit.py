@@ -84,7 +84,10 @@ def main(argv):
   del argv
   if os.path.exists(FLAGS.out):
     subprocess.run(['rm', '-rf', FLAGS.out], check=True)
-  names = FLAGS.cases or list(CASES)
+  unknown = set(FLAGS.cases or ()) - set(CASES) - {RESUME[0]}
+  if unknown:
+    sys.exit(f'--cases: no case {sorted(unknown)}; cases: {", ".join(list(CASES) + [RESUME[0]])}')
+  names = [n for n in FLAGS.cases or CASES if n in CASES]
   failed = False
   for name in names:
     files, bindings = CASES[name]

@@ -12,6 +12,7 @@ import json
 import os
 import re
 import sys
+import tomllib
 
 import numpy as np
 import pandas as pd
@@ -227,9 +228,62 @@ def choices_main():
   return choices.render(choices.rows(), 'markdown', 'main')
 
 
+MAIN_GYM = os.path.join(STUDY, 'main_gym')
+MAIN_GYM_TASKS = ['hopper', 'walker2d', 'half_cheetah']
+
+
+def _csv(name):
+  return pd.read_csv(os.path.join(MAIN_GYM, name), keep_default_na=False, na_values=[''])
+
+
+def main_gym_status():
+  """Runs finished per task of the committed export, and their scores."""
+  runs = study('main_gym')
+  rows = []
+  for task in MAIN_GYM_TASKS:
+    t = runs[runs['task'] == task]
+    done = t[t['status'] == 'done']
+    rows.append((TASK_IDS[task], f'{len(done)} of {len(t)}',
+                 num(done['normalized_avg'].mean()) if len(done) else '',
+                 num(done['normalized_avg'].max()) if len(done) else '',
+                 num(done['normalized_final'].mean()) if len(done) else ''))
+  return table(['task', 'runs finished', 'mean area under the curve', 'best area',
+                'mean final'], rows)
+
+
+def main_gym_claims():
+  """The verdict of every claim of launch/claims/main_gym.toml (claims.csv of ailgin-analyze)."""
+  t = _csv('claims.csv')
+  rows = [(r.id, r.statement + (f' (given {r.given})' if r.given else ''), f'**{r.verdict}**',
+           r.figure.replace('-', '−'), r.min_runs_per_value) for r in t.itertuples()]
+  return table(['claim', 'statement', 'verdict', 'figure', 'fewest runs of a value'], rows)
+
+
+def main_gym_percentiles():
+  """The conditional 95th percentile of each claim's choice over the three tasks."""
+  t = _csv('percentiles.csv')
+  t = t[t['group'] == 'all']
+  chosen = list(dict.fromkeys(_csv('claims.csv')['choice']))
+  rows = []
+  for choice in chosen:
+    c = t[t['choice'] == choice]
+    cells = [f'{v}: {num(m)} ± {num(sd)} ({n})' if m == m else f'{v}: — ({n})'
+             for v, m, sd, n in zip(c['value'], c['p95_mean'], c['p95_std'], c['n_runs'])]
+    rows.append((choice, '; '.join(cells)))
+  return table(['choice', 'value: p95 mean ± std over halves (runs)'], rows)
+
+
+def main_gym_unaddressed():
+  with open(os.path.join(ROOT, 'launch', 'claims', 'main_gym.toml'), 'rb') as f:
+    data = tomllib.load(f)
+  return table(['statement', 'why not here'],
+               [(u['statement'], u['why']) for u in data.get('unaddressed', [])])
+
+
 BLOCKS = {f.__name__: f for f in (reward_absorbing, obs_normalization, regularizers,
                                   learning_checks, headline, throughput, analysis_bench,
-                                  choices_reference, choices_main)}
+                                  choices_reference, choices_main, main_gym_status,
+                                  main_gym_claims, main_gym_percentiles, main_gym_unaddressed)}
 
 
 def render(text, path):
