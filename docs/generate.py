@@ -244,16 +244,16 @@ def main_gym_status():
     t = runs[runs['task'] == task]
     done = t[t['status'] == 'done']
     rows.append((TASK_IDS[task], f'{len(done)} of {len(t)}',
-                 num(done['normalized_avg'].mean()) if len(done) else '',
-                 num(done['normalized_avg'].max()) if len(done) else '',
-                 num(done['normalized_final'].mean()) if len(done) else ''))
+                 num(done['avg'].mean()) if len(done) else '',
+                 num(done['avg'].max()) if len(done) else '',
+                 num(done['final'].mean()) if len(done) else ''))
   return table(['task', 'runs finished', 'mean area under the curve', 'best area',
                 'mean final'], rows)
 
 
 def main_gym_claims():
   """The verdict of every claim of launch/claims/main_gym.toml (claims.csv of ailgin-analyze)."""
-  t = _csv('claims.csv')
+  t = pd.read_csv(os.path.join(MAIN_GYM, 'claims.csv'), keep_default_na=False)
   rows = [(r.id, r.statement + (f' (given {r.given})' if r.given else ''), f'**{r.verdict}**',
            r.figure.replace('-', '−'), r.min_runs_per_value) for r in t.itertuples()]
   return table(['claim', 'statement', 'verdict', 'figure', 'fewest runs of a value'], rows)
