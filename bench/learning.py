@@ -2,17 +2,19 @@
 
   taskset -c 0 python bench/learning.py --task=hopper --seeds=0,1,2 --num_env_steps=100000
   taskset -c 1 python bench/learning.py --task=hopper --algorithm=td3 --num_env_steps=300000
+  taskset -c 1 python bench/learning.py --task=hopper --algorithm=ppo --num_env_steps=2000000
   python bench/learning.py --figure_only
 
-Each seed is one ``ailgin-train`` run of ``launch/<task>.gin`` (with ``direct_rl_algorithm``
-bound when ``--algorithm`` is not SAC) in ``--workdir/<name>/seed<k>``; re-running the same
-command resumes every unfinished run from its checkpoint. After every run, and once more at the
-end, it writes ``bench/results/learning-<name>.json`` (``<name>`` is the task, plus the algorithm
-when not SAC): the command, and per seed every evaluation (env steps, raw and normalized return),
-its C55 and the training curve (mean episode length and the rewards of ordinary transitions and
-of the absorbing self-loop, every ``--curve_every`` env steps), and redraws
-``bench/results/learning.png`` from every ``learning-*.json`` there. A check passes when some
-evaluation of every seed reaches ``--target`` (normalized with ``ailgin/data/scores.json``).
+Each seed is one ``ailgin-train`` run of ``launch/<task>.gin`` (with ``direct_rl_algorithm`` bound
+when ``--algorithm`` is TD3 or D4PG; for PPO with ``gin/rl/ppo.gin`` added) in
+``--workdir/<name>/seed<k>``; re-running the same command resumes every unfinished run from its
+checkpoint. After every run, and once more at the end, it writes
+``bench/results/learning-<name>.json`` (``<name>`` is the task, plus the algorithm when not SAC):
+the command, and per seed every evaluation (env steps, raw and normalized return), its C55 and the
+training curve (mean episode length and the rewards of ordinary transitions and of the absorbing
+self-loop, every ``--curve_every`` env steps), and redraws ``bench/results/learning.png`` from every
+``learning-*.json`` there. A check passes when some evaluation of every seed reaches ``--target``
+(normalized with ``ailgin/data/scores.json``).
 """
 import glob
 import json
@@ -28,7 +30,8 @@ sys.path.insert(0, ROOT)
 from ailgin.run import runio  # pylint: disable=wrong-import-position
 
 flags.DEFINE_string('task', 'hopper', 'Task launch file: launch/<task>.gin.')
-flags.DEFINE_enum('algorithm', 'sac', ['sac', 'td3', 'd4pg'], 'C8, the RL algorithm.')
+flags.DEFINE_enum('algorithm', 'sac', ['sac', 'td3', 'd4pg', 'ppo'], 'C8, the RL algorithm '
+                  '(ppo: with gin/rl/ppo.gin).')
 flags.DEFINE_list('seeds', ['0'], 'Seeds, one run each, in order.')
 flags.DEFINE_integer('num_env_steps', 100000, 'Env steps of each run.')
 flags.DEFINE_integer('num_evaluations', 10, 'Evaluations of each run, evenly spaced.')
@@ -51,10 +54,11 @@ def check_name():
 def train_command(seed, workdir):
   bindings = [f'num_env_steps={FLAGS.num_env_steps}',
               f'num_evaluations={FLAGS.num_evaluations}', f'eval_episodes={FLAGS.eval_episodes}']
-  if FLAGS.algorithm != 'sac':
+  files = [f'launch/{FLAGS.task}.gin'] + (['rl/ppo.gin'] if FLAGS.algorithm == 'ppo' else [])
+  if FLAGS.algorithm in ('td3', 'd4pg'):
     bindings.append(f"direct_rl_algorithm='{FLAGS.algorithm}'")
-  return ([sys.executable, '-m', 'ailgin.commands.train', f'--gin_files=launch/{FLAGS.task}.gin']
-          + [f'--gin_bindings={b}' for b in bindings]
+  return ([sys.executable, '-m', 'ailgin.commands.train']
+          + [f'--gin_files={f}' for f in files] + [f'--gin_bindings={b}' for b in bindings]
           + [f'--workdir={workdir}', f'--seed={seed}', '--noprogress'])
 
 
