@@ -252,11 +252,16 @@ def main_gym_status():
 
 
 def main_gym_claims():
-  """The verdict of every claim of launch/claims/main_gym.toml (claims.csv of ailgin-analyze)."""
+  """The verdict of every claim of launch/claims/main_gym.toml (claims.csv of ailgin-analyze), and
+  the smallest difference the 100 configurations would detect (its --project_runs=100)."""
   t = pd.read_csv(os.path.join(MAIN_GYM, 'claims.csv'), keep_default_na=False)
   rows = [(r.id, r.statement + (f' (given {r.given})' if r.given else ''), f'**{r.verdict}**',
-           r.figure.replace('-', '−'), r.min_runs_per_value) for r in t.itertuples()]
-  return table(['claim', 'statement', 'verdict', 'figure', 'fewest runs of a value'], rows)
+           r.figure.replace('-', '−'), r.min_runs_per_value,
+           num(float(r.detectable_projected))
+           if getattr(r, 'detectable_projected', '') != '' else '—')
+          for r in t.itertuples()]
+  return table(['claim', 'statement', 'verdict', 'figure', 'fewest runs of a value',
+                'detectable at 100 configurations'], rows)
 
 
 def main_gym_percentiles():

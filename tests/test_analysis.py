@@ -480,3 +480,45 @@ why = "not in these runs"
   assert pd.read_csv(os.path.join(out, 'claims.csv'))['verdict'].tolist() == ['agrees'] * 2
   report = open(os.path.join(out, 'report.md')).read()
   assert '## Claims' in report and '| Humanoid | not in these runs |' in report
+
+
+def test_spread_at_all_runs_is_the_median_std_of_the_percentiles_and_larger_on_fewer(planted):
+  runs = analysis.select_runs(results.read_results([planted]))[0]
+  choices = ['regularizer', 'gail_input']
+  spread = analysis.spread_by_runs(runs, 'avg', (0.25, 1.0), draws=3, num_halves=4,
+                                   choices=choices).set_index('fraction')
+  p = analysis.conditional_percentile(analysis.Prepared(runs, 'avg', choices), num_halves=4)
+  full = p[p['group'] == 'all']['p95_std']
+  assert spread.loc[1.0, 'cells'] == len(full)  # Every value of both choices, at every fraction.
+  assert spread.loc[1.0, 'p95_std'] == pytest.approx(np.median(full))
+  assert spread.loc[1.0, 'runs_per_task'] == runs.groupby('task').size().mean()
+  assert spread.loc[0.25, 'runs_per_task'] == pytest.approx(spread.loc[1.0, 'runs_per_task'] / 4,
+                                                            abs=1)
+
+
+def test_spread_exponent_fits_a_power_of_the_runs():
+  # std = 0.2 (n / 10)^-0.5 at 10, 40 and 90 runs: b = -0.5.
+  spread = pd.DataFrame({'runs_per_task': [10.0, 40.0, 90.0], 'p95_std': [0.2, 0.1, 0.2 / 3]})
+  assert analysis.spread_exponent(spread) == pytest.approx(-0.5)
+  assert analysis.spread_exponent(spread.assign(p95_std=0.1)) == pytest.approx(0.0)
+  assert math.isnan(analysis.spread_exponent(spread.iloc[:1]))
+
+
+def test_project_runs_adds_the_spread_and_each_claims_projected_detectable(planted, tmp_path):
+  path = tmp_path / 'claims.toml'
+  path.write_text('[[claim]]\nid = "gp"\nstatement = "gp is better than none"\n'
+                  'choice = "regularizer"\nkind = "better"\nbetter = ["gp"]\nworse = ["none"]\n')
+  out = str(tmp_path / 'analysis')
+  tables, summary = analyze.analyze(planted, out, choices=['regularizer'], num_halves=4,
+                                    bootstrap_reps=10, num_interactions=0, min_runs=5,
+                                    claims=claims.load(str(path)), project_runs=1600)
+  spread = summary['spread']
+  n = analysis.select_runs(results.read_results([planted]))[0].groupby(
+      'task').size().mean()
+  assert spread['runs_per_task'] == 1600 and spread['runs_per_task_now'] == n
+  assert spread['factor'] == pytest.approx(math.sqrt(n / 1600))  # ~392 runs per task: ~0.49.
+  assert math.isfinite(spread['measured_exponent'])
+  row = tables['claims'].iloc[0]
+  assert row['detectable_projected'] == pytest.approx(row['detectable'] * spread['factor'])
+  assert os.path.exists(os.path.join(out, 'spread.csv'))
+  assert '## Spread of the 95th percentile' in open(os.path.join(out, 'report.md')).read()

@@ -20,7 +20,12 @@ Writes to --out:
   cells.csv         with --cells=A,B: task, A, B, eval_index, normalized_return, episode_length,
                     n_runs (means over each cell's runs: the curves of a grid sweep)
   claims.csv        with --claims=FILE: id, statement, choice, given, kind, group, verdict,
-                    difference, detectable, figure, min_runs_per_value (ailgin.study.claims)
+                    difference, detectable, figure, min_runs_per_value (ailgin.study.claims);
+                    with --project_runs also detectable_projected
+  spread.csv        with --project_runs=N: fraction, runs_per_task, p95_std, cells (the median
+                    spread of the percentile over random subsets of the runs; summary.json's
+                    spread: the factor sqrt(n / N) of a sample quantile's std at N runs per
+                    task, and the exponent b of the fit std ~ n^b to spread.csv)
   summary.json      run counts, settings
   figures/*.png, report.md, report.html
 
@@ -30,6 +35,7 @@ the paper's measure) or final, or raw_avg / raw_final of the raw returns (a task
 expert score). Cells where a task has fewer than --min_runs runs are flagged
 (few_runs) and hatched in the figures.
 """
+import math
 import os
 import sys
 import time
@@ -66,6 +72,10 @@ flags.DEFINE_list('cells', [], 'Choices whose value combinations (cells) get the
 flags.DEFINE_string('claims', None, 'A claims file (TOML, ailgin.study.claims): the paper\'s '
                     'statements, each read against these runs (claims.csv, the report\'s '
                     'Claims section); the two-choice analyses their `given` needs are added.')
+flags.DEFINE_integer('project_runs', 0, 'Runs per task to project the spread of the percentile to '
+                     '(e.g. the configurations a sweep will have): measured on random subsets of '
+                     'these runs (spread.csv), and with --claims the detectable difference of '
+                     'each claim at that many runs. 0: no projection.', lower_bound=0)
 flags.DEFINE_integer('num_interactions', 3, 'How many of the strongest interactions to add.')
 flags.DEFINE_integer('num_halves', 20, 'Random halves for the percentile error bars.')
 flags.DEFINE_integer('bootstrap_reps', 1000, 'Stratified bootstrap samples of the IQM.')
@@ -117,7 +127,8 @@ def analyze(source: Any, out: str, score: str = 'avg', failed: str = 'exclude',
             min_runs: int = 20, num_curves: int = 5, seed: int = 0, figures: bool = True,
             progress: Any = None, best_variant: Optional[Tuple[str, List[str]]] = None,
             cells: Optional[Sequence[str]] = (), reruns: bool = False,
-            claims: Optional[claims_lib.Claims] = None) -> Tuple[dict, dict]:
+            claims: Optional[claims_lib.Claims] = None,
+            project_runs: int = 0) -> Tuple[dict, dict]:
   """Runs every analysis of ``source`` (a path, a list of paths analysed as one, or a DataFrame)
   into directory ``out``, and reads ``claims`` against it; returns the tables and the summary
   (with each stage's seconds)."""
@@ -165,8 +176,18 @@ def analyze(source: Any, out: str, score: str = 'avg', failed: str = 'exclude',
     tables['best_variants'] = analysis.best_variants(runs, best_variant[0], best_variant[1], score)
   if cells:
     tables['cells'] = analysis.cell_curves(runs, list(cells))
+  spread = None
+  if project_runs:  # A sample quantile's std goes as n^-1/2; spread.csv shows these runs' own.
+    tables['spread'] = stage('spread', analysis.spread_by_runs, runs, score, (0.5, 0.75, 1.0), 10,
+                             0.95, num_halves, seed, prep.choices)
+    now = float(tables['spread']['runs_per_task'].max())
+    spread = {'runs_per_task': project_runs, 'runs_per_task_now': now,
+              'factor': math.sqrt(now / project_runs),
+              'measured_exponent': analysis.spread_exponent(tables['spread'])}
   if claims:
     tables['claims'] = claims_lib.evaluate(claims, tables, prep.tasks)
+    if spread:
+      tables['claims']['detectable_projected'] = tables['claims']['detectable'] * spread['factor']
   for name, table in tables.items():
     _write_csv(table, os.path.join(out, f'{name}.csv'))
   summary = {'results': None if is_table else source, 'reruns': reruns,
@@ -180,7 +201,7 @@ def analyze(source: Any, out: str, score: str = 'avg', failed: str = 'exclude',
              'best_variant': best_variant and [best_variant[0], list(best_variant[1])],
              'claims': claims and {'file': claims.path, 'tolerance': claims.tolerance,
                                    'unaddressed': [list(u) for u in claims.unaddressed]},
-             'stage_seconds': seconds}
+             'spread': spread, 'stage_seconds': seconds}
   if figures:
     from ailgin.study import report  # pylint: disable=import-outside-toplevel
     curves = analysis.top_configurations(runs, num_curves, score)
@@ -202,7 +223,7 @@ def main(argv: Sequence[str]) -> None:
                          FLAGS.bootstrap_reps, FLAGS.min_runs, FLAGS.num_curves, FLAGS.stats_seed,
                          FLAGS.figures, Progress(),
                          parse_best_variant(FLAGS.best_variant) if FLAGS.best_variant else None,
-                         FLAGS.cells, FLAGS.reruns, claims)
+                         FLAGS.cells, FLAGS.reruns, claims, FLAGS.project_runs)
   except (results.ResultsError, claims_lib.ClaimsError) as e:
     sys.exit(f'ailgin-analyze: {e}')
   c = summary['counts']

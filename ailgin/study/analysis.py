@@ -268,6 +268,44 @@ def interaction(prep: Prepared, choice_a: str, choice_b: str, q: float = 0.95, n
   return pd.DataFrame(rows, columns=INTERACTION_COLUMNS)
 
 
+def spread_by_runs(runs: pd.DataFrame, score: str, fractions: Sequence[float] = (0.5, 0.75, 1.0),
+                   draws: int = 5, q: float = 0.95, num_halves: int = 20, seed: int = 0,
+                   choices: Optional[Sequence[str]] = None) -> pd.DataFrame:
+  """How the spread of the conditional percentile shrinks as runs are added: for each fraction f,
+  ``draws`` times (once at f = 1), keep round(f n) of each task's n runs at random and take the
+  median over the cells (choice, value) of group all of ``p95_std``; then the mean over the draws.
+
+  Columns: fraction, runs_per_task (mean over the tasks), p95_std, cells (the cells with a
+  finite std in every draw, the same at every fraction).
+  """
+  rng = np.random.default_rng(seed)
+  stds: Dict[float, List[Tuple[float, pd.Series]]] = {}
+  for f in fractions:
+    for _ in range(1 if f >= 1 else draws):
+      keep = np.concatenate([rng.choice(idx, max(2, int(round(f * len(idx)))), replace=False)
+                             for idx in runs.groupby('task').indices.values()])
+      sub = runs.iloc[np.sort(keep)]
+      p = conditional_percentile(Prepared(sub, score, choices), q, num_halves, seed, min_runs=1)
+      p = p[p['group'] == 'all'].set_index(['choice', 'value'])['p95_std']
+      stds.setdefault(f, []).append((len(sub) / sub['task'].nunique(), p))
+  cells = sorted(set.intersection(*[set(p.index[np.isfinite(p.to_numpy())])
+                                    for ds in stds.values() for _, p in ds]))
+  rows = [(f, float(np.mean([n for n, _ in ds])),
+           float(np.mean([np.median(p.loc[cells].to_numpy()) for _, p in ds])) if cells
+           else math.nan, len(cells)) for f, ds in stds.items()]
+  return pd.DataFrame(rows, columns=['fraction', 'runs_per_task', 'p95_std', 'cells'])
+
+
+def spread_exponent(spread: pd.DataFrame) -> float:
+  """b of the least-squares fit p95_std = c runs_per_task^b to ``spread_by_runs``' rows (nan
+  with fewer than two finite, positive spreads); a sample quantile's std goes as n^-1/2."""
+  n, std = spread['runs_per_task'].to_numpy(), spread['p95_std'].to_numpy()
+  ok = np.isfinite(std) & (std > 0)
+  if ok.sum() < 2:
+    return math.nan
+  return float(np.polyfit(np.log(n[ok]), np.log(std[ok]), 1)[0])
+
+
 def _index(prep, choice):
   if choice not in prep.choices:
     raise ResultsError(f'No choice {choice!r} in the results; choices: {prep.choices}')

@@ -344,6 +344,8 @@ def write(out: str, prep: Any, tables: dict, pairs: Sequence[Tuple[str, str]],
            'evaluation.', '', '![cells](figures/cells.png)', '',
            _md_table(last, ['task', *choices, 'normalized_return', 'episode_length', 'n_runs']),
            '']
+  if summary.get('spread'):
+    md += _spread_section(tables['spread'], summary['spread'])
   if 'claims' in tables:
     md += _claims_section(tables['claims'], summary['claims'])
   md += ['## Interquartile mean (stratified bootstrap 95% CI), all tasks', '']
@@ -363,6 +365,17 @@ def write(out: str, prep: Any, tables: dict, pairs: Sequence[Tuple[str, str]],
   runio.atomic_write(os.path.join(out, 'report.html'), markdown_to_html(text))
 
 
+def _spread_section(table: pd.DataFrame, info: dict) -> List[str]:
+  return ['## Spread of the 95th percentile', '',
+          'The median over the choices\' values (all tasks) of the std over random halves, on '
+          'random subsets of each task\'s runs (10 draws per fraction). A sample quantile\'s '
+          f'std goes as n^-1/2: at {info["runs_per_task"]} runs per task instead of '
+          f'{info["runs_per_task_now"]:g}, the spread and each claim\'s detectable difference '
+          f'would be {info["factor"]:.2f} × today\'s (`detectable_projected`); the fit std ∝ n^b '
+          f'to the table gives b = {info["measured_exponent"]:.2f}.', '',
+          _md_table(table, ['fraction', 'runs_per_task', 'p95_std', 'cells']), '']
+
+
 def _claims_section(table: pd.DataFrame, info: dict) -> List[str]:
   md = ['## Claims', '',
         f'Each statement of `{info["file"]}` read on the conditional 95th percentile (mean over '
@@ -370,7 +383,8 @@ def _claims_section(table: pd.DataFrame, info: dict) -> List[str]:
         'these runs can detect (2 sqrt(std_a² + std_b²)), not resolved where it does not, few '
         f'runs where a value it reads has fewer than --min_runs runs on a task. Tolerance of '
         f'"do not matter" / "matters": {info["tolerance"]:g}.', '',
-        _md_table(table, ['id', 'statement', 'given', 'verdict', 'figure']), '']
+        _md_table(table, ['id', 'statement', 'given', 'verdict', 'figure']
+                  + (['detectable_projected'] if 'detectable_projected' in table else [])), '']
   if info['unaddressed']:
     md += ['### Not addressed by these runs', '', '| statement | why |', '|---|---|']
     md += [f'| {s} | {w} |' for s, w in info['unaddressed']] + ['']
