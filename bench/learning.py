@@ -90,6 +90,8 @@ def run_record(seed, workdir):
           'obs_normalization': choices['C55']['value'],
           'env_steps': [e['step'] for e in evals], 'evals': [e['return'] for e in evals],
           'normalized_evals': norm, 'finished': len(evals) == FLAGS.num_evaluations,
+          # Mean length of the training episodes since the evaluation before.
+          'train_episode_lengths': [e.get('train_episode_length') for e in evals],
           'reached_target': any(v is not None and v >= FLAGS.target for v in norm),
           'train_curve': curve(read_rows(os.path.join(workdir, 'train.jsonl')))}
 
@@ -133,7 +135,8 @@ def draw_figure():
     bottom, top = ax.get_ylim()  # the same scale from 0 (random) to 1 (expert) on every panel
     ax.set_ylim(min(bottom, -0.05), max(top, 1.1))
     ax.set_title(f'{record["check"]} ({record["algorithm"].upper()})')
-    ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda x, _: f'{x / 1e3:.0f}k'))
+    ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(
+        lambda x, _: f'{x / 1e6:g}M' if abs(x) >= 1e6 else f'{x / 1e3:.0f}k'))
     ax.set_xlabel('env steps')
     ax.set_ylabel('normalized return')
     ax.legend(fontsize=7)

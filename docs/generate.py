@@ -38,7 +38,7 @@ def per_seed(values, fmt=num):
 
 
 def kilo(step):
-  return '1M' if int(step) == 1000000 else f'{int(step) // 1000}k'
+  return f'{int(step) / 1e6:.3g}M' if int(step) >= 1000000 else f'{int(step) // 1000}k'
 
 
 def table(headers, rows):
@@ -135,7 +135,8 @@ def regularizers():
                 'training-episode length at 200k'], rows)
 
 
-LEARNING_CHECKS = ['hopper', 'hopper-td3', 'hopper-d4pg', 'walker2d', 'half_cheetah', 'ant']
+LEARNING_CHECKS = ['hopper', 'hopper-td3', 'hopper-d4pg', 'hopper-ppo', 'walker2d', 'half_cheetah',
+                   'ant']
 TASK_IDS = {'hopper': 'Hopper-v5', 'walker2d': 'Walker2d-v5', 'half_cheetah': 'HalfCheetah-v5',
             'ant': 'Ant-v5', 'humanoid': 'Humanoid-v5'}
 
@@ -158,8 +159,23 @@ def learning_checks():
                    f'{num(evals.max())} at {kilo(steps[evals.argmax()])}',
                    kilo(steps[hit[0]]) if hit.size else '—', run.get('obs_normalization', '—'),
                    'yes' if run['reached_target'] else 'no'])
-  return table(['check', 'seed', 'target', 'normalized evaluations (10 of 10 episodes, evenly '
+  return table(['check', 'seed', 'target', 'normalized evaluations (of 10 episodes each, evenly '
                 'spaced)', 'best', 'first ≥ 0.8', 'C55', 'passed'], rows)
+
+
+def learning_ppo_curve():
+  """Hopper's PPO check per evaluation: the score, the mean length of the training episodes since
+  the evaluation before, and the rewards of ordinary and absorbing transitions at the training
+  curve's last point before it."""
+  run = learning_check('hopper-ppo')['runs'][0]
+  rows = []
+  for step, norm, length in zip(run['env_steps'], run['normalized_evals'],
+                                run['train_episode_lengths']):
+    point = [p for p in run['train_curve'] if p['step'] <= step][-1]
+    rows.append((kilo(step), num(norm), f'{length:.0f}', kilo(point['step']),
+                 num(point['reward_ordinary']), num(point['reward_absorbing'])))
+  return table(['env steps', 'normalized evaluation', 'training-episode length since the last',
+                'curve point', 'reward, ordinary', 'reward, absorbing'], rows)
 
 
 def headline():
@@ -286,8 +302,8 @@ def main_gym_unaddressed():
 
 
 BLOCKS = {f.__name__: f for f in (reward_absorbing, obs_normalization, regularizers,
-                                  learning_checks, headline, throughput, analysis_bench,
-                                  choices_reference, choices_main, main_gym_status,
+                                  learning_checks, learning_ppo_curve, headline, throughput,
+                                  analysis_bench, choices_reference, choices_main, main_gym_status,
                                   main_gym_claims, main_gym_percentiles, main_gym_unaddressed)}
 
 

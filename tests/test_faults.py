@@ -190,7 +190,7 @@ CHECKPOINT_EDITS = {
                                 r'/state/rl leaf 0 is float32 of shape \(1'),
     'a negative step': (lambda t, a: _set(t, 'step', -5), 'step -5 is not a count'),
     'a step past the run': (lambda t, a: _set(t, 'step', 10**6),
-                            "step 1000000 is past this run's num_env_steps 600"),
+                            r"step 1000000 is past this run's last step 600 \(num_env_steps 600\)"),
     'a next_index past the replay': (
         lambda t, a: t['replay']['__dict__'].update(next_index=10**9),
         r"the replay's next_index 1000000000 is not its \d+ transitions"),

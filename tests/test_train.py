@@ -177,7 +177,11 @@ PPO_TINY = ([b for b in TINY if not b.startswith(('batch_size', 'samples_per_ins
 def test_ppo_run_resumes_with_the_same_metrics(tmp_path, monkeypatch):
   from ailgin.run import onpolicy  # pylint: disable=import-outside-toplevel
   full = tmp_path / 'full'
-  train.run(str(full), 0, FILES, PPO_TINY, progress=False)
+  scores = train.run(str(full), 0, FILES, PPO_TINY, progress=False)
+  # Iterations of 64 env steps end it at 640, past its 600; run again, it reopens and ends.
+  assert checkpoints.load_checkpoint(str(full))['state']['step'] == 640
+  gin.clear_config()
+  assert train.run(str(full), 0, FILES, PPO_TINY, progress=False) == scores
   gin.clear_config()
   resumed = tmp_path / 'resumed'
   _killed_run(resumed, monkeypatch, onpolicy, 'iteration', 7, PPO_TINY)

@@ -266,8 +266,13 @@ class Experiment:
     for name, value in ints.items():
       if isinstance(value, bool) or not isinstance(value, int) or value < 0:
         raise ValueError(f'{name} {value!r} is not a count')
-    if state.step > num:
-      raise ValueError(f'step {state.step} is past this run\'s num_env_steps {num}')
+    # PPO steps C7 x C9 env steps at a time, so its last step is the first multiple past num.
+    chunk = (self.config.replay.batch_size * self.rl.config.unroll_length if self.on_policy
+             else 1)
+    last = -(-num // chunk) * chunk
+    if state.step > last:
+      raise ValueError(f'step {state.step} is past this run\'s last step {last} '
+                       f'(num_env_steps {num})')
     due = sum(1 for s in self.schedule.eval_steps if s <= state.step)
     if len(state.evals) != due:
       raise ValueError(f'{len(state.evals)} evaluations at step {state.step}, where this '
