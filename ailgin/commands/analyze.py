@@ -178,8 +178,8 @@ def analyze(source: Any, out: str, score: str = 'avg', failed: str = 'exclude',
     tables['cells'] = analysis.cell_curves(runs, list(cells))
   spread = None
   if project_runs:  # A sample quantile's std goes as n^-1/2; spread.csv shows these runs' own.
-    tables['spread'] = stage('spread', analysis.spread_by_runs, runs, score, (0.5, 0.75, 1.0), 10,
-                             0.95, num_halves, seed, prep.choices)
+    tables['spread'] = stage('spread', lambda: analysis.spread_by_runs(
+        runs, score, num_halves=num_halves, seed=seed, choices=prep.choices))
     now = float(tables['spread']['runs_per_task'].max())
     spread = {'runs_per_task': project_runs, 'runs_per_task_now': now,
               'factor': math.sqrt(now / project_runs),

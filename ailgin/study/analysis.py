@@ -269,7 +269,7 @@ def interaction(prep: Prepared, choice_a: str, choice_b: str, q: float = 0.95, n
 
 
 def spread_by_runs(runs: pd.DataFrame, score: str, fractions: Sequence[float] = (0.5, 0.75, 1.0),
-                   draws: int = 5, q: float = 0.95, num_halves: int = 20, seed: int = 0,
+                   draws: int = 10, q: float = 0.95, num_halves: int = 20, seed: int = 0,
                    choices: Optional[Sequence[str]] = None) -> pd.DataFrame:
   """How the spread of the conditional percentile shrinks as runs are added: for each fraction f,
   ``draws`` times (once at f = 1), keep round(f n) of each task's n runs at random and take the
