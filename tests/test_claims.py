@@ -6,7 +6,7 @@ import pandas as pd
 import pytest
 
 from ailgin import config
-from ailgin.study import claims, sweeps
+from ailgin.study import analysis, claims, sweeps
 
 CLAIMS_DIR = os.path.join(config.REPO_ROOT, 'launch', 'claims')
 
@@ -109,9 +109,7 @@ def test_given_reads_the_two_choice_table_among_the_runs_with_that_value(tmp_pat
                            (True, {'neg_log_one_minus_d': 0.3, 'airl': 0.8}))
           for r, m in cells.items()]
   tables = {'percentiles': percentiles('gail_reward', {'airl': (0.5, 0.01)}),
-            'interactions': pd.DataFrame(rows, columns=[
-                'choice_a', 'value_a', 'choice_b', 'value_b', 'group', 'p95_all', 'p95_mean',
-                'p95_std', 'n_runs', 'few_runs'])}
+            'interactions': pd.DataFrame(rows, columns=analysis.INTERACTION_COLUMNS)}
   text = '''[[claim]]
 id = "c"
 statement = "s"

@@ -26,12 +26,12 @@ than --min_runs runs on some task).
 import dataclasses
 import itertools
 import math
-import tomllib
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import pandas as pd
 
 from ailgin import registry
+from ailgin.study import sweeps
 
 AGREES, DISAGREES, UNRESOLVED, FEW = 'agrees', 'disagrees', 'not resolved', 'few runs'
 
@@ -86,13 +86,7 @@ def _value(choice: registry.Choice, value: Any, where: str) -> Any:
 
 def load(path: str) -> Claims:
   """Reads and checks a claims file (ClaimsError naming what is wrong)."""
-  try:
-    with open(path, 'rb') as f:
-      data = tomllib.load(f)
-  except FileNotFoundError as e:
-    raise ClaimsError(f'Claims file {path!r} does not exist.') from e
-  except tomllib.TOMLDecodeError as e:
-    raise ClaimsError(f'Claims file {path!r} is not valid TOML: {e}') from e
+  data = sweeps.read_toml(path, 'Claims file', ClaimsError)
   unknown = set(data) - {'tolerance', 'claim', 'unaddressed'}
   if unknown:
     raise ClaimsError(f'{path}: unknown keys {sorted(unknown)}; allowed: claim, tolerance, '

@@ -58,15 +58,21 @@ def _depth(choice):
   return 0 if choice.parent is None else 1 + _depth(registry.BY_NAME[choice.parent])
 
 
-def load(path: str) -> 'Sweep':
-  """Reads and checks a sweep file."""
+def read_toml(path: str, what: str, error: type) -> dict:
+  """The TOML file ``path`` (a sweep or claims file, ``what`` in the message) as a dict; ``error``
+  (a ValueError class) in one line where it is missing or not TOML."""
   try:
     with open(path, 'rb') as f:
-      data = tomllib.load(f)
+      return tomllib.load(f)
   except FileNotFoundError as e:
-    raise SweepError(f'Sweep file {path!r} does not exist.') from e
+    raise error(f'{what} {path!r} does not exist.') from e
   except tomllib.TOMLDecodeError as e:
-    raise SweepError(f'Sweep file {path!r} is not valid TOML: {e}') from e
+    raise error(f'{what} {path!r} is not valid TOML: {e}') from e
+
+
+def load(path: str) -> 'Sweep':
+  """Reads and checks a sweep file."""
+  data = read_toml(path, 'Sweep file', SweepError)
   known = {'experiment', 'tasks', 'num_configs', 'seeds', 'sampler_seed', 'gin_files', 'exclude',
            'values', 'bindings', 'grid'}
   unknown = set(data) - known
