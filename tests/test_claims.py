@@ -55,6 +55,13 @@ def test_a_value_with_few_runs_makes_the_verdict_few_runs_and_says_what_it_would
   assert row['min_runs_per_value'] == 3
 
 
+def test_a_value_with_one_run_gives_no_verdict_in_parentheses(tmp_path):
+  row = read(tmp_path, BETTER, {'percentiles': percentiles(
+      'gail_reward', {'airl': (0.5, 0.0), 'log_d': (0.3, 0.0)}, few=True, n=1)})
+  assert row['verdict'] == 'few runs' and 'on these runs' not in row['figure']
+  assert '(a value has one run: no spread to read it against)' in row['figure']
+
+
 SAME = '''tolerance = 0.1
 [[claim]]
 id = "c"

@@ -267,7 +267,10 @@ def evaluate(claims: Claims, tables: Dict[str, pd.DataFrame],
     else:
       verdict, d, det, figure = _task_dependent(c, tables, tasks)
     if few:
-      figure += f' (on these runs: {verdict})'
+      # One run of a value has no spread over halves (std 0): its verdict would read nothing.
+      single = int(t['n_runs'].min()) < 2
+      figure += (' (a value has one run: no spread to read it against)' if single
+                 else f' (on these runs: {verdict})')
       verdict = FEW
     given = f'{c.given[0]} = {c.given[1]}' if c.given else ''
     rows.append((c.id, c.statement, c.choice, given, c.kind, c.group, verdict, d, det, figure,
