@@ -29,8 +29,8 @@ BLOCK = re.compile(r'(<!-- generated: (\w+) -->\n)(.*?)(<!-- end generated -->)'
 
 
 def num(x, digits=2):
-  """A figure as the pages write it: fixed decimals, a true minus sign."""
-  return f'{x:.{digits}f}'.replace('-', '−')
+  """A figure as the pages write it: fixed decimals, a true minus sign, — where undefined."""
+  return '—' if x != x else f'{x:.{digits}f}'.replace('-', '−')
 
 
 def per_seed(values, fmt=num):

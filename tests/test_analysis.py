@@ -77,7 +77,22 @@ def test_halves_are_half_of_each_task_and_match_a_brute_force():
         s = prep.scores[t][m][prep.column(t, 0)[m] == v]
         per_half.append(np.percentile(s, 95) if len(s) else np.nan)
       assert p.loc[(label, t), 'p95_mean'] == pytest.approx(np.nanmean(per_half))
-      assert p.loc[(label, t), 'p95_std'] == pytest.approx(np.nanstd(per_half))
+      single = (prep.column(t, 0) == v).sum() == 1  # No spread over halves (the next test).
+      assert p.loc[(label, t), 'p95_std'] == pytest.approx(
+          np.nan if single else np.nanstd(per_half), nan_ok=True)
+
+
+def test_a_single_run_of_a_value_on_a_task_has_no_spread_there_nor_in_its_groups():
+  rows = ([('hopper', s, {'c': 'a'}) for s in (0.1, 0.5, 0.9)] + [('hopper', 0.7, {'c': 'b'})]
+          + [('ant', s, {'c': c}) for s, c in ((0.2, 'a'), (0.6, 'a'), (0.3, 'b'), (0.8, 'b'))])
+  p = analysis.conditional_percentile(prepared(rows, ['c']), num_halves=8).set_index(
+      ['value', 'group'])
+  # b's one hopper run is in some halves (0.7) and not in others (nan): nanstd would say 0.
+  for g in ('hopper', 'Gym', 'all'):
+    assert math.isnan(p.loc[('b', g), 'p95_std'])
+    assert p.loc[('a', g), 'p95_std'] > 0
+  assert p.loc[('b', 'ant'), 'p95_std'] > 0
+  assert p.loc[('b', 'hopper'), 'p95_mean'] == pytest.approx(0.7)
 
 
 def test_a_value_set_that_differs_between_parents_counts_only_its_runs():

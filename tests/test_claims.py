@@ -1,5 +1,6 @@
 """The claims reader (ailgin.study.claims): hand-computed verdicts on small tables, the
 file checks, and ailgin-analyze --claims on a table with planted effects."""
+import math
 import os
 
 import pandas as pd
@@ -55,13 +56,6 @@ def test_a_value_with_few_runs_makes_the_verdict_few_runs_and_says_what_it_would
   assert row['min_runs_per_value'] == 3
 
 
-def test_a_value_with_one_run_gives_no_verdict_in_parentheses(tmp_path):
-  row = read(tmp_path, BETTER, {'percentiles': percentiles(
-      'gail_reward', {'airl': (0.5, 0.0), 'log_d': (0.3, 0.0)}, few=True, n=1)})
-  assert row['verdict'] == 'few runs' and 'on these runs' not in row['figure']
-  assert '(a value has one run: no spread to read it against)' in row['figure']
-
-
 SAME = '''tolerance = 0.1
 [[claim]]
 id = "c"
@@ -69,6 +63,27 @@ statement = "s"
 choice = "discount"
 kind = "{kind}"
 '''
+
+
+def test_a_value_with_one_run_has_no_detectable_difference_and_is_not_resolved(tmp_path):
+  # The analysis gives a value with a single run on a task p95_std nan (no spread over halves).
+  row = read(tmp_path, BETTER, {'percentiles': percentiles(
+      'gail_reward', {'airl': (0.5, float('nan')), 'log_d': (0.3, 0.01)}, few=True, n=1)})
+  assert row['verdict'] == 'few runs' and '(on these runs: not resolved)' in row['figure']
+  assert 'detectable undefined (a value has a single run on a task)' in row['figure']
+  assert row['difference'] == pytest.approx(0.2) and math.isnan(row['detectable'])
+
+
+@pytest.mark.parametrize('kind,cells', [
+    # 0.97 and 0.99 alike (0.02 < 0.1, detectable 0.028), but 0.95 has a single run.
+    ('same', {0.97: (0.50, 0.01), 0.99: (0.49, 0.01), 0.95: (0.51, float('nan'))}),
+    # 0.2 is past the tolerance, but 0.97's single run gives nothing to tell it from noise.
+    ('matters', {0.97: (0.50, float('nan')), 0.99: (0.30, 0.01)}),
+])
+def test_same_and_matters_are_not_resolved_while_a_value_has_no_spread(tmp_path, kind, cells):
+  row = read(tmp_path, SAME.format(kind=kind), {'percentiles': percentiles('discount', cells)})
+  assert row['verdict'] == 'not resolved'
+  assert 'undefined (a value has a single run on a task)' in row['figure']
 
 
 @pytest.mark.parametrize('kind,cells,verdict', [

@@ -190,7 +190,9 @@ def _percentile_rows(prep, num_values, codes_fn, q, masks, min_runs):
   """Rows of the conditional percentile for one (possibly combined) choice.
 
   ``codes_fn(task)`` gives the codes of the runs of ``task``; returns per-value arrays
-  {group: (p_all [V], p_halves [H, V], n [V], few [V])}.
+  {task or group: (p_all, p_mean, p_std, n, few)}, p_mean and p_std over the halves. p_std is
+  nan where a task of the group has a single run of the value: every half that holds the run
+  gives its score, so the halves have no spread to read.
   """
   per_task = {}
   for t in prep.tasks:
@@ -204,20 +206,17 @@ def _percentile_rows(prep, num_values, codes_fn, q, masks, min_runs):
       halves.append(grouped_quantiles(prep.scores[t][m], codes[m], num_values, q,
                                       remap[sub_order])[0])
     per_task[t] = (p_all, np.array(halves).reshape(len(masks[t]), num_values), n)
-  out = {t: (p_all, halves, n, n < min_runs) for t, (p_all, halves, n) in per_task.items()}
-  for g, members in prep.groups.items():
+  out = {}
+  for g, members in [(t, (t,)) for t in prep.tasks] + list(prep.groups.items()):
+    counts = np.array([per_task[t][2] for t in members])
     p_all = _nanmean(np.array([per_task[t][0] for t in members]))
     halves = _nanmean(np.array([per_task[t][1] for t in members]))
-    n = np.sum([per_task[t][2] for t in members], axis=0)
-    few = np.any([per_task[t][2] < min_runs for t in members], axis=0)
-    out[g] = (p_all, halves, n, few)
+    with warnings.catch_warnings():
+      warnings.simplefilter('ignore', RuntimeWarning)
+      mean, std = np.nanmean(halves, axis=0), np.nanstd(halves, axis=0)
+    std[np.any(counts == 1, axis=0)] = np.nan
+    out[g] = (p_all, mean, std, counts.sum(axis=0), np.any(counts < min_runs, axis=0))
   return out
-
-
-def _nanmean_std(halves):
-  with warnings.catch_warnings():
-    warnings.simplefilter('ignore', RuntimeWarning)
-    return np.nanmean(halves, axis=0), np.nanstd(halves, axis=0)
 
 
 def conditional_percentile(prep: Prepared, q: float = 0.95, num_halves: int = 20, seed: int = 0,
@@ -225,16 +224,16 @@ def conditional_percentile(prep: Prepared, q: float = 0.95, num_halves: int = 20
   """The paper's conditional 95th percentile of every choice.
 
   Columns: choice, value, group (a task or a task group), p95_all (all runs), p95_mean and
-  p95_std (over ``num_halves`` random halves of each task's runs), n_runs, few_runs (some task
-  of the cell has fewer than ``min_runs`` runs).
+  p95_std (over ``num_halves`` random halves of each task's runs; nan where a task of the cell
+  has a single run of the value), n_runs, few_runs (some task of the cell has fewer than
+  ``min_runs`` runs).
   """
   masks = _halves(prep, num_halves, seed)
   rows = []
   for j, name in enumerate(prep.choices):
     nv = len(prep.values[j])
     res = _percentile_rows(prep, nv, lambda t: prep.column(t, j), q, masks, min_runs)
-    for g, (p_all, halves, n, few) in res.items():
-      mean, std = _nanmean_std(halves)
+    for g, (p_all, mean, std, n, few) in res.items():
       for v in range(nv):
         rows.append((name, prep.values[j][v], g, p_all[v], mean[v], std[v], int(n[v]),
                      bool(few[v])))
@@ -257,8 +256,7 @@ def interaction(prep: Prepared, choice_a: str, choice_b: str, q: float = 0.95, n
   res = _percentile_rows(prep, na * nb,
                          lambda t: prep.combined(t, ja, jb), q, masks, min_runs)
   rows = []
-  for g, (p_all, halves, n, few) in res.items():
-    mean, std = _nanmean_std(halves)
+  for g, (p_all, mean, std, n, few) in res.items():
     for code in range(na * nb):
       if n[code] == 0:
         continue

@@ -165,8 +165,19 @@ def _row(t: pd.DataFrame, value: Any) -> Optional[pd.Series]:
 
 
 def _diff(a: pd.Series, b: pd.Series) -> Tuple[float, float]:
+  """The difference of the two cells and the smallest one their halves could detect (nan where
+  a cell's std is: a value with a single run on a task has no spread to read it against)."""
   return (float(a['p95_mean'] - b['p95_mean']),
           2.0 * math.sqrt(float(a['p95_std']) ** 2 + float(b['p95_std']) ** 2))
+
+
+def _det(det: float) -> str:
+  return 'undefined (a value has a single run on a task)' if math.isnan(det) else f'{det:.3f}'
+
+
+def _least(xs: Sequence[float]) -> float:
+  """The smallest of ``xs``, nan if any is (an undefined margin is not a small one)."""
+  return math.nan if any(math.isnan(x) for x in xs) else min(xs)
 
 
 def _fmt(v: Any) -> str:
@@ -185,16 +196,17 @@ def _ordered(claim: Claim, t: pd.DataFrame) -> Tuple[str, float, float, str]:
   if not pairs:
     return UNRESOLVED, math.nan, math.nan, 'the values are not in these runs'
   diffs = [(a, b, *_diff(ra, rb)) for a, b, ra, rb in pairs]
-  worst = min(diffs, key=lambda x: x[2] - x[3])  # The pair closest to contradicting the claim.
+  # The pair closest to contradicting the claim; one that cannot be read is closest.
+  worst = min(diffs, key=lambda x: -math.inf if math.isnan(x[3]) else x[2] - x[3])
   if all(d > det for _, _, d, det in diffs):
     verdict = AGREES
   elif any(d < -det for _, _, d, det in diffs):
     verdict = DISAGREES
-    worst = min(diffs, key=lambda x: x[2] + x[3])
+    worst = min(diffs, key=lambda x: math.inf if math.isnan(x[3]) else x[2] + x[3])
   else:
     verdict = UNRESOLVED
   a, b, d, det = worst
-  return verdict, d, det, f'{_fmt(a)} − {_fmt(b)} = {d:+.3f} (detectable {det:.3f})'
+  return verdict, d, det, f'{_fmt(a)} − {_fmt(b)} = {d:+.3f} (detectable {_det(det)})'
 
 
 def _spread(claim: Claim, t: pd.DataFrame, tolerance: float) -> Tuple[str, float, float, str]:
@@ -206,15 +218,17 @@ def _spread(claim: Claim, t: pd.DataFrame, tolerance: float) -> Tuple[str, float
   a, b, d, det = max(diffs, key=lambda x: abs(x[2]))
   if d < 0:
     a, b, d = b, a, -d
-  worst_det = max(x[3] for x in diffs)
-  differs = d > max(tolerance, det)
+  dets = [x[3] for x in diffs]
+  worst_det = math.nan if any(math.isnan(x) for x in dets) else max(dets)
+  differs = d > max(tolerance, det) and not math.isnan(det)
   alike = d < tolerance and worst_det < tolerance
   if claim.kind == 'same':
     verdict = DISAGREES if differs else AGREES if alike else UNRESOLVED
   else:
     verdict = AGREES if differs else DISAGREES if alike else UNRESOLVED
-  figure = (f'largest: {_fmt(a)} − {_fmt(b)} = {d:+.3f} (detectable {det:.3f}; tolerance '
-            f'{tolerance:g}; largest detectable over the pairs {worst_det:.3f})')
+  figure = (f'largest: {_fmt(a)} − {_fmt(b)} = {d:+.3f} (detectable {_det(det)}; tolerance '
+            f'{tolerance:g}' + ('' if math.isnan(det) else
+                                f'; largest detectable over the pairs {_det(worst_det)}') + ')')
   return verdict, d, det, figure
 
 
@@ -234,7 +248,7 @@ def _task_dependent(claim: Claim, tables: Dict[str, pd.DataFrame],
   leads = {}
   for task, (top, t) in best.items():
     others = [_diff(top, r) for _, r in t.iterrows() if not _same_value(r['value'], top['value'])]
-    leads[task] = (top['value'], min(d - det for d, det in others), others)
+    leads[task] = (top['value'], _least([d - det for d, det in others]), others)
   winners = {str(v) for v, _, _ in leads.values()}
   figure = '; '.join(f'{task}: {_fmt(v)} (lead {min(d for d, _ in o):+.3f})'
                      for task, (v, _, o) in leads.items())
@@ -267,10 +281,7 @@ def evaluate(claims: Claims, tables: Dict[str, pd.DataFrame],
     else:
       verdict, d, det, figure = _task_dependent(c, tables, tasks)
     if few:
-      # One run of a value has no spread over halves (std 0): its verdict would read nothing.
-      single = int(t['n_runs'].min()) < 2
-      figure += (' (a value has one run: no spread to read it against)' if single
-                 else f' (on these runs: {verdict})')
+      figure += f' (on these runs: {verdict})'
       verdict = FEW
     given = f'{c.given[0]} = {c.given[1]}' if c.given else ''
     rows.append((c.id, c.statement, c.choice, given, c.kind, c.group, verdict, d, det, figure,
