@@ -115,6 +115,9 @@ kind = "task_dependent"
      'disagrees'),
     ({'fixed': (0.8, 0.02), 'online': (0.4, 0.02)}, {'fixed': (0.5, 0.2), 'online': (0.6, 0.2)},
      'not resolved'),  # Walker2d's lead of online (0.1) is within 2 sqrt(2) 0.2.
+    ({'fixed': (0.8, 0.02), 'online': (0.4, 0.02)},
+     {'fixed': (0.3, 0.02), 'online': (0.7, 0.02), 'none': (0.1, float('nan'))},
+     'not resolved'),  # Walker2d's lead over none (a single run) cannot be read.
 ])
 def test_task_dependent_needs_two_tasks_each_won_by_another_value(tmp_path, hopper, walker,
                                                                   verdict):

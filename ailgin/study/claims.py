@@ -175,9 +175,9 @@ def _det(det: float) -> str:
   return 'undefined (a value has a single run on a task)' if math.isnan(det) else f'{det:.3f}'
 
 
-def _least(xs: Sequence[float]) -> float:
-  """The smallest of ``xs``, nan if any is (an undefined margin is not a small one)."""
-  return math.nan if any(math.isnan(x) for x in xs) else min(xs)
+def _undefined_or(reduce, xs: Sequence[float]) -> float:
+  """``reduce(xs)``, nan if any of ``xs`` is (an undefined margin is neither small nor large)."""
+  return math.nan if any(math.isnan(x) for x in xs) else reduce(xs)
 
 
 def _fmt(v: Any) -> str:
@@ -218,8 +218,7 @@ def _spread(claim: Claim, t: pd.DataFrame, tolerance: float) -> Tuple[str, float
   a, b, d, det = max(diffs, key=lambda x: abs(x[2]))
   if d < 0:
     a, b, d = b, a, -d
-  dets = [x[3] for x in diffs]
-  worst_det = math.nan if any(math.isnan(x) for x in dets) else max(dets)
+  worst_det = _undefined_or(max, [x[3] for x in diffs])
   differs = d > max(tolerance, det) and not math.isnan(det)
   alike = d < tolerance and worst_det < tolerance
   if claim.kind == 'same':
@@ -248,7 +247,7 @@ def _task_dependent(claim: Claim, tables: Dict[str, pd.DataFrame],
   leads = {}
   for task, (top, t) in best.items():
     others = [_diff(top, r) for _, r in t.iterrows() if not _same_value(r['value'], top['value'])]
-    leads[task] = (top['value'], _least([d - det for d, det in others]), others)
+    leads[task] = (top['value'], _undefined_or(min, [d - det for d, det in others]), others)
   winners = {str(v) for v, _, _ in leads.values()}
   figure = '; '.join(f'{task}: {_fmt(v)} (lead {min(d for d, _ in o):+.3f})'
                      for task, (v, _, o) in leads.items())
