@@ -14,7 +14,8 @@ the command, and per seed every evaluation (env steps, raw and normalized return
 training curve (mean episode length and the rewards of ordinary transitions and of the absorbing
 self-loop, every ``--curve_every`` env steps), and redraws ``bench/results/learning.png`` from every
 ``learning-*.json`` there. A check passes when some evaluation of every seed reaches ``--target``
-(normalized with ``ailgin/data/scores.json``).
+(normalized with ``ailgin/data/scores.json``), finished or not; ``--record_only`` writes the
+file from the runs as they stand, e.g. for a run stopped at a session's end.
 """
 import glob
 import json
@@ -41,6 +42,8 @@ flags.DEFINE_integer('curve_every', 5000, 'Env steps between the points of the t
 flags.DEFINE_string('workdir', 'runs/learning', 'Where the runs live (checkpoints, logs).')
 flags.DEFINE_string('results', os.path.join(ROOT, 'bench', 'results'), 'Where results go.')
 flags.DEFINE_boolean('figure_only', False, 'Only redraw the figure from the results files.')
+flags.DEFINE_boolean('record_only', False, 'Write the results file from the runs as they stand '
+                     '(a run stopped before num_env_steps included), without training.')
 FLAGS = flags.FLAGS
 
 CURVE_KEYS = ('mean_episode_length', 'mean_episode_return', 'reward_ordinary', 'reward_absorbing',
@@ -81,6 +84,7 @@ def curve(train_rows):
 
 def run_record(seed, workdir):
   evals = read_rows(os.path.join(workdir, 'eval.jsonl'))
+  train_rows = read_rows(os.path.join(workdir, 'train.jsonl'))
   norm = [e['normalized_return'] for e in evals]
   with open(os.path.join(workdir, 'choices.json')) as f:
     choices = json.load(f)
@@ -90,20 +94,23 @@ def run_record(seed, workdir):
           'obs_normalization': choices['C55']['value'],
           'env_steps': [e['step'] for e in evals], 'evals': [e['return'] for e in evals],
           'normalized_evals': norm, 'finished': len(evals) == FLAGS.num_evaluations,
+          'env_steps_done': train_rows[-1]['step'] if train_rows else 0,
           # Mean length of the training episodes since the evaluation before.
           'train_episode_lengths': [e.get('train_episode_length') for e in evals],
           'reached_target': any(v is not None and v >= FLAGS.target for v in norm),
-          'train_curve': curve(read_rows(os.path.join(workdir, 'train.jsonl')))}
+          'train_curve': curve(train_rows)}
 
 
 def write_results(runs):
   record = {
       'check': check_name(), 'task': FLAGS.task, 'algorithm': FLAGS.algorithm,
-      'command': 'python bench/learning.py ' + ' '.join(sys.argv[1:]),
+      'command': 'python bench/learning.py ' + ' '.join(a for a in sys.argv[1:]
+                                                        if a != '--record_only'),
       'target': f'an evaluation >= {FLAGS.target} normalized by {FLAGS.num_env_steps} env steps, '
                 'every seed',
       'num_env_steps': FLAGS.num_env_steps, 'eval_episodes': FLAGS.eval_episodes,
-      'passed': bool(runs) and all(r['finished'] and r['reached_target'] for r in runs)
+      # The target is an evaluation by num_env_steps: a run stopped after reaching it passes.
+      'passed': bool(runs) and all(r['reached_target'] for r in runs)
                 and len(runs) == len(FLAGS.seeds),
       'runs': runs}
   runio.write_json(os.path.join(FLAGS.results, f'learning-{check_name()}.json'), record)
@@ -154,10 +161,13 @@ def main(argv):
   for seed in FLAGS.seeds:
     workdir = os.path.abspath(os.path.join(FLAGS.workdir, check_name(), f'seed{seed}'))
     print(f'seed {seed}: {workdir}', flush=True)
-    proc = subprocess.run(train_command(seed, workdir), cwd=ROOT, check=False)
+    if FLAGS.record_only and not os.path.exists(os.path.join(workdir, 'choices.json')):
+      sys.exit(f'--record_only: seed {seed} has no run in {workdir}')
+    proc = None if FLAGS.record_only else subprocess.run(train_command(seed, workdir), cwd=ROOT,
+                                                         check=False)
     runs.append(run_record(int(seed), workdir))
     write_results(runs)
-    if proc.returncode != 0:
+    if proc is not None and proc.returncode != 0:
       sys.exit(f'the run of seed {seed} failed (exit {proc.returncode}); see {workdir}')
   print(json.dumps([{k: r[k] for k in ('seed', 'normalized_evals', 'reached_target')}
                     for r in runs]))

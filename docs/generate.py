@@ -155,10 +155,11 @@ def learning_checks():
       hit = np.flatnonzero(evals >= 0.8)
       rows.append([f"{TASK_IDS[check['task']]}, {check['algorithm'].upper()}", run['seed'],
                    f"≥ 0.8 by {kilo(check['num_env_steps'])}",
-                   ' '.join(num(e) for e in evals),
+                   ' '.join(num(e) for e in evals)
+                   + ('' if run['finished'] else f" (stopped at {kilo(run['env_steps_done'])})"),
                    f'{num(evals.max())} at {kilo(steps[evals.argmax()])}',
                    kilo(steps[hit[0]]) if hit.size else '—', run.get('obs_normalization', '—'),
-                   'yes' if run['reached_target'] else 'no'])
+                   'yes' if run['reached_target'] else 'no' if run['finished'] else 'not yet'])
   return table(['check', 'seed', 'target', 'normalized evaluations (of 10 episodes each, evenly '
                 'spaced)', 'best', 'first ≥ 0.8', 'C55', 'passed'], rows)
 
