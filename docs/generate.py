@@ -136,7 +136,7 @@ def regularizers():
 
 
 LEARNING_CHECKS = ['hopper', 'hopper-td3', 'hopper-d4pg', 'hopper-ppo', 'walker2d', 'half_cheetah',
-                   'ant']
+                   'ant', 'humanoid']
 TASK_IDS = {'hopper': 'Hopper-v5', 'walker2d': 'Walker2d-v5', 'half_cheetah': 'HalfCheetah-v5',
             'ant': 'Ant-v5', 'humanoid': 'Humanoid-v5'}
 
