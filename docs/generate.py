@@ -274,8 +274,7 @@ def main_gym_claims():
   t = pd.read_csv(os.path.join(MAIN_GYM, 'claims.csv'), keep_default_na=False)
   rows = [(r.id, r.statement + (f' (given {r.given})' if r.given else ''), f'**{r.verdict}**',
            r.figure.replace('-', '−'), r.min_runs_per_value,
-           num(float(r.detectable_projected))
-           if getattr(r, 'detectable_projected', '') != '' else '—')
+           num(float(getattr(r, 'detectable_projected', '') or 'nan')))
           for r in t.itertuples()]
   return table(['claim', 'statement', 'verdict', 'figure', 'fewest runs of a value',
                 'detectable at 100 configurations'], rows)
