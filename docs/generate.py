@@ -245,12 +245,12 @@ def choices_main():
   return choices.render(choices.rows(), 'markdown', 'main')
 
 
-MAIN_GYM = os.path.join(STUDY, 'main_gym')
 MAIN_GYM_TASKS = ['hopper', 'walker2d', 'half_cheetah']
+GRID = 'regularizer_lr_hopper'
 
 
-def _csv(name):
-  return pd.read_csv(os.path.join(MAIN_GYM, name), keep_default_na=False, na_values=[''])
+def _csv(name, file):
+  return pd.read_csv(os.path.join(STUDY, name, file), keep_default_na=False, na_values=[''])
 
 
 def main_gym_status():
@@ -268,23 +268,34 @@ def main_gym_status():
                 'mean final'], rows)
 
 
-def main_gym_claims():
-  """The verdict of every claim of launch/claims/main_gym.toml (claims.csv of ailgin-analyze), and
-  the smallest difference the 100 configurations would detect (its --project_runs=100)."""
-  t = pd.read_csv(os.path.join(MAIN_GYM, 'claims.csv'), keep_default_na=False)
-  rows = [(r.id, r.statement + (f' (given {r.given})' if r.given else ''), f'**{r.verdict}**',
-           r.figure.replace('-', '−'), r.min_runs_per_value,
-           num(float(getattr(r, 'detectable_projected', '') or 'nan')))
+def claims_table(name, projected):
+  """The verdict of every claim of a study's claims file (claims.csv of ailgin-analyze) and, with
+  ``projected``, the smallest difference its --project_runs would detect."""
+  t = pd.read_csv(os.path.join(STUDY, name, 'claims.csv'), keep_default_na=False)
+  rows = [[r.id, r.statement + (f' (given {r.given})' if r.given else ''), f'**{r.verdict}**',
+           r.figure.replace('-', '−'), r.min_runs_per_value]
+          + ([num(float(r.detectable_projected or 'nan'))] if projected else [])
           for r in t.itertuples()]
-  return table(['claim', 'statement', 'verdict', 'figure', 'fewest runs of a value',
-                'detectable at 100 configurations'], rows)
+  return table(['claim', 'statement', 'verdict', 'figure', 'fewest runs of a value']
+               + (['detectable at 100 configurations'] if projected else []), rows)
+
+
+def unaddressed_table(name):
+  with open(os.path.join(ROOT, 'launch', 'claims', f'{name}.toml'), 'rb') as f:
+    data = tomllib.load(f)
+  return table(['statement', 'why not here'],
+               [(u['statement'], u['why']) for u in data.get('unaddressed', [])])
+
+
+def main_gym_claims():
+  return claims_table('main_gym', projected=True)
 
 
 def main_gym_percentiles():
   """The conditional 95th percentile of each claim's choice over the three tasks."""
-  t = _csv('percentiles.csv')
+  t = _csv('main_gym', 'percentiles.csv')
   t = t[t['group'] == 'all']
-  chosen = list(dict.fromkeys(_csv('claims.csv')['choice']))
+  chosen = list(dict.fromkeys(_csv('main_gym', 'claims.csv')['choice']))
   rows = []
   for choice in chosen:
     c = t[t['choice'] == choice]
@@ -295,16 +306,41 @@ def main_gym_percentiles():
 
 
 def main_gym_unaddressed():
-  with open(os.path.join(ROOT, 'launch', 'claims', 'main_gym.toml'), 'rb') as f:
-    data = tomllib.load(f)
-  return table(['statement', 'why not here'],
-               [(u['statement'], u['why']) for u in data.get('unaddressed', [])])
+  return unaddressed_table('main_gym')
+
+
+GRID_REGULARIZERS = ['none', 'pugail', 'entropy', 'spectral_norm']
+GRID_LEARNING_RATES = [1e-6, 1e-5, 1e-4]
+
+
+def grid_cells():
+  """Each C45 x C42 cell of the grid's export: its finished runs' areas, finals, episode lengths."""
+  runs = study(GRID)
+  runs = runs[runs['status'] == 'done']
+  rows = []
+  for reg in GRID_REGULARIZERS:
+    for lr in GRID_LEARNING_RATES:
+      cell = runs[(runs.regularizer == reg) & learning_rate_is(runs, lr)]
+      rows.append([REGULARIZER_LABELS[reg], f'{lr:.0e}'.replace('e-0', 'e-'), len(cell),
+                   per_seed(cell['avg']), num(cell['avg'].mean()), per_seed(cell['final']),
+                   per_seed(cell['ep_len_9'], lambda v: f'{v:.0f}')])
+  return table(['C45', 'C42', 'runs', 'area under the curve (per seed)', 'mean',
+                'final (per seed)', 'training-episode length at 100k'], rows)
+
+
+def grid_claims():
+  return claims_table(GRID, projected=False)
+
+
+def grid_unaddressed():
+  return unaddressed_table(GRID)
 
 
 BLOCKS = {f.__name__: f for f in (reward_absorbing, obs_normalization, regularizers,
                                   learning_checks, learning_ppo_curve, headline, throughput,
                                   analysis_bench, choices_reference, choices_main, main_gym_status,
-                                  main_gym_claims, main_gym_percentiles, main_gym_unaddressed)}
+                                  main_gym_claims, main_gym_percentiles, main_gym_unaddressed,
+                                  grid_cells, grid_claims, grid_unaddressed)}
 
 
 def render(text, path):
