@@ -74,6 +74,25 @@ def test_a_value_with_one_run_has_no_detectable_difference_and_is_not_resolved(t
   assert row['difference'] == pytest.approx(0.2) and math.isnan(row['detectable'])
 
 
+BEST_IN = '''[[claim]]
+id = "c"
+statement = "s"
+choice = "discount"
+kind = "best_in"
+best = [0.97]
+'''
+
+
+def test_among_unreadable_pairs_the_figure_names_the_one_furthest_against_the_claim(tmp_path):
+  # Single runs everywhere: 0.97 − 0.99 = −0.02 and 0.97 − 0.95 = −0.20; the second says more.
+  row = read(tmp_path, BEST_IN, {'percentiles': percentiles('discount', {
+      0.97: (0.30, float('nan')), 0.99: (0.32, float('nan')), 0.95: (0.50, float('nan'))},
+      few=True, n=1)})
+  assert '0.97 − 0.95 = -0.200' in row['figure']
+  assert '(on these runs: not resolved)' in row['figure']
+  assert row['difference'] == pytest.approx(-0.2)
+
+
 @pytest.mark.parametrize('kind,cells', [
     # 0.97 and 0.99 alike (0.02 < 0.1, detectable 0.028), but 0.95 has a single run.
     ('same', {0.97: (0.50, 0.01), 0.99: (0.49, 0.01), 0.95: (0.51, float('nan'))}),

@@ -196,8 +196,9 @@ def _ordered(claim: Claim, t: pd.DataFrame) -> Tuple[str, float, float, str]:
   if not pairs:
     return UNRESOLVED, math.nan, math.nan, 'the values are not in these runs'
   diffs = [(a, b, *_diff(ra, rb)) for a, b, ra, rb in pairs]
-  # The pair closest to contradicting the claim; one that cannot be read is closest.
-  worst = min(diffs, key=lambda x: -math.inf if math.isnan(x[3]) else x[2] - x[3])
+  # The pair closest to contradicting the claim: one that cannot be read is closest, and among
+  # those the smallest difference.
+  worst = min(diffs, key=lambda x: (False, x[2]) if math.isnan(x[3]) else (True, x[2] - x[3]))
   if all(d > det for _, _, d, det in diffs):
     verdict = AGREES
   elif any(d < -det for _, _, d, det in diffs):
