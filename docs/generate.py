@@ -20,7 +20,7 @@ import pandas as pd
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 from ailgin.commands import choices  # pylint: disable=wrong-import-position
-from ailgin.study import results  # pylint: disable=wrong-import-position
+from ailgin.study import results, sweeps  # pylint: disable=wrong-import-position
 
 STUDY = os.path.join(ROOT, 'bench', 'results', 'study')
 PAGES = ['README.md'] + sorted(os.path.relpath(p, ROOT) for p in glob.glob(
@@ -309,17 +309,15 @@ def main_gym_unaddressed():
   return unaddressed_table('main_gym')
 
 
-GRID_REGULARIZERS = ['none', 'pugail', 'entropy', 'spectral_norm']
-GRID_LEARNING_RATES = [1e-6, 1e-5, 1e-4]
-
-
 def grid_cells():
-  """Each C45 x C42 cell of the grid's export: its finished runs' areas, finals, episode lengths."""
+  """Each C45 x C42 cell of the grid (its sweep file's values): its finished runs' areas, finals,
+  episode lengths."""
+  values = sweeps.load(os.path.join(ROOT, 'launch', 'sweeps', f'{GRID}.toml')).value_sets
   runs = study(GRID)
   runs = runs[runs['status'] == 'done']
   rows = []
-  for reg in GRID_REGULARIZERS:
-    for lr in GRID_LEARNING_RATES:
+  for reg in values['regularizer']:
+    for lr in values['gail_discriminator_learning_rate']:
       cell = runs[(runs.regularizer == reg) & learning_rate_is(runs, lr)]
       rows.append([REGULARIZER_LABELS[reg], f'{lr:.0e}'.replace('e-0', 'e-'), len(cell),
                    per_seed(cell['avg']), num(cell['avg'].mean()), per_seed(cell['final']),
