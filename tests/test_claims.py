@@ -56,6 +56,19 @@ def test_a_value_with_few_runs_makes_the_verdict_few_runs_and_says_what_it_would
   assert row['min_runs_per_value'] == 3
 
 
+@pytest.mark.parametrize('text,cells,figure', [
+    (BETTER, {'airl': (0.5, 0.01)}, 'no finished run has log_d'),
+    (BETTER, {}, 'no finished run has airl, log_d'),
+])
+def test_a_value_without_runs_makes_the_verdict_few_runs_with_none_of_it(tmp_path, text, cells,
+                                                                         figure):
+  other = percentiles('discount', {0.99: (0.3, 0.01)})  # The group all exists without them.
+  table = pd.concat([percentiles('gail_reward', cells), other])
+  row = read(tmp_path, text, {'percentiles': table})
+  assert row['verdict'] == 'few runs' and row['figure'] == figure
+  assert row['min_runs_per_value'] == 0 and math.isnan(row['difference'])
+
+
 SAME = '''tolerance = 0.1
 [[claim]]
 id = "c"
@@ -91,6 +104,16 @@ def test_among_unreadable_pairs_the_figure_names_the_one_furthest_against_the_cl
   assert '0.97 − 0.95 = -0.200' in row['figure']
   assert '(on these runs: not resolved)' in row['figure']
   assert row['difference'] == pytest.approx(-0.2)
+
+
+@pytest.mark.parametrize('text,figure', [
+    (BEST_IN, 'no other value in these runs'),
+    (SAME.format(kind='same'), 'fewer than two values in these runs'),
+])
+def test_a_single_value_leaves_nothing_to_compare_and_is_few_runs(tmp_path, text, figure):
+  row = read(tmp_path, text, {'percentiles': percentiles('discount', {0.97: (0.5, 0.01)})})
+  assert row['verdict'] == 'few runs' and row['figure'] == figure
+  assert row['min_runs_per_value'] == 0
 
 
 @pytest.mark.parametrize('kind,cells', [

@@ -21,7 +21,7 @@ with ``given``, the two-choice table of the pair). Between two values a and b th
 d = mean_a - mean_b, and the smallest the runs could tell from noise is 2 sqrt(std_a^2 +
 std_b^2) (``detectable``). A verdict is ``agrees``, ``disagrees``, ``not resolved`` (the
 difference is within what the runs can detect) or ``few runs`` (some value it reads has fewer
-than --min_runs runs on some task).
+than --min_runs runs on some task, or none: the figure then names the values no run has).
 """
 import dataclasses
 import itertools
@@ -184,18 +184,22 @@ def _fmt(v: Any) -> str:
   return f'{v:.3g}' if isinstance(v, float) else str(v)
 
 
-def _ordered(claim: Claim, t: pd.DataFrame) -> Tuple[str, float, float, str]:
+# A reader's verdict is None where the runs hold nothing to read (a value missing): few runs.
+Reading = Tuple[Optional[str], float, float, str]
+
+
+def _ordered(claim: Claim, t: pd.DataFrame) -> Reading:
   """better / best_in: every listed value above every value it is compared with."""
   if claim.kind == 'better':
     hi, lo = claim.values['better'], claim.values['worse']
   else:
     hi = claim.values['best']
     lo = tuple(v for v in t['value'] if not any(_same_value(v, b) for b in hi))
-  pairs = [(a, b, _row(t, a), _row(t, b)) for a in hi for b in lo]
-  pairs = [(a, b, ra, rb) for a, b, ra, rb in pairs if ra is not None and rb is not None]
-  if not pairs:
-    return UNRESOLVED, math.nan, math.nan, 'the values are not in these runs'
-  diffs = [(a, b, *_diff(ra, rb)) for a, b, ra, rb in pairs]
+  absent = [v for v in hi + lo if _row(t, v) is None]
+  if absent or not lo:
+    return None, math.nan, math.nan, ('no finished run has ' + ', '.join(map(_fmt, absent))
+                                      if absent else 'no other value in these runs')
+  diffs = [(a, b, *_diff(_row(t, a), _row(t, b))) for a in hi for b in lo]
   # The pair closest to contradicting the claim: one that cannot be read is closest, and among
   # those the smallest difference.
   worst = min(diffs, key=lambda x: (False, x[2]) if math.isnan(x[3]) else (True, x[2] - x[3]))
@@ -210,11 +214,11 @@ def _ordered(claim: Claim, t: pd.DataFrame) -> Tuple[str, float, float, str]:
   return verdict, d, det, f'{_fmt(a)} − {_fmt(b)} = {d:+.3f} (detectable {_det(det)})'
 
 
-def _spread(claim: Claim, t: pd.DataFrame, tolerance: float) -> Tuple[str, float, float, str]:
+def _spread(claim: Claim, t: pd.DataFrame, tolerance: float) -> Reading:
   """same / matters: the largest difference between two values against ``tolerance``."""
   rows = [r for _, r in t.iterrows()]
   if len(rows) < 2:
-    return UNRESOLVED, math.nan, math.nan, 'fewer than two values in these runs'
+    return None, math.nan, math.nan, 'fewer than two values in these runs'
   diffs = [(ra['value'], rb['value'], *_diff(ra, rb)) for ra, rb in itertools.combinations(rows, 2)]
   a, b, d, det = max(diffs, key=lambda x: abs(x[2]))
   if d < 0:
@@ -233,7 +237,7 @@ def _spread(claim: Claim, t: pd.DataFrame, tolerance: float) -> Tuple[str, float
 
 
 def _task_dependent(claim: Claim, tables: Dict[str, pd.DataFrame],
-                    tasks: Sequence[str]) -> Tuple[str, float, float, str]:
+                    tasks: Sequence[str]) -> Reading:
   """The best value on one task beats another task's best there, and the reverse, each by more
   than the runs can detect; disagrees where one value leads on every task by that much."""
   best = {}
@@ -244,7 +248,7 @@ def _task_dependent(claim: Claim, tables: Dict[str, pd.DataFrame],
     top = t.sort_values('p95_mean', ascending=False)
     best[task] = (top.iloc[0], t)
   if len(best) < 2:
-    return UNRESOLVED, math.nan, math.nan, 'fewer than two tasks with two values'
+    return None, math.nan, math.nan, 'fewer than two tasks with two values'
   leads = {}
   for task, (top, t) in best.items():
     others = [_diff(top, r) for _, r in t.iterrows() if not _same_value(r['value'], top['value'])]
@@ -273,17 +277,20 @@ def evaluate(claims: Claims, tables: Dict[str, pd.DataFrame],
       raise ClaimsError(f'{claims.path}: claim {c.id!r} reads group {c.group!r}, which these runs '
                         f'do not have; they have: {", ".join(sorted(map(str, groups)))}.')
     t = cells(c, tables, c.group)
-    few = bool(t['few_runs'].any()) if len(t) else False
+    few = bool(t['few_runs'].any())
     if c.kind in ('better', 'best_in'):
       verdict, d, det, figure = _ordered(c, t)
     elif c.kind in ('same', 'matters'):
       verdict, d, det, figure = _spread(c, t, claims.tolerance)
     else:
       verdict, d, det, figure = _task_dependent(c, tables, tasks)
-    if few:
+    fewest = int(t['n_runs'].min()) if len(t) else 0
+    if verdict is None:  # A value these runs lack: it has no run.
+      verdict, fewest = FEW, 0
+    elif few:
       figure += f' (on these runs: {verdict})'
       verdict = FEW
     given = f'{c.given[0]} = {c.given[1]}' if c.given else ''
     rows.append((c.id, c.statement, c.choice, given, c.kind, c.group, verdict, d, det, figure,
-                 int(t['n_runs'].min()) if len(t) else 0))
+                 fewest))
   return pd.DataFrame(rows, columns=COLUMNS)
