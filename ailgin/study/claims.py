@@ -285,7 +285,7 @@ def evaluate(claims: Claims, tables: Dict[str, pd.DataFrame],
     else:
       verdict, d, det, figure = _task_dependent(c, tables, tasks)
     fewest = int(t['n_runs'].min()) if len(t) else 0
-    if verdict is None:  # A value these runs lack: it has no run.
+    if verdict is None:  # Nothing to read: a value no run has, or none to compare it with.
       verdict, fewest = FEW, 0
     elif few:
       figure += f' (on these runs: {verdict})'
