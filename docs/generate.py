@@ -292,17 +292,26 @@ def main_gym_claims():
 
 
 def main_gym_percentiles():
-  """The conditional 95th percentile of each claim's choice over the three tasks."""
+  """The conditional 95th percentile of each value of each claim's choice, over the three tasks
+  and on each: mean ± std over random halves (runs)."""
   t = _csv('main_gym', 'percentiles.csv')
-  t = t[t['group'] == 'all']
-  chosen = list(dict.fromkeys(_csv('main_gym', 'claims.csv')['choice']))
+  groups = ['all'] + MAIN_GYM_TASKS
+
+  def cell(rows, group):
+    if group not in rows.index:
+      return ''
+    r = rows.loc[group]
+    return (f'{num(r.p95_mean)} ± {num(r.p95_std)}' if r.p95_mean == r.p95_mean else '—') + \
+        f' ({r.n_runs})'
+
   rows = []
-  for choice in chosen:
+  for choice in dict.fromkeys(_csv('main_gym', 'claims.csv')['choice']):
     c = t[t['choice'] == choice]
-    cells = [f'{v}: {num(m)} ± {num(sd)} ({n})' if m == m else f'{v}: — ({n})'
-             for v, m, sd, n in zip(c['value'], c['p95_mean'], c['p95_std'], c['n_runs'])]
-    rows.append((choice, '; '.join(cells)))
-  return table(['choice', 'value: p95 mean ± std over halves (runs)'], rows)
+    for value in dict.fromkeys(c['value']):
+      v = c[c['value'] == value].set_index('group')
+      rows.append([choice, value] + [cell(v, g) for g in groups])
+  return table(['choice', 'value', 'all three tasks'] + [TASK_IDS[g] for g in MAIN_GYM_TASKS],
+               rows)
 
 
 def main_gym_unaddressed():
