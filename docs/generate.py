@@ -254,13 +254,16 @@ def _csv(name, file):
 
 
 def main_gym_status():
-  """Runs finished per task of the committed export, and their scores."""
+  """Runs finished per task of the committed export, of the runs the sweep file plans a task,
+  and their scores."""
   runs = study('main_gym')
+  sweep = sweeps.load(os.path.join(ROOT, 'launch', 'sweeps', 'main_gym.toml'))
+  planned = sweep.num_configs * len(sweep.seeds)
   rows = []
   for task in MAIN_GYM_TASKS:
     t = runs[runs['task'] == task]
     done = t[t['status'] == 'done']
-    rows.append((TASK_IDS[task], f'{len(done)} of {len(t)}',
+    rows.append((TASK_IDS[task], f'{len(done)} of {planned}',
                  num(done['avg'].mean()) if len(done) else '',
                  num(done['avg'].max()) if len(done) else '',
                  num(done['final'].mean()) if len(done) else ''))
