@@ -332,6 +332,11 @@ def test_a_choice_set_by_another_gets_no_interaction_and_is_named_in_the_importa
   assert analysis.sets(runs, 'regularizer', 'gail_discriminator_learning_rate')
   assert not analysis.sets(runs, 'gail_discriminator_learning_rate', 'regularizer')
   assert not analysis.sets(runs, 'regularizer', 'seed')  # Two seeds per regularizer.
+  (tmp_path / 'figures').mkdir()
+  stale = ['choice_obs_normalization.png',
+           'interaction_regularizer__gail_discriminator_learning_rate.png']
+  for name in stale + ['notes.txt']:  # A previous analysis's figures, and a user's file.
+    (tmp_path / 'figures' / name).write_text('')
   tables, summary = analyze.analyze(
       pd.DataFrame(out), str(tmp_path), num_halves=2, bootstrap_reps=10, min_runs=1,
       pairs=[('regularizer', 'gail_discriminator_learning_rate')],
@@ -344,8 +349,9 @@ def test_a_choice_set_by_another_gets_no_interaction_and_is_named_in_the_importa
   assert 'regularizer sets gail_discriminator_learning_rate' in text and '× ' not in text
   assert 'Here regularizer sets gail_discriminator_learning_rate (one variant per value)' in text
   assert 'One value in these runs (online): nothing to compare.' in text
-  assert not (tmp_path / 'figures' / 'choice_obs_normalization.png').exists()
+  assert not any((tmp_path / 'figures' / name).exists() for name in stale)
   assert (tmp_path / 'figures' / 'choice_regularizer.png').exists()
+  assert (tmp_path / 'figures' / 'notes.txt').exists()
   gp = tables['best_variants'].set_index('regularizer').loc['gp']
   assert gp['norm_eval_1'] == pytest.approx(0.75) and gp['step_1'] == 40000.5
 

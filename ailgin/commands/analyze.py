@@ -27,7 +27,8 @@ Writes to --out:
                     spread: the factor sqrt(n / N) of a sample quantile's std at N runs per
                     task, and the exponent b of the fit std ~ n^b to spread.csv)
   summary.json      run counts, settings
-  figures/*.png, report.md, report.html
+  figures/*.png, report.md, report.html (figures/ keeps the report's figures only: a PNG that an
+                    earlier analysis wrote there and this report does not show is removed)
 
 ``group`` is a task or a task group (all, Gym, Adroit, Adroit-expert, Adroit-human). Scores are
 normalized (0 = random policy, 1 = expert); ``--score`` picks avg (the area under the curve,

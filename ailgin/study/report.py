@@ -2,6 +2,7 @@
 import html
 import math
 import os
+import re
 from typing import Any, Callable, List, Optional, Sequence, Tuple
 
 import matplotlib
@@ -261,9 +262,12 @@ def _sources(summary):
 
 def write(out: str, prep: Any, tables: dict, pairs: Sequence[Tuple[str, str]],
           curves: Optional[pd.DataFrame], summary: dict, progress: Callable) -> None:
-  """Writes figures/ and report.md / report.html into ``out``."""
+  """Writes figures/ and report.md / report.html into ``out``. figures/ ends up holding the
+  report's figures only: a PNG of a previous analysis of ``out`` that this report does not show
+  (a pair no longer among the strongest, a choice now with one value) is removed."""
   fig_dir = os.path.join(out, 'figures')
   os.makedirs(fig_dir, exist_ok=True)
+  stale = {f for f in os.listdir(fig_dir) if f.endswith('.png')}
   figures = {}  # A choice with one value in these runs (a sweep's binding) has nothing to compare.
   for j, choice in enumerate(prep.choices):
     if len(prep.values[j]) > 1:
@@ -361,6 +365,8 @@ def write(out: str, prep: Any, tables: dict, pairs: Sequence[Tuple[str, str]],
       body = 'Inactive in every run (its parent choice never took the value it needs).'
     md += [f'### {choice}', '', body, '']
   text = '\n'.join(md) + '\n'
+  for name in stale - set(re.findall(r'\]\(figures/([^)]+)\)', text)):
+    os.remove(os.path.join(fig_dir, name))
   runio.atomic_write(os.path.join(out, 'report.md'), text)
   runio.atomic_write(os.path.join(out, 'report.html'), markdown_to_html(text))
 
