@@ -2,6 +2,8 @@
 training-episode length, the mean reward of the absorbing state and of the ordinary states, and
 the discriminator's accuracy, from each run's train.csv, as one CSV on stdout. Where the absorbing
 state's reward is above the ordinary states', ending an episode pays more than living on (C32).
+A row logged before the first update (HalfCheetah's at 10k env steps) has no rewards or
+accuracy; they stay empty.
 
   python bench/rewards.py /work/sweeps/regularizers_hopper/runs/* > rewards.csv
 """
@@ -27,7 +29,7 @@ def main(argv):
       for row in csv.DictReader(f):
         if int(row['step']) % FLAGS.every == 0:
           out.writerow([run.rstrip('/'), row['step'],
-                        *(round(float(row[k]), 3) for k in COLUMNS)])
+                        *(round(float(row[k]), 3) if row[k] else '' for k in COLUMNS)])
 
 
 if __name__ == '__main__':

@@ -2,6 +2,8 @@
 import importlib.util
 import math
 import os
+import subprocess
+import sys
 
 import matplotlib.image
 import numpy as np
@@ -543,3 +545,19 @@ def test_project_runs_adds_the_spread_and_each_claims_projected_detectable(plant
   assert row['detectable_projected'] == pytest.approx(row['detectable'] * spread['factor'])
   assert os.path.exists(os.path.join(out, 'spread.csv'))
   assert '## Spread of the 95th percentile' in open(os.path.join(out, 'report.md')).read()
+
+
+def test_rewards_script_keeps_an_empty_value_empty(tmp_path):
+  """bench/rewards.py on a run whose row at 10k env steps came before the first update (as
+  HalfCheetah's): train.csv leaves the rewards and accuracy empty there, and so does its output."""
+  run = tmp_path / 'run'
+  run.mkdir()
+  (run / 'train.csv').write_text(
+      'step,mean_episode_length,reward_absorbing,reward_ordinary,disc_accuracy\n'
+      '10000,1000.0,,,\n15000,1000.0,1.0,1.0,0.5\n20000,31.5,2.5,-0.1234,0.75\n')
+  out = subprocess.run(
+      [sys.executable, os.path.join(config.REPO_ROOT, 'bench', 'rewards.py'), '--every=10000',
+       str(run)], capture_output=True, text=True, check=True).stdout
+  assert out.splitlines() == [
+      'run,step,mean_episode_length,reward_absorbing,reward_ordinary,disc_accuracy',
+      f'{run},10000,1000.0,,,', f'{run},20000,31.5,2.5,-0.123,0.75']
