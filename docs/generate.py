@@ -7,8 +7,10 @@ A block is the lines between ``<!-- generated: NAME -->`` and ``<!-- end generat
 is a function of BLOCKS, which reads only committed files (``bench/results/``, the registry), so
 a figure in a table is the figure in its file. Prose around a table quotes the same files.
 """
+import csv
 import glob
 import json
+import math
 import os
 import re
 import sys
@@ -237,6 +239,29 @@ def analysis_bench():
                 'command'], rows) + f"\n\n{data['machine']}, {data['date']}."
 
 
+def main_gym_calibration():
+  """bench/calibration.py's figures (bench/results/calibration-cpu.json): the rate of verdicts a
+  null must not give, the stability over resampling seeds, and the time."""
+  data = bench_results('calibration')
+  null, stab, syn = data['null'], data['stability'], data['synthetic']
+  per_claim = ', '.join(f'{c} {r:.2f}' for c, r in null['per_claim'].items() if r) or 'none'
+  rows = [
+      ('forbidden verdicts on full nulls (of the verdicts read)',
+       f"{null['forbidden_rate']:.4f} ({null['verdicts_read']:,} verdicts, {null['nulls']} nulls)"),
+      ('nulls with any forbidden verdict (familywise, alpha 0.05)',
+       f"{null['familywise_rate']:.2f}"),
+      ('claims with a forbidden verdict on some null (their rate)', per_claim),
+      (f"verdicts that changed over {len(next(iter(stab['verdicts'].values())))} resampling "
+       'seeds', ', '.join(stab['changed']) or 'none'),
+      ('marked on the line on some seed', ', '.join(stab['on_the_line']) or 'none'),
+      (f"seconds for the claims of the {data['runs']} runs", f"{data['seconds_real']:.1f}"),
+      (f"seconds for the claims of the synthetic table ({syn['runs']:,} runs)",
+       f"{syn['seconds']:.0f}"),
+  ]
+  return table(['', f"{data['resamples']:,} resamples a claim"], rows) + (
+      f"\n\n`{data['command']}`, {data['machine']}, {data['date']}.")
+
+
 def choices_reference():
   return choices.render(choices.rows(), 'markdown', None)
 
@@ -271,16 +296,34 @@ def main_gym_status():
                 'mean final'], rows)
 
 
-def claims_table(name, projected):
-  """The verdict of every claim of a study's claims file (claims.csv of ailgin-analyze) and, with
-  ``projected``, the smallest difference its --project_runs would detect."""
-  t = pd.read_csv(os.path.join(STUDY, name, 'claims.csv'), keep_default_na=False)
-  rows = [[r.id, r.statement + (f' (given {r.given})' if r.given else ''), f'**{r.verdict}**',
-           r.figure.replace('-', '−'), r.min_runs_per_value]
-          + ([num(float(r.detectable_projected or 'nan'))] if projected else [])
+def _p(x):
+  return '' if x == '' else f'{float(x):.3f}'
+
+
+def _configs(r):
+  """'N (as verdict)' for a claim not resolved: the configurations per task at 80% power."""
+  if r.verdict != 'not resolved' or r.configs_to_resolve == '':
+    return ''
+  n = float(r.configs_to_resolve)
+  return ('none would (its estimate sits on the bound)' if math.isinf(n) else
+          f'{n:,.0f} ({r.resolves_as})')
+
+
+def claims_table(name):
+  """The verdict of every claim of a study's claims file (claims.csv of ailgin-analyze): its
+  figure, the Holm-adjusted p-values, the rank test's second opinion and, where not resolved,
+  the configurations per task that would resolve it."""
+  t = pd.read_csv(os.path.join(STUDY, name, 'claims.csv'), keep_default_na=False, dtype=str)
+  rows = [[r.id, r.statement + (f' (given {r.given})' if r.given else ''),
+           f'**{r.verdict}**' + (' (on the line)' if r.on_the_line == 'True' else ''),
+           r.figure.replace('-', '−'), f'{_p(r.p_agree)} / {_p(r.p_disagree)}',
+           r.rank_figure + (' — differs' if r.second_opinion_differs == 'True' else ''),
+           r.min_runs_per_value, _configs(r)]
           for r in t.itertuples()]
-  return table(['claim', 'statement', 'verdict', 'figure', 'fewest runs of a value']
-               + (['detectable at 100 configurations'] if projected else []), rows)
+  return table(['claim', 'statement', 'verdict', 'figure (90% interval)',
+                'p agrees / disagrees (Holm)', 'rank test (second opinion)',
+                'fewest runs of a value', 'configurations per task to resolve (80% power)'],
+               rows)
 
 
 def unaddressed_table(name):
@@ -291,12 +334,13 @@ def unaddressed_table(name):
 
 
 def main_gym_claims():
-  return claims_table('main_gym', projected=True)
+  return claims_table('main_gym')
 
 
 def main_gym_percentiles():
   """The conditional 95th percentile of each value of each claim's choice, over the three tasks
-  and on each: mean ± std over random halves (runs)."""
+  and on each: of all its runs (what the claims read), then mean ± std over random halves (the
+  paper's error bars), and the runs."""
   t = _csv('main_gym', 'percentiles.csv')
   groups = ['all'] + MAIN_GYM_TASKS
 
@@ -304,8 +348,8 @@ def main_gym_percentiles():
     if group not in rows.index:
       return ''
     r = rows.loc[group]
-    return (f'{num(r.p95_mean)} ± {num(r.p95_std)}' if r.p95_mean == r.p95_mean else '—') + \
-        f' ({r.n_runs})'
+    return (f'{num(r.p95_all)}; {num(r.p95_mean)} ± {num(r.p95_std)}'
+            if r.p95_mean == r.p95_mean else '—') + f' ({r.n_runs})'
 
   rows = []
   for choice in dict.fromkeys(_csv('main_gym', 'claims.csv')['choice']):
@@ -315,6 +359,56 @@ def main_gym_percentiles():
       rows.append([choice, value] + [cell(v, g) for g in groups])
   return table(['choice', 'value', 'all three tasks'] + [TASK_IDS[g] for g in MAIN_GYM_TASKS],
                rows)
+
+
+def main_gym_verdicts():
+  """The claims by verdict: how many, and which."""
+  t = _csv('main_gym', 'claims.csv')
+  rows = [(f'**{v}**', int((t['verdict'] == v).sum()),
+           ', '.join(t.loc[t['verdict'] == v, 'id']))
+          for v in ('agrees', 'disagrees', 'not resolved', 'few runs')]
+  return table(['verdict', 'claims', 'which'], rows)
+
+
+def _without_absorbing(runs, task):
+  done = runs[(runs['status'] == 'done') & (runs['task'] == task)]
+  return done[done['explicit_absorbing_state'] == 'False']
+
+
+def main_gym_reward_bias():
+  """Per reward on Hopper and Walker2d without the absorbing state: the runs' areas, how many
+  fell (area at most 0.10) and the median training-episode length at 100k."""
+  runs = study('main_gym')
+  rows = []
+  for task in ('hopper', 'walker2d'):
+    t = _without_absorbing(runs, task)
+    for reward, r in t.groupby('gail_reward'):
+      rows.append((TASK_IDS[task], reward, len(r), f'{num(r.avg.min())} to {num(r.avg.max())}',
+                   num(r.avg.median()), int((r.avg <= 0.10).sum()),
+                   f'{r.ep_len_9.median():.0f}'))
+  return table(['task', 'C32 reward', 'runs', 'areas', 'median area', 'areas <= 0.10',
+                'median training-episode length at 100k'], rows)
+
+
+def main_gym_falls():
+  """The runs with the absorbing state that fell on Hopper or Walker2d (training episodes under
+  20 steps at 100k), and what their discriminators paid at 100k (their train.csv in the portable
+  copy, as bench/rewards.py reads it)."""
+  runs = study('main_gym')
+  fell = runs[(runs['status'] == 'done') & runs['task'].isin(['hopper', 'walker2d'])
+              & (runs['explicit_absorbing_state'] == 'True') & (runs['ep_len_9'] < 20)]
+  rows = []
+  for r in fell.sort_values(['config_id', 'task']).itertuples():
+    with open(os.path.join(ROOT, 'bench', 'runs', 'sweeps', 'main_gym', 'runs', r.run_id,
+                           'train.csv')) as f:
+      last = list(csv.DictReader(f))[-1]
+    rows.append((r.config_id, TASK_IDS[r.task], r.gail_reward, REGULARIZER_LABELS[r.regularizer],
+                 r.gail_discriminator_learning_rate, num(r.avg), f'{r.ep_len_9:.0f}',
+                 num(float(last['reward_absorbing']), 3), num(float(last['reward_ordinary']), 3),
+                 num(float(last['disc_accuracy']))))
+  return table(['configuration', 'task', 'C32 reward', 'C45', 'C42', 'area',
+                'training-episode length at 100k', 'reward of the absorbing state',
+                'of the ordinary states', 'discriminator accuracy'], rows)
 
 
 def main_gym_unaddressed():
@@ -338,8 +432,28 @@ def grid_cells():
                 'final (per seed)', 'training-episode length at 100k'], rows)
 
 
+def grid_rewards():
+  """Each grid run's discriminator at 100k env steps (rewards.csv, from bench/rewards.py): the
+  mean reward of the absorbing state and of the ordinary states, and its accuracy, per seed."""
+  rewards = pd.read_csv(os.path.join(STUDY, GRID, 'rewards.csv'))
+  rewards = rewards[rewards['step'] == 100000].set_index('run')
+  values = sweeps.load(os.path.join(ROOT, 'launch', 'sweeps', f'{GRID}.toml')).value_sets
+  runs = study(GRID)
+  rows = []
+  for reg in values['regularizer']:
+    for lr in values['gail_discriminator_learning_rate']:
+      cell = runs[(runs.regularizer == reg) & learning_rate_is(runs, lr)]
+      at = [rewards.loc[f'{GRID}/runs/{r}'] for r in cell['run_id']]
+      rows.append([REGULARIZER_LABELS[reg], f'{lr:.0e}'.replace('e-0', 'e-')]
+                  + [' / '.join(num(float(a[k]), d) for a in at)
+                     for k, d in (('reward_absorbing', 1), ('reward_ordinary', 1),
+                                  ('disc_accuracy', 2))])
+  return table(['C45', 'C42', 'reward of the absorbing state (per seed)',
+                'of the ordinary states', 'discriminator accuracy'], rows)
+
+
 def grid_claims():
-  return claims_table(GRID, projected=False)
+  return claims_table(GRID)
 
 
 def grid_unaddressed():
@@ -350,7 +464,9 @@ BLOCKS = {f.__name__: f for f in (reward_absorbing, obs_normalization, regulariz
                                   learning_checks, learning_ppo_curve, headline, throughput,
                                   analysis_bench, choices_reference, choices_main, main_gym_status,
                                   main_gym_claims, main_gym_percentiles, main_gym_unaddressed,
-                                  grid_cells, grid_claims, grid_unaddressed)}
+                                  main_gym_verdicts, main_gym_reward_bias, main_gym_falls,
+                                  main_gym_calibration,
+                                  grid_cells, grid_claims, grid_unaddressed, grid_rewards)}
 
 
 def render(text, path):

@@ -498,9 +498,15 @@ why = "not in these runs"
                                     num_halves=4, bootstrap_reps=10, num_interactions=0,
                                     min_runs=5, claims=claims.load(str(path)))
   verdicts = dict(zip(tables['claims']['id'], tables['claims']['verdict']))
-  assert verdicts == {'gp': 'agrees', 'log_d-with-s': 'agrees'}
+  # The interaction's 27 configurations of log_d with s, a handful of them with gp (+0.4 on top),
+  # make a two-peaked cell whose 95th percentile hangs on those few: the percentile's test cannot
+  # resolve it, and the rank test, which sees every run, says so as a second opinion.
+  assert verdicts == {'gp': 'agrees', 'log_d-with-s': 'not resolved'}
+  s_row = tables['claims'].set_index('id').loc['log_d-with-s']
+  assert s_row['rank_p'] < 0.01 and s_row['second_opinion_differs']
   assert ['gail_input', 'gail_reward'] in summary['pairs']
-  assert pd.read_csv(os.path.join(out, 'claims.csv'))['verdict'].tolist() == ['agrees'] * 2
+  assert pd.read_csv(os.path.join(out, 'claims.csv'))['verdict'].tolist() == [
+      'agrees', 'not resolved']
   report = open(os.path.join(out, 'report.md')).read()
   assert '## Claims' in report and '| Humanoid | not in these runs |' in report
 
@@ -527,22 +533,17 @@ def test_spread_exponent_fits_a_power_of_the_runs():
   assert math.isnan(analysis.spread_exponent(spread.iloc[:1]))
 
 
-def test_project_runs_adds_the_spread_and_each_claims_projected_detectable(planted, tmp_path):
-  path = tmp_path / 'claims.toml'
-  path.write_text('[[claim]]\nid = "gp"\nstatement = "gp is better than none"\n'
-                  'choice = "regularizer"\nkind = "better"\nbetter = ["gp"]\nworse = ["none"]\n')
+def test_project_runs_adds_the_spread(planted, tmp_path):
   out = str(tmp_path / 'analysis')
-  tables, summary = analyze.analyze(planted, out, choices=['regularizer'], num_halves=4,
-                                    bootstrap_reps=10, num_interactions=0, min_runs=5,
-                                    claims=claims.load(str(path)), project_runs=1600)
+  _, summary = analyze.analyze(planted, out, choices=['regularizer'], num_halves=4,
+                               bootstrap_reps=10, num_interactions=0, min_runs=5,
+                               project_runs=1600)
   spread = summary['spread']
   n = analysis.select_runs(results.read_results([planted]))[0].groupby(
       'task').size().mean()
   assert spread['runs_per_task'] == 1600 and spread['runs_per_task_now'] == n
   assert spread['factor'] == pytest.approx(math.sqrt(n / 1600))  # ~392 runs per task: ~0.49.
   assert math.isfinite(spread['measured_exponent'])
-  row = tables['claims'].iloc[0]
-  assert row['detectable_projected'] == pytest.approx(row['detectable'] * spread['factor'])
   assert os.path.exists(os.path.join(out, 'spread.csv'))
   assert '## Spread of the 95th percentile' in open(os.path.join(out, 'report.md')).read()
 

@@ -38,6 +38,34 @@ def test_a_stale_table_is_found(tmp_path):
   assert changed != text and generate.render(changed, 'page') == text
 
 
+DECIMAL = re.compile(r'(?<![\w.])[−+-]?\d+\.\d+(?![\w.])')
+
+
+def _prose(text):
+  """A page without its generated blocks and code blocks."""
+  text = generate.BLOCK.sub('', text)
+  return re.sub(r'```.*?```', '', text, flags=re.S)
+
+
+def _decimals(text):
+  return {m.replace('−', '-').lstrip('+') for m in DECIMAL.findall(text)}
+
+
+def test_the_main_experiments_prose_quotes_only_figures_of_its_generated_tables():
+  """Every decimal figure the findings page writes in its own words is one of its generated
+  tables' (which docs/generate.py makes from the files): none typed by hand."""
+  text = _read('docs/findings/main-gym.md')
+  blocks = ''.join(m.group(3) for m in generate.BLOCK.finditer(text))
+  typed = _decimals(_prose(text)) - _decimals(blocks)
+  assert not typed, sorted(typed)
+
+
+def test_the_figure_check_reads_prose_not_tables_or_code():
+  page = ('A typed −0.078 and +0.5, not 1e-6 or v5.1.\n<!-- generated: x -->\n| 0.25 |\n'
+          '<!-- end generated -->\n```bash\nrun --lr=0.3\n```\n')
+  assert _decimals(_prose(page)) == {'-0.078', '0.5'}
+
+
 def test_every_link_resolves():
   bad = []
   for page in generate.PAGES:

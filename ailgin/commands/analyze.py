@@ -19,9 +19,11 @@ Writes to --out:
   best_variants.csv with --best_variant=C:V1,V2: task, C, V1, V2, mean, std, n_runs, norm_eval_*
   cells.csv         with --cells=A,B: task, A, B, eval_index, normalized_return, episode_length,
                     n_runs (means over each cell's runs: the curves of a grid sweep)
-  claims.csv        with --claims=FILE: id, statement, choice, given, kind, group, verdict,
-                    difference, detectable, figure, min_runs_per_value (ailgin.study.claims);
-                    with --project_runs also detectable_projected
+  claims.csv        with --claims=FILE: id, statement, quote, choice, given, kind, group,
+                    verdict, difference, ci_low, ci_high, p_agree, p_disagree (Holm-adjusted
+                    over the file), p_agree_raw, p_disagree_raw, on_the_line, rank_figure,
+                    rank_p, second_opinion_differs, configs_to_resolve, resolves_as, figure,
+                    min_runs_per_value (ailgin.study.claims)
   spread.csv        with --project_runs=N: fraction, runs_per_task, p95_std, cells (the median
                     spread of the percentile over random subsets of the runs; summary.json's
                     spread: the factor sqrt(n / N) of a sample quantile's std at N runs per
@@ -75,10 +77,11 @@ flags.DEFINE_string('claims', None, 'A claims file (TOML, ailgin.study.claims): 
                     'Claims section); the two-choice analyses their `given` needs are added.')
 flags.DEFINE_integer('project_runs', 0, 'Runs per task to project the spread of the percentile to '
                      '(e.g. the configurations a sweep will have): measured on random subsets of '
-                     'these runs (spread.csv), and with --claims the detectable difference of '
-                     'each claim at that many runs. 0: no projection.', lower_bound=0)
+                     'these runs (spread.csv). 0: no projection.', lower_bound=0)
 flags.DEFINE_integer('num_interactions', 3, 'How many of the strongest interactions to add.')
 flags.DEFINE_integer('num_halves', 20, 'Random halves for the percentile error bars.')
+flags.DEFINE_integer('claims_resamples', 3000, 'Permutations and bootstrap samples behind each '
+                     "claim's tests.", lower_bound=1000)
 flags.DEFINE_integer('bootstrap_reps', 1000, 'Stratified bootstrap samples of the IQM.')
 flags.DEFINE_integer('min_runs', 20, 'Cells where a task has fewer runs are flagged.')
 flags.DEFINE_integer('num_curves', 5, 'Top configurations per task in the training curves.')
@@ -129,7 +132,7 @@ def analyze(source: Any, out: str, score: str = 'avg', failed: str = 'exclude',
             progress: Any = None, best_variant: Optional[Tuple[str, List[str]]] = None,
             cells: Optional[Sequence[str]] = (), reruns: bool = False,
             claims: Optional[claims_lib.Claims] = None,
-            project_runs: int = 0) -> Tuple[dict, dict]:
+            project_runs: int = 0, claims_resamples: int = 3000) -> Tuple[dict, dict]:
   """Runs every analysis of ``source`` (a path, a list of paths analysed as one, or a DataFrame)
   into directory ``out``, and reads ``claims`` against it; returns the tables and the summary
   (with each stage's seconds)."""
@@ -186,9 +189,11 @@ def analyze(source: Any, out: str, score: str = 'avg', failed: str = 'exclude',
               'factor': math.sqrt(now / project_runs),
               'measured_exponent': analysis.spread_exponent(tables['spread'])}
   if claims:
-    tables['claims'] = claims_lib.evaluate(claims, tables, prep.tasks)
-    if spread:
-      tables['claims']['detectable_projected'] = tables['claims']['detectable'] * spread['factor']
+    per_task = runs.groupby('task')
+    configs = float((per_task['config_id'].nunique() if 'config_id' in runs else
+                     per_task.size()).mean())
+    tables['claims'] = stage('claims', claims_lib.evaluate, claims, prep, configs,
+                             claims_resamples, seed, min_runs)
   for name, table in tables.items():
     _write_csv(table, os.path.join(out, f'{name}.csv'))
   summary = {'results': None if is_table else source, 'reruns': reruns,
@@ -201,6 +206,7 @@ def analyze(source: Any, out: str, score: str = 'avg', failed: str = 'exclude',
              'seed': seed,
              'best_variant': best_variant and [best_variant[0], list(best_variant[1])],
              'claims': claims and {'file': claims.path, 'tolerance': claims.tolerance,
+                                   'alpha': claims.alpha, 'resamples': claims_resamples,
                                    'unaddressed': [list(u) for u in claims.unaddressed]},
              'spread': spread, 'stage_seconds': seconds}
   if figures:
@@ -224,7 +230,8 @@ def main(argv: Sequence[str]) -> None:
                          FLAGS.bootstrap_reps, FLAGS.min_runs, FLAGS.num_curves, FLAGS.stats_seed,
                          FLAGS.figures, Progress(),
                          parse_best_variant(FLAGS.best_variant) if FLAGS.best_variant else None,
-                         FLAGS.cells, FLAGS.reruns, claims, FLAGS.project_runs)
+                         FLAGS.cells, FLAGS.reruns, claims, FLAGS.project_runs,
+                         FLAGS.claims_resamples)
   except (results.ResultsError, claims_lib.ClaimsError) as e:
     sys.exit(f'ailgin-analyze: {e}')
   c = summary['counts']

@@ -106,7 +106,9 @@ class Prepared:
   """Per task: scores in ascending order and the choice values of those runs as codes.
 
   ``codes[task]`` is [n, num_choices] int16, -1 where the choice is inactive; ``values[j]``
-  lists the value strings of choice j in order (numeric order where they are numbers).
+  lists the value strings of choice j in order (numeric order where they are numbers);
+  ``config_ids[task]`` and ``seeds[task]`` the runs' configurations and seeds (a run of its
+  own where the table has none).
   """
 
   def __init__(self, runs: pd.DataFrame, score: str, choices: Optional[Sequence[str]] = None):
@@ -122,11 +124,17 @@ class Prepared:
       self.values.append(_value_order(present))
     self.tasks = sorted(runs['task'].unique())
     self.groups = task_groups(self.tasks)
-    self.scores, self.codes = {}, {}
+    self.scores, self.codes, self.config_ids, self.seeds = {}, {}, {}, {}
     for task, sub in runs.groupby('task', sort=True):
       order = np.argsort(sub[score].to_numpy(), kind='stable')
       sub = sub.iloc[order]
       self.scores[task] = sub[score].to_numpy(np.float64)
+      # Each run's configuration (a run of its own where the table names none).
+      ids = sub['config_id'] if 'config_id' in sub else sub['run_id'] if 'run_id' in sub else None
+      self.config_ids[task] = (ids.astype(str).to_numpy() if ids is not None else
+                               np.array([f'{task}/{i}' for i in sub.index]))
+      self.seeds[task] = (sub['seed'].astype(str).to_numpy() if 'seed' in sub else
+                          np.array([str(i) for i in sub.index]))
       codes = np.full((len(sub), len(self.choices)), -1, np.int16)
       for j, c in enumerate(self.choices):  # '' (inactive) is not a value: code -1.
         codes[:, j] = pd.Index(self.values[j], dtype=object).get_indexer(sub[c])

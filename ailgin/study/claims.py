@@ -1,49 +1,77 @@
-"""The paper's statements read against a sweep's analysis, one by one (``ailgin-analyze --claims``).
+"""The paper's statements read against a sweep's runs, each by a test with a known error rate
+(``ailgin-analyze --claims``).
 
 A claims file (TOML) names the statements a sweep can speak to and those it cannot:
 
-  tolerance = 0.1   # the smallest difference of normalized p95 that counts as one ("matters")
+  tolerance = 0.1   # the smallest difference of normalized p95 that counts as one
+  alpha = 0.05      # the level of every verdict, after Holm's correction over the file
   [[claim]]
   id = "reward"
   statement = "ln D performs a bit worse than -ln(1-D) and AIRL (Sec. 4)"
+  quote = "the ln(D) reward functions performs a bit worse than the other two"   # the paper's
   choice = "gail_reward"
   kind = "better"                       # see KINDS
   better = ["neg_log_one_minus_d", "airl"]
   worse = ["log_d"]
   given = {explicit_absorbing_state = true}   # optional: among the runs with this value
+  group = "hopper"                            # optional: a task or group (default all)
   [[unaddressed]]
   statement = "PPO's sample complexity is much worse than the off-policy algorithms'"
   why = "the sweep fixes C8 = sac"
 
-Each claim is read on the conditional 95th percentile of ``group`` (default all: the mean over
-the tasks), as its mean and std over random halves of each task's runs (the percentiles table;
-with ``given``, the two-choice table of the pair). Between two values a and b the difference is
-d = mean_a - mean_b, and the smallest the runs could tell from noise is 2 sqrt(std_a^2 +
-std_b^2) (``detectable``). A verdict is ``agrees``, ``disagrees``, ``not resolved`` (the
-difference is within what the runs can detect) or ``few runs`` (some value it reads has fewer
-than --min_runs runs on some task, or none: the figure then names the values no run has).
+Every claim is read on the conditional 95th percentile of all its runs per task (the mean over
+the tasks of ``group``), d = P95(a) - P95(b), with two tests behind it, one for "agrees" and
+one for "disagrees", each a p-value (ailgin.study.verdicts; ailgin.study.resampling draws the
+resamples, by configuration: a configuration keeps one value on every task):
+
+- a difference (``better``, ``best_in``, a ``matters`` that agrees, a ``same`` or ``small`` that
+  disagrees, a ``task_dependent`` crossover or its one value best everywhere): a permutation
+  test, the values reassigned among the configurations ``resamples`` times and the statistic
+  recomputed; one-sided per pair, and where a claim looks at all its pairs, the largest
+  studentized pair against the permutation distribution of the largest (max-T);
+- a sameness (a ``same`` that agrees, a ``matters`` that disagrees, a ``small`` that agrees): an
+  equivalence test, every pair's 1 - 2 alpha interval (a bootstrap of each value's
+  configurations) inside +-tolerance (two one-sided tests); a ``small`` also disagrees where a
+  gain exceeds the tolerance by that bootstrap.
+
+An "every pair" reading takes the largest of its pairs' p-values (an intersection-union test);
+an "some pair" one the smallest times the number of pairs (Bonferroni). Holm's correction then
+runs over the two p-values of every claim of the file that has its runs (not ``few runs``), and
+a verdict is ``agrees`` or ``disagrees`` where its adjusted p-value is below alpha, ``not
+resolved`` otherwise, ``few runs`` where a value it reads has fewer than --min_runs runs on a
+task of its group (the figure then says what the unadjusted tests give). Beside each verdict: a
+rank test of the figure's pair (the probability that a run of a scores above one of b, averaged
+over the tasks, with its permutation p-value) as a second opinion, whether the p-value is close
+enough to alpha that another resampling seed could flip it (``on_the_line``), and for a claim not
+resolved, the configurations per task that would resolve it at 80% power.
 """
 import dataclasses
-import itertools
 import math
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
+import numpy as np
 import pandas as pd
 
 from ailgin import registry
-from ailgin.study import sweeps
+from ailgin.study import resampling, sweeps, verdicts
+from ailgin.study.analysis import Prepared
 
 AGREES, DISAGREES, UNRESOLVED, FEW = 'agrees', 'disagrees', 'not resolved', 'few runs'
 
-# kind -> what it claims. ``better``/``worse``: every value of one above every value of the other;
-# ``best_in``: the values ``best`` above every other value; ``same``: no two values differ by
-# ``tolerance``; ``matters``: some two values differ by more than ``tolerance``;
-# ``task_dependent``: the best value is not the same on every task.
-KINDS = {'better': ('better', 'worse'), 'best_in': ('best',), 'same': (), 'matters': (),
-         'task_dependent': ()}
+# kind -> the value lists it names. ``better``/``worse``: every value of one above every value of
+# the other; ``best_in``: the values ``best`` above every other value; ``small``: every
+# ``better`` value within ``tolerance`` of every ``worse`` one and none of them significantly
+# below it ("a small gain", "almost as good"); ``same``: no two values differ by ``tolerance``;
+# ``matters``: some two values differ by more than ``tolerance``; ``task_dependent``: the best
+# value is not the same on every task. The last three read every value of the choice, or those
+# of an optional ``values`` list.
+KINDS = {'better': ('better', 'worse'), 'best_in': ('best',), 'small': ('better', 'worse'),
+         'same': (), 'matters': (), 'task_dependent': ()}
 
-COLUMNS = ['id', 'statement', 'choice', 'given', 'kind', 'group', 'verdict', 'difference',
-           'detectable', 'figure', 'min_runs_per_value']
+COLUMNS = ['id', 'statement', 'quote', 'choice', 'given', 'kind', 'group', 'verdict',
+           'difference', 'ci_low', 'ci_high', 'p_agree', 'p_disagree', 'p_agree_raw',
+           'p_disagree_raw', 'on_the_line', 'rank_figure', 'rank_p', 'second_opinion_differs',
+           'configs_to_resolve', 'resolves_as', 'figure', 'min_runs_per_value']
 
 
 class ClaimsError(ValueError):
@@ -59,6 +87,7 @@ class Claim:
   values: Dict[str, Tuple[Any, ...]]  # The kind's value lists (better/worse, best).
   given: Optional[Tuple[str, Any]] = None
   group: str = 'all'
+  quote: str = ''
 
 
 @dataclasses.dataclass(frozen=True)
@@ -67,6 +96,7 @@ class Claims:
   tolerance: float
   claims: Tuple[Claim, ...]
   unaddressed: Tuple[Tuple[str, str], ...]  # (statement, why).
+  alpha: float = 0.05
 
   def pairs(self) -> List[Tuple[str, str]]:
     """The two-choice analyses the claims with ``given`` read: (given choice, claim choice)."""
@@ -84,58 +114,73 @@ def _value(choice: registry.Choice, value: Any, where: str) -> Any:
   return value
 
 
+def _number(data: dict, key: str, default: float, path: str, below_one: bool = False) -> float:
+  x = data.get(key, default)
+  if (isinstance(x, bool) or not isinstance(x, (int, float)) or x <= 0
+      or (below_one and x >= 0.5)):
+    allowed = 'a number in (0, 0.5)' if below_one else 'a positive number'
+    raise ClaimsError(f'{path}: {key} must be {allowed}, got {x!r}.')
+  return float(x)
+
+
+def _claim(raw: dict, i: int, path: str) -> Claim:
+  where = f'{path}: claim {raw.get("id", i)!r}'
+  kind = raw.get('kind')
+  if kind not in KINDS:
+    raise ClaimsError(f'{where}: kind {kind!r}; allowed: {", ".join(KINDS)}.')
+  optional = ('quote', 'given', 'group') + (() if KINDS[kind] else ('values',))
+  fields = {'id', 'statement', 'choice', 'kind', *optional, *KINDS[kind]}
+  if set(raw) - fields or not {'id', 'statement', 'choice'} <= set(raw):
+    raise ClaimsError(f'{where}: keys {sorted(raw)}; a {kind} claim has id, statement, choice'
+                      f'{"".join(", " + k for k in KINDS[kind])} and optionally '
+                      f'{", ".join(optional)}.')
+  choice = registry.BY_NAME.get(raw['choice'])
+  if choice is None:
+    raise ClaimsError(f'{where}: no choice {raw["choice"]!r} (ailgin-choices lists them).')
+  values = {}
+  for k in KINDS[kind] + (('values',) if 'values' in raw else ()):
+    if not isinstance(raw.get(k), list) or len(raw[k]) < (2 if k == 'values' else 1):
+      least = 'two' if k == 'values' else 'one'
+      raise ClaimsError(f'{where}: {k} must be a list of {least} or more {choice.name} values.')
+    values[k] = tuple(_value(choice, v, where) for v in raw[k])
+  given = None
+  if 'given' in raw:
+    if not isinstance(raw['given'], dict) or len(raw['given']) != 1:
+      raise ClaimsError(f'{where}: given must be one choice = value, e.g. '
+                        '{explicit_absorbing_state = true}.')
+    (name, value), = raw['given'].items()
+    other = registry.BY_NAME.get(name)
+    if other is None:
+      raise ClaimsError(f'{where}: given names no choice {name!r}.')
+    given = (name, _value(other, value, where))
+  return Claim(raw['id'], raw['statement'], choice.name, kind, values, given,
+               raw.get('group', 'all'), raw.get('quote', ''))
+
+
 def load(path: str) -> Claims:
   """Reads and checks a claims file (ClaimsError naming what is wrong)."""
   data = sweeps.read_toml(path, 'Claims file', ClaimsError)
-  unknown = set(data) - {'tolerance', 'claim', 'unaddressed'}
+  unknown = set(data) - {'tolerance', 'alpha', 'claim', 'unaddressed'}
   if unknown:
-    raise ClaimsError(f'{path}: unknown keys {sorted(unknown)}; allowed: claim, tolerance, '
-                      'unaddressed.')
+    raise ClaimsError(f'{path}: unknown keys {sorted(unknown)}; allowed: alpha, claim, '
+                      'tolerance, unaddressed.')
   claims, ids = [], set()
   for i, raw in enumerate(data.get('claim', [])):
-    where = f'{path}: claim {raw.get("id", i)!r}'
-    kind = raw.get('kind')
-    if kind not in KINDS:
-      raise ClaimsError(f'{where}: kind {kind!r}; allowed: {", ".join(KINDS)}.')
-    fields = {'id', 'statement', 'choice', 'kind', 'given', 'group', *KINDS[kind]}
-    if set(raw) - fields or not {'id', 'statement', 'choice'} <= set(raw):
-      raise ClaimsError(f'{where}: keys {sorted(raw)}; a {kind} claim has id, statement, choice'
-                        f'{"".join(", " + k for k in KINDS[kind])} and optionally given, group.')
-    if raw['id'] in ids:
-      raise ClaimsError(f'{where}: the id is used twice.')
-    ids.add(raw['id'])
-    choice = registry.BY_NAME.get(raw['choice'])
-    if choice is None:
-      raise ClaimsError(f'{where}: no choice {raw["choice"]!r} (ailgin-choices lists them).')
-    values = {}
-    for k in KINDS[kind]:
-      if not isinstance(raw.get(k), list) or not raw[k]:
-        raise ClaimsError(f'{where}: {k} must be a non-empty list of {choice.name} values.')
-      values[k] = tuple(_value(choice, v, where) for v in raw[k])
-    given = None
-    if 'given' in raw:
-      if not isinstance(raw['given'], dict) or len(raw['given']) != 1:
-        raise ClaimsError(f'{where}: given must be one choice = value, e.g. '
-                          '{explicit_absorbing_state = true}.')
-      (name, value), = raw['given'].items()
-      other = registry.BY_NAME.get(name)
-      if other is None:
-        raise ClaimsError(f'{where}: given names no choice {name!r}.')
-      given = (name, _value(other, value, where))
-    claims.append(Claim(raw['id'], raw['statement'], choice.name, kind, values, given,
-                        raw.get('group', 'all')))
+    claim = _claim(raw, i, path)
+    if claim.id in ids:
+      raise ClaimsError(f'{path}: claim {claim.id!r}: the id is used twice.')
+    ids.add(claim.id)
+    claims.append(claim)
   unaddressed = []
   for raw in data.get('unaddressed', []):
     if set(raw) != {'statement', 'why'}:
       raise ClaimsError(f'{path}: an unaddressed entry has statement and why, got {sorted(raw)}.')
     unaddressed.append((raw['statement'], raw['why']))
-  tolerance = data.get('tolerance', 0.1)
-  if isinstance(tolerance, bool) or not isinstance(tolerance, (int, float)) or tolerance <= 0:
-    raise ClaimsError(f'{path}: tolerance must be a positive number, got {tolerance!r}.')
-  return Claims(path, float(tolerance), tuple(claims), tuple(unaddressed))
+  return Claims(path, _number(data, 'tolerance', 0.1, path), tuple(claims), tuple(unaddressed),
+                _number(data, 'alpha', 0.05, path, below_one=True))
 
 
-def _same_value(a: Any, b: Any) -> bool:
+def same_value(a: Any, b: Any) -> bool:
   """Whether a table's value (as the analysis or a CSV holds it) is the claim's value."""
   if isinstance(b, bool) or isinstance(a, bool):
     return str(a) == str(b)
@@ -145,152 +190,131 @@ def _same_value(a: Any, b: Any) -> bool:
     return str(a) == str(b)
 
 
-def cells(claim: Claim, tables: Dict[str, pd.DataFrame], group: str) -> pd.DataFrame:
-  """The claim's choice's values in ``group``: value, p95_mean, p95_std, n_runs, few_runs."""
-  if claim.given is None:
-    t = tables['percentiles']
-    t = t[(t['choice'] == claim.choice) & (t['group'] == group)]
-  else:
-    name, value = claim.given
-    t = tables['interactions']
-    t = t[(t['choice_a'] == name) & (t['choice_b'] == claim.choice) & (t['group'] == group)]
-    t = t[t['value_a'].map(lambda v: _same_value(v, value)).astype(bool)]
-    t = t.rename(columns={'value_b': 'value'})
-  return t[['value', 'p95_mean', 'p95_std', 'n_runs', 'few_runs']].dropna(subset=['p95_mean'])
-
-
-def _row(t: pd.DataFrame, value: Any) -> Optional[pd.Series]:
-  hit = t[t['value'].map(lambda v: _same_value(v, value)).astype(bool)]
-  return hit.iloc[0] if len(hit) else None
-
-
-def _diff(a: pd.Series, b: pd.Series) -> Tuple[float, float]:
-  """The difference of the two cells and the smallest one their halves could detect (nan where
-  a cell's std is: a value with a single run on a task has no spread to read it against)."""
-  return (float(a['p95_mean'] - b['p95_mean']),
-          2.0 * math.sqrt(float(a['p95_std']) ** 2 + float(b['p95_std']) ** 2))
-
-
-def _det(det: float) -> str:
-  return 'undefined (a value has a single run on a task)' if math.isnan(det) else f'{det:.3f}'
-
-
-def _undefined_or(reduce, xs: Sequence[float]) -> float:
-  """``reduce(xs)``, nan if any of ``xs`` is (an undefined margin is neither small nor large)."""
-  return math.nan if any(math.isnan(x) for x in xs) else reduce(xs)
-
-
 def _fmt(v: Any) -> str:
   return f'{v:.3g}' if isinstance(v, float) else str(v)
 
 
-# A reader's verdict is None where the runs hold nothing to read (a value missing): few runs.
-Reading = Tuple[Optional[str], float, float, str]
+def claim_data(claim: Claim, prep: Prepared, group_tasks: Sequence[str]) -> verdicts.Data:
+  """The runs a claim reads and their units: per task of its group, the scores and each unit's
+  runs, and each unit's value of the claim's choice (-1 where the choice is inactive or
+  ``given`` does not hold). A unit is a configuration (it keeps its value on every task and
+  brings all its runs), or a seed of one where every value has a single configuration (a grid's
+  cell: its seeds are what varies)."""
+  if claim.choice not in prep.choices:
+    raise ClaimsError(f'claim {claim.id!r}: no column {claim.choice!r} in these results.')
+  j = prep.choices.index(claim.choice)
+  hits = None
+  if claim.given:
+    name, value = claim.given
+    if name not in prep.choices:
+      raise ClaimsError(f'claim {claim.id!r}: given names {name!r}, not in these results.')
+    jg = prep.choices.index(name)
+    hits = [k for k, v in enumerate(prep.values[jg]) if same_value(v, value)]
+  codes = {}
+  for t in group_tasks:
+    c = prep.column(t, j).astype(np.int64)
+    codes[t] = c if hits is None else np.where(np.isin(prep.column(t, jg), hits), c, -1)
+  read = {(cid, int(c)) for t in group_tasks for cid, c in zip(prep.config_ids[t], codes[t])
+          if c >= 0}
+  per_value = np.bincount([c for _, c in read], minlength=len(prep.values[j]))
+  by_seed = len(read) > 0 and per_value.max() == 1
+  keys = {t: (np.char.add(np.char.add(prep.config_ids[t].astype(str), '/'),
+                          prep.seeds[t].astype(str)) if by_seed else prep.config_ids[t])
+          for t in group_tasks}
+  ids = np.unique(np.concatenate(list(keys.values())))
+  config_codes = np.full(len(ids), -1, np.int64)
+  positions = []
+  for t in group_tasks:
+    k = np.searchsorted(ids, keys[t])
+    ok = codes[t] >= 0
+    config_codes[k[ok]] = codes[t][ok]  # A unit's value is the same on every task.
+    width = int(np.bincount(k, minlength=len(ids)).max(initial=1))
+    pos = np.full((len(ids), width), -1, np.int64)
+    order = np.argsort(k, kind='stable')
+    slot = np.arange(len(k)) - np.searchsorted(k[order], k[order])  # Its unit's n-th run.
+    pos[k[order], slot] = order
+    positions.append(pos)
+  runs = resampling.Runs(tuple(prep.scores[t] for t in group_tasks), tuple(positions),
+                         config_codes, len(prep.values[j]))
+  return verdicts.Data(tuple(group_tasks), tuple(prep.values[j]), runs)
 
 
-def _ordered(claim: Claim, t: pd.DataFrame) -> Reading:
-  """better / best_in: every listed value above every value it is compared with."""
-  if claim.kind == 'better':
-    hi, lo = claim.values['better'], claim.values['worse']
+def _codes(data: verdicts.Data, values: Sequence[Any]) -> Tuple[List[int], List[str]]:
+  """The codes of ``values`` among the data's labels, and the values no run has."""
+  found: List[int] = []
+  absent: List[str] = []
+  for v in values:
+    hit = [k for k, label in enumerate(data.labels) if same_value(label, v)]
+    if hit:
+      found.append(hit[0])
+    else:
+      absent.append(_fmt(v))
+  return found, absent
+
+
+def _read_codes(claim: Claim, data: verdicts.Data) -> Tuple[List[int], List[int], str]:
+  """The codes the claim compares (hi, lo; lo empty for the kinds over all values) and why
+  there is nothing to compare ('' where there is)."""
+  present = [k for k in range(len(data.labels)) if data.counts[:, k].sum() > 0]
+  if claim.kind in ('same', 'matters', 'task_dependent'):
+    if 'values' in claim.values:
+      named, absent = _codes(data, claim.values['values'])
+      if absent:
+        return named, [], 'no finished run has ' + ', '.join(absent)
+      present = [k for k in named if k in present]
+    return present, [], '' if len(present) >= 2 else 'fewer than two values in these runs'
+  hi_values = claim.values['best'] if claim.kind == 'best_in' else claim.values['better']
+  hi, absent = _codes(data, hi_values)
+  if claim.kind == 'best_in':
+    lo = [k for k in present if k not in hi]
+    if not absent and not lo:
+      return hi, lo, 'no other value in these runs'
   else:
-    hi = claim.values['best']
-    lo = tuple(v for v in t['value'] if not any(_same_value(v, b) for b in hi))
-  absent = [v for v in hi + lo if _row(t, v) is None]
-  if absent or not lo:
-    return None, math.nan, math.nan, ('no finished run has ' + ', '.join(map(_fmt, absent))
-                                      if absent else 'no other value in these runs')
-  diffs = [(a, b, *_diff(_row(t, a), _row(t, b))) for a in hi for b in lo]
-  # The pair closest to contradicting the claim: one that cannot be read is closest, and among
-  # those the smallest difference.
-  worst = min(diffs, key=lambda x: (False, x[2]) if math.isnan(x[3]) else (True, x[2] - x[3]))
-  if all(d > det for _, _, d, det in diffs):
-    verdict = AGREES
-  elif any(d < -det for _, _, d, det in diffs):
-    verdict = DISAGREES
-    worst = min(diffs, key=lambda x: math.inf if math.isnan(x[3]) else x[2] + x[3])
-  else:
-    verdict = UNRESOLVED
-  a, b, d, det = worst
-  return verdict, d, det, f'{_fmt(a)} − {_fmt(b)} = {d:+.3f} (detectable {_det(det)})'
+    lo, absent_lo = _codes(data, claim.values['worse'])
+    absent += absent_lo
+  return hi, lo, 'no finished run has ' + ', '.join(absent) if absent else ''
 
 
-def _spread(claim: Claim, t: pd.DataFrame, tolerance: float) -> Reading:
-  """same / matters: the largest difference between two values against ``tolerance``."""
-  rows = [r for _, r in t.iterrows()]
-  if len(rows) < 2:
-    return None, math.nan, math.nan, 'fewer than two values in these runs'
-  diffs = [(ra['value'], rb['value'], *_diff(ra, rb)) for ra, rb in itertools.combinations(rows, 2)]
-  a, b, d, det = max(diffs, key=lambda x: abs(x[2]))
-  if d < 0:
-    a, b, d = b, a, -d
-  worst_det = _undefined_or(max, [x[3] for x in diffs])
-  differs = d > max(tolerance, det) and not math.isnan(det)
-  alike = d < tolerance and worst_det < tolerance
-  if claim.kind == 'same':
-    verdict = DISAGREES if differs else AGREES if alike else UNRESOLVED
-  else:
-    verdict = AGREES if differs else DISAGREES if alike else UNRESOLVED
-  figure = (f'largest: {_fmt(a)} − {_fmt(b)} = {d:+.3f} (detectable {_det(det)}; tolerance '
-            f'{tolerance:g}' + ('' if math.isnan(det) else
-                                f'; largest detectable over the pairs {_det(worst_det)}') + ')')
-  return verdict, d, det, figure
+def _row(c: Claim, **kw: Any) -> Dict[str, Any]:
+  row: Dict[str, Any] = dict.fromkeys(COLUMNS, math.nan)
+  row.update(id=c.id, statement=c.statement, quote=c.quote, choice=c.choice, kind=c.kind,
+             group=c.group, given=f'{c.given[0]} = {c.given[1]}' if c.given else '',
+             rank_figure='', figure='', resolves_as='', on_the_line=False,
+             second_opinion_differs=False)
+  row.update(kw)
+  return row
 
 
-def _task_dependent(claim: Claim, tables: Dict[str, pd.DataFrame],
-                    tasks: Sequence[str]) -> Reading:
-  """The best value on one task beats another task's best there, and the reverse, each by more
-  than the runs can detect; disagrees where one value leads on every task by that much."""
-  best = {}
-  for task in tasks:
-    t = cells(claim, tables, task)
-    if len(t) < 2:
-      continue
-    top = t.sort_values('p95_mean', ascending=False)
-    best[task] = (top.iloc[0], t)
-  if len(best) < 2:
-    return None, math.nan, math.nan, 'fewer than two tasks with two values'
-  leads = {}
-  for task, (top, t) in best.items():
-    others = [_diff(top, r) for _, r in t.iterrows() if not _same_value(r['value'], top['value'])]
-    leads[task] = (top['value'], _undefined_or(min, [d - det for d, det in others]), others)
-  winners = {str(v) for v, _, _ in leads.values()}
-  figure = '; '.join(f'{task}: {_fmt(v)} (lead {min(d for d, _ in o):+.3f})'
-                     for task, (v, _, o) in leads.items())
-  resolved = [task for task, (_, margin, _) in leads.items() if margin > 0]
-  if len(winners) > 1 and len({str(leads[t][0]) for t in resolved}) > 1:
-    verdict = AGREES
-  elif len(winners) == 1 and len(resolved) == len(leads):
-    verdict = DISAGREES
-  else:
-    verdict = UNRESOLVED
-  return verdict, math.nan, math.nan, 'best value per task: ' + figure
-
-
-def evaluate(claims: Claims, tables: Dict[str, pd.DataFrame],
-             tasks: Sequence[str]) -> pd.DataFrame:
-  """One row per claim (COLUMNS): its verdict, the difference it rests on and the smallest
-  difference these runs could detect, and the figure in words."""
-  rows = []
-  groups = set(tables['percentiles']['group'])
+def evaluate(claims: Claims, prep: Prepared, configs_per_task: float, resamples: int = 3000,
+             seed: int = 0, min_runs: int = 20) -> pd.DataFrame:
+  """One row per claim (COLUMNS): its verdict, the pair it rests on (difference and 90%
+  interval), the tests' p-values (raw and Holm-adjusted over the file), the rank test's second
+  opinion, and for a claim not resolved the configurations per task that would resolve it."""
+  groups = {**{t: (t,) for t in prep.tasks}, **prep.groups}
+  tests: Dict[int, verdicts.ClaimTest] = {}
+  few: Dict[int, verdicts.ClaimTest] = {}
+  rows: List[Dict[str, Any]] = []
   for c in claims.claims:
     if c.group not in groups:
       raise ClaimsError(f'{claims.path}: claim {c.id!r} reads group {c.group!r}, which these runs '
-                        f'do not have; they have: {", ".join(sorted(map(str, groups)))}.')
-    t = cells(c, tables, c.group)
-    few = bool(t['few_runs'].any())
-    if c.kind in ('better', 'best_in'):
-      verdict, d, det, figure = _ordered(c, t)
-    elif c.kind in ('same', 'matters'):
-      verdict, d, det, figure = _spread(c, t, claims.tolerance)
-    else:
-      verdict, d, det, figure = _task_dependent(c, tables, tasks)
-    fewest = int(t['n_runs'].min()) if len(t) else 0
-    if verdict is None:  # Nothing to read: a value no run has, or none to compare it with.
-      verdict, fewest = FEW, 0
-    elif few:
-      figure += f' (on these runs: {verdict})'
-      verdict = FEW
-    given = f'{c.given[0]} = {c.given[1]}' if c.given else ''
-    rows.append((c.id, c.statement, c.choice, given, c.kind, c.group, verdict, d, det, figure,
-                 fewest))
+                        f'do not have; they have: {", ".join(sorted(groups))}.')
+    data = claim_data(c, prep, groups[c.group])
+    hi, lo, nothing = _read_codes(c, data)
+    if nothing:
+      rows.append(_row(c, verdict=FEW, figure=nothing, min_runs_per_value=0))
+      continue
+    fewest = int(data.counts[:, hi + lo].min())
+    rng = np.random.default_rng([seed, verdicts.stable_hash(c.id)])
+    test = verdicts.test_claim(c.kind, data, hi, lo, claims.tolerance, claims.alpha,
+                                  resamples, rng)
+    rows.append(_row(c, min_runs_per_value=fewest, **test.columns()))
+    (tests if fewest >= min_runs else few)[len(rows) - 1] = test
+  family = [p for t in tests.values() for p in (t.p_agree, t.p_disagree)]
+  adjusted = verdicts.holm(family)
+  for k, (i, test) in enumerate(tests.items()):
+    rows[i].update(test.verdict_columns(adjusted[2 * k], adjusted[2 * k + 1], claims.alpha,
+                                        resamples, len(family), configs_per_task))
+  for i, test in few.items():
+    raw = verdicts.verdict(test.p_agree, test.p_disagree, claims.alpha)
+    rows[i].update(verdict=FEW, figure=test.figure + f' (unadjusted, on these runs: {raw})')
   return pd.DataFrame(rows, columns=COLUMNS)

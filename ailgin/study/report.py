@@ -376,21 +376,26 @@ def _spread_section(table: pd.DataFrame, info: dict) -> List[str]:
           'The median over the choices\' values (all tasks) of the std over random halves, on '
           'random subsets of each task\'s runs (10 draws per fraction). A sample quantile\'s '
           f'std goes as n^-1/2: at {info["runs_per_task"]} runs per task instead of '
-          f'{info["runs_per_task_now"]:g}, the spread and each claim\'s detectable difference '
-          f'would be {info["factor"]:.2f} × today\'s (`detectable_projected`); the fit std ∝ n^b '
-          f'to the table gives b = {info["measured_exponent"]:.2f}.', '',
+          f'{info["runs_per_task_now"]:g}, the spread would be {info["factor"]:.2f} × today\'s; '
+          f'the fit std ∝ n^b to the table gives b = {info["measured_exponent"]:.2f}.', '',
           _md_table(table, ['fraction', 'runs_per_task', 'p95_std', 'cells']), '']
 
 
 def _claims_section(table: pd.DataFrame, info: dict) -> List[str]:
   md = ['## Claims', '',
-        f'Each statement of `{info["file"]}` read on the conditional 95th percentile (mean over '
-        'the random halves): agrees / disagrees where the difference it rests on exceeds what '
-        'these runs can detect (2 sqrt(std_a² + std_b²)), not resolved where it does not, few '
-        f'runs where a value it reads has fewer than --min_runs runs on a task. Tolerance of '
-        f'"do not matter" / "matters": {info["tolerance"]:g}.', '',
-        _md_table(table, ['id', 'statement', 'given', 'verdict', 'figure']
-                  + (['detectable_projected'] if 'detectable_projected' in table else [])), '']
+        f'Each statement of `{info["file"]}` read on the conditional 95th percentile of all its '
+        'runs (the mean over the tasks of its group) by two tests, one for agrees and one for '
+        'disagrees (ailgin.study.claims): a permutation test of a difference (the values '
+        'reassigned among the configurations, max-T over the pairs a claim looks at all of) or '
+        'an equivalence test of a sameness (every pair\'s '
+        f'{100 * (1 - 2 * info["alpha"]):g}% bootstrap interval inside '
+        f'±{info["tolerance"]:g}), {info["resamples"]} resamples each; p-values '
+        f'Holm-adjusted over the file, verdicts at alpha {info["alpha"]:g}. Few runs: a value '
+        'it reads has fewer than --min_runs runs on a task. The rank test is a second opinion; '
+        'on the line: another resampling seed could flip the verdict.', '',
+        _md_table(table, ['id', 'given', 'verdict', 'figure', 'p_agree', 'p_disagree',
+                          'on_the_line', 'rank_figure', 'configs_to_resolve', 'resolves_as']),
+        '']
   if info['unaddressed']:
     md += ['### Not addressed by these runs', '', '| statement | why |', '|---|---|']
     md += [f'| {s} | {w} |' for s, w in info['unaddressed']] + ['']
