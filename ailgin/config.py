@@ -9,6 +9,7 @@ work, and a later binding wins.
 import difflib
 import logging
 import os
+import sys
 from typing import Any, List, Optional, Sequence
 
 
@@ -224,14 +225,8 @@ def parse(gin_files: Sequence[str] = (), gin_bindings: Sequence[str] = (), final
            for f in gin_files]
   for i, binding in enumerate(gin_bindings):
     _check_macro_names(binding, f'--gin_bindings[{i}] ({binding!r})', allow_dynamic_registration)
-  try:
-    for text in texts + ['\n'.join(gin_bindings)]:
-      gin.parse_config(text, skip_unknown=False)
-  except ImportError as e:
-    raise ConfigError(f'A gin import failed: {e}; run from the directory that holds the module, '
-                      'put it on PYTHONPATH, or pip install it.') from e
-  except (ValueError, SyntaxError, KeyError) as e:
-    raise ConfigError(f'Invalid gin configuration: {e}') from e
+  for text in texts + ['\n'.join(gin_bindings)]:
+    _parse_gin(text, 'A gin import')
   choices = resolve()
   validate(choices)
   if finalize:
@@ -239,6 +234,58 @@ def parse(gin_files: Sequence[str] = (), gin_bindings: Sequence[str] = (), final
     check_run_settings()
     gin.finalize()
   return choices
+
+
+def _new_code(statement) -> Optional[str]:
+  """What a recorded gin statement would run that this process has not: gin's dynamic
+  registration, an ``import`` of a module not yet imported, or a ``module:EnvId`` task whose
+  module is not; None otherwise."""
+  if isinstance(statement, config_parser.ImportStatement):
+    module, what = statement.module, f'`{statement.location.line_content.strip()}`'
+    if module.startswith('__gin__'):
+      return f'{what} lets a binding call any Python function'
+  elif (isinstance(statement, config_parser.BindingStatement) and statement.selector == 'task'
+        and not statement.arg_name and isinstance(statement.value, str)):
+    module, what = statement.value.rpartition(':')[0], f'its task {statement.value!r}'
+  else:
+    return None
+  if not module or module in sys.modules:
+    return None
+  return f'{what} would import module {module!r}, which this command did not'
+
+
+def parse_recorded(path: str, trust: bool = False, trust_flag: str = '') -> None:
+  """Parses a run folder's recorded gin file ``path`` (its config.gin) as data, gin cleared first.
+
+  Run folders travel (a colleague's expert, a downloaded study), so reading one runs no code the
+  user's own command did not: an ``import`` of a module this process has not imported, the
+  module of a ``module:EnvId`` task likewise, and gin's dynamic registration are a ConfigError
+  naming the module and ``trust_flag``, unless ``trust``. Importing a module already imported
+  runs nothing, so a run of the user's env works once the command has imported it.
+  """
+  import_configurables()
+  gin.clear_config()
+  with open(path) as f:
+    text = f.read()
+  if not trust:
+    for statement in _statements(text, path):
+      found = _new_code(statement)
+      if found:
+        raise ConfigError(f'{path}: {found}: reading a run folder runs no code of its own. Pass '
+                          f'{trust_flag} if you trust the folder.')
+  _parse_gin(text, f'{path}: an import')
+
+
+def _parse_gin(text: str, what: str) -> None:
+  """Hands ``text`` to gin's parser (the one place that does); its errors as ConfigError, an
+  import's named as ``what``."""
+  try:
+    gin.parse_config(text, skip_unknown=False)
+  except ImportError as e:
+    raise ConfigError(f'{what} failed: {e}; run from the directory that holds the module, put '
+                      'it on PYTHONPATH, or pip install it.') from e
+  except (ValueError, SyntaxError, KeyError) as e:
+    raise ConfigError(f'Invalid gin configuration: {e}') from e
 
 
 def query(selector: str) -> Any:
@@ -291,6 +338,11 @@ def coerce(choice: registry.Choice, value: Any) -> Any:
     if value == float('inf') and not choice.allows_inf:
       raise ConfigError(f'{where} cannot be infinite.')
     value = float(value)
+    swept = choice.swept_range
+    if swept and ((swept[0] > 0 and value <= 0) or (swept[0] == 0 and value < 0)):
+      sign = 'positive' if swept[0] > 0 else 'zero or more'
+      raise ConfigError(f'{where} must be {sign} (the paper sweeps {swept[0]:g} to '
+                        f'{swept[1]:g}), got {value!r}.')
   elif choice.type is str:
     options = choice.options or ()
     if value not in options:

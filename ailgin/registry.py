@@ -72,6 +72,14 @@ class Choice:
       return union
     return list(spec)
 
+  @property
+  def swept_range(self) -> Optional[tuple]:
+    """(smallest, largest) value the paper's sweeps give this numeric choice; None where they
+    sweep it nowhere or it is not a number."""
+    numbers = [v for experiment in EXPERIMENTS for v in (self.sweep_values(experiment) or ())
+               if isinstance(v, (int, float)) and not isinstance(v, bool)]
+    return (min(numbers), max(numbers)) if numbers else None
+
   def condition_str(self) -> str:
     if self.condition is None:
       return 'always'

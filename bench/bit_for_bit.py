@@ -8,7 +8,9 @@ file, and a checkpoint the baseline wrote resumed by this checkout.
 Each case is ``python -m ailgin.commands.train`` started in a checkout's directory (so that the
 checkout's ailgin runs), same seed; ``train.jsonl`` (without ``steps_per_sec``), ``eval.jsonl``
 and ``result.json`` must be identical. The resume case kills the baseline's run after its first
-checkpoint and finishes it with this checkout. Prints a line per case; exits 1 on a difference.
+checkpoint and finishes it with this checkout (with --trust_unchecked_checkpoint where the
+baseline writes an older checkpoint version, as a user resuming a run across the upgrade would).
+Prints a line per case; exits 1 on a difference.
 """
 import json
 import os
@@ -19,8 +21,12 @@ import time
 
 from absl import app
 from absl import flags
+import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+# pylint: disable=wrong-import-position
+from ailgin.run import checkpoints
 flags.DEFINE_string('baseline', None, 'The checkout to compare with.', required=True)
 flags.DEFINE_string('out', '/tmp/bit_for_bit', 'Where the runs go (emptied first).')
 flags.DEFINE_list('cases', None, 'Only these cases (default: all).')
@@ -51,15 +57,15 @@ def checkpoint_every(checkout, steps):
   return f'{"RunConfig" if new else "Experiment"}.checkpoint_interval={steps}'
 
 
-def command(workdir, files, bindings):
+def command(workdir, files, bindings, extra=()):
   return ([sys.executable, '-m', 'ailgin.commands.train', f'--workdir={workdir}', '--seed=0',
-           '--noprogress'] + [f'--gin_files={f}' for f in files]
+           '--noprogress', *extra] + [f'--gin_files={f}' for f in files]
           + [f'--gin_bindings={b}' for b in bindings])
 
 
-def start(checkout, workdir, files, bindings):
+def start(checkout, workdir, files, bindings, extra=()):
   env = {k: v for k, v in os.environ.items() if k != 'PYTHONPATH'}
-  return subprocess.Popen(command(workdir, files, bindings), cwd=checkout, env=env,
+  return subprocess.Popen(command(workdir, files, bindings, extra), cwd=checkout, env=env,
                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
 
@@ -74,6 +80,13 @@ def outputs(workdir):
   train = [{k: v for k, v in r.items() if k != 'steps_per_sec'} for r in rows('train.jsonl')]
   with open(os.path.join(workdir, 'result.json')) as f:
     return {'train.jsonl': train, 'eval.jsonl': rows('eval.jsonl'), 'result.json': json.load(f)}
+
+
+def older_checkpoint(workdir):
+  """Whether the checkpoint in ``workdir`` is of a version before this checkout's."""
+  with np.load(os.path.join(workdir, checkpoints.CHECKPOINT), allow_pickle=False) as f:
+    version = json.loads(f['__meta__'].tobytes())['version']
+  return version < checkpoints.CHECKPOINT_VERSION
 
 
 def differences(a, b):
@@ -109,12 +122,14 @@ def main(argv):
       time.sleep(0.2)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    finish(start(ROOT, killed, files, this), killed)
+    older = older_checkpoint(killed)
+    finish(start(ROOT, killed, files, this, [checkpoints.TRUST_FLAG] * older), killed)
     finish(uninterrupted, whole)
     diff = differences(outputs(killed), outputs(whole))
     failed |= bool(diff)
-    print(f'{name} (the baseline killed after its first checkpoint, resumed by this checkout): '
-          f'{"differs in " + ", ".join(diff) if diff else "identical"}')
+    how = f', an older checkpoint version, with {checkpoints.TRUST_FLAG}' if older else ''
+    print(f'{name} (the baseline killed after its first checkpoint, resumed by this checkout'
+          f'{how}): {"differs in " + ", ".join(diff) if diff else "identical"}')
   return 1 if failed else 0
 
 

@@ -118,7 +118,8 @@ def test_every_binding_reaches_its_consumer(tmp_path):
   values['obs_normalization'] = 'fixed'
   values['gail_discriminator_learning_rate'] = 1e-4
   resolved = config.parse(['env/inverted_pendulum.gin'],
-                          _bindings(values) + ['eval_episodes = 1', 'num_env_steps = 100'],
+                          _bindings(values) + ['eval_episodes = 1', 'num_env_steps = 100',
+                                               'min_replay_size = 10'],
                           finalize=False)
   objects = _consumers(tmp_path)
   for c in registry.CHOICES:

@@ -4,12 +4,15 @@ Each test names the case of issue 36 it covers: non-finite env output, the sweep
 checkpoint contents, gin code, write failures, demonstrations, run settings, analysis input, and
 the guarantee that a console command never shows a traceback without --verbose.
 """
+import hashlib
 import json
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
+import time
 
 import gin
 import numpy as np
@@ -18,10 +21,10 @@ import pytest
 
 from ailgin import config
 from ailgin.commands import cli, train
-from ailgin.run import checkpoints, runio
+from ailgin.run import checkpoints, metrics, runio
 from ailgin.study import results, runner, store, sweeps
 from ailgin.tasks import demos, envs
-from test_train import FILES, TINY
+from test_train import FILES, TINY, _drop_timing
 
 NAN_ENV = '''import gymnasium as gym
 import numpy as np
@@ -131,6 +134,98 @@ def test_repeated_seeds_and_tasks_are_refused(tmp_path):
     _sweep_file(tmp_path / 's.toml', tasks=['quickstart', 'quickstart'])
 
 
+def _raw_sweep(path, text):
+  path.write_text(text)
+  return str(path)
+
+
+BAD_SWEEPS = {
+    'no configuration': ('tasks = ["quickstart"]\nnum_configs = 0\n',
+                         r'num_configs must be an integer >= 1 \(the configurations sampled\), '
+                         'got 0'),
+    'negative': ('tasks = ["quickstart"]\nnum_configs = -3\n', 'got -3'),
+    'no tasks': ('num_configs = 2\n', 'tasks must be a non-empty list of task launch files'),
+    'a task string': ('tasks = "quickstart"\n', "got 'quickstart'"),
+    'an unknown value': ('tasks = ["quickstart"]\n[values]\nregularizer = ["bogus_reg"]\n',
+                         r"\[values\] regularizer: C45 regularizer got 'bogus_reg'.*Allowed: "
+                         "'none'"),
+    'a fraction of layers': ('tasks = ["quickstart"]\n[values]\nnum_policy_layers = [3.5]\n',
+                             r'\[values\] num_policy_layers: C1 .* must be a positive integer, '
+                             'got 3.5'),
+    'a negative learning rate': (
+        'tasks = ["quickstart"]\n[bindings]\ngail_discriminator_learning_rate = -1.0\n',
+        r'\[bindings\] gail_discriminator_learning_rate: C42 .* must be positive \(the paper '
+        r'sweeps 1e-06 to 0.0003\), got -1.0'),
+    'a setting below its minimum': ('tasks = ["quickstart"]\n[bindings]\nnum_env_steps = 0\n',
+                                    'num_env_steps must be an integer >= 1, got 0'),
+    'a value set that is no list': ('tasks = ["quickstart"]\n[values]\ngail_reward = "airl"\n',
+                                    'gail_reward must be a non-empty list of values'),
+}
+
+
+@pytest.mark.parametrize('case', sorted(BAD_SWEEPS))
+def test_a_sweep_that_describes_no_run_or_a_value_a_run_refuses_is_refused(tmp_path, case):
+  text, message = BAD_SWEEPS[case]
+  path = _raw_sweep(tmp_path / 's.toml', 'experiment = "main"\n' + text)
+  with pytest.raises(sweeps.SweepError, match=message):
+    sweeps.load(path)
+
+
+def test_a_bad_sweep_is_one_line_from_the_command(tmp_path):
+  path = _raw_sweep(tmp_path / 's.toml', 'experiment = "main"\ntasks = ["quickstart"]\n'
+                    'num_configs = 0\n')
+  proc = _command(['ailgin.commands.sweep', f'--sweep={path}', f'--workdir={tmp_path / "d"}',
+                   '--dry_run'])
+  assert 'num_configs must be an integer >= 1' in _one_line_error(proc)
+
+
+def test_a_learning_rate_or_coefficient_the_paper_keeps_positive_is_refused_at_zero():
+  for binding, message in [('gail_discriminator_learning_rate = -1.0', 'must be positive'),
+                           ('sac_learning_rate = 0.0', 'must be positive'),
+                           ('ppo_entropy_cost = -0.1', 'must be zero or more')]:
+    with pytest.raises(config.ConfigError, match=message):
+      config.parse(FILES, [binding], finalize=False)
+  gin.clear_config()
+  assert config.parse(FILES, ['ppo_entropy_cost = 0.0', 'sac_target_entropy_per_dimension = -3.0'],
+                      finalize=False)['ppo_entropy_cost'] == 0.0
+  gin.clear_config()
+
+
+@pytest.mark.parametrize('bindings, message', [
+    (['batch_size = 100000000'], r'C7 batch_size 100000000 is larger than the replay can ever '
+                                 r'hold \(1200 transitions'),
+    (['min_replay_size = 700'], r'The run would make no RL update: 600 env steps, updates from '
+                                r'the 700th on'),
+])
+def test_a_run_that_could_not_learn_is_refused_with_its_numbers(tmp_path, bindings, message):
+  proc = _command(['ailgin.commands.train', f'--workdir={tmp_path / "run"}', '--noprogress',
+                   *[f'--gin_files={f}' for f in FILES],
+                   *[f'--gin_bindings={b}' for b in TINY + bindings]])
+  assert re.search(message, _one_line_error(proc))
+  assert not (tmp_path / 'run' / checkpoints.CHECKPOINT).exists()
+
+
+def test_a_run_of_few_updates_says_how_many_it_makes(tmp_path, capfd):
+  train.run(str(tmp_path), 0, FILES, TINY + ['samples_per_insert = 4'], progress=False)
+  err = capfd.readouterr().err
+  assert 'the run makes only 48 RL updates (600 env steps, updates from the 200th on' in err
+  gin.clear_config()
+
+
+def test_demonstration_fields_of_different_lengths_are_refused(tmp_path):
+  import h5py  # pylint: disable=import-outside-toplevel
+  path = tmp_path / 'd4rl.h5'
+  with h5py.File(path, 'w') as f:
+    f['observations'] = np.zeros((100, 4), np.float32)
+    f['actions'] = np.zeros((90, 1), np.float32)
+    f['rewards'] = np.zeros(100, np.float32)
+    f['terminals'] = np.zeros(100, bool)
+    f['timeouts'] = np.zeros(100, bool)
+  with pytest.raises(demos.DemonstrationError, match=r'its fields have different lengths '
+                     r'\(100 observations, 90 actions, 100 rewards'):
+    demos.load(str(path))
+
+
 @pytest.mark.parametrize('damage', ['garbage', 'truncated'])
 def test_a_corrupt_index_is_one_line_naming_it(tmp_path, damage):
   index = store.Index(str(tmp_path))
@@ -156,8 +251,9 @@ def finished_run(tmp_path_factory):
 
 def _edited_checkpoint(src, dst, edit, keep_checksum=False):
   """A copy of ``src``'s run in ``dst`` whose checkpoint (description, arrays) ``edit`` changed;
-  its checksum recomputed unless ``keep_checksum``."""
+  its checksum recomputed unless ``keep_checksum``; unfinished (no result.json), to resume."""
   shutil.copytree(src, dst)
+  os.remove(dst / train.RESULT)
   with np.load(dst / checkpoints.CHECKPOINT) as f:
     arrays = {k: f[k] for k in f.files}
   meta = json.loads(arrays.pop('__meta__').tobytes())
@@ -189,6 +285,9 @@ CHECKPOINT_EDITS = {
     'a leaf of another shape': (lambda t, a: a.update({_rl_leaf(t): a[_rl_leaf(t)][:1]}),
                                 r'/state/rl leaf 0 is float32 of shape \(1'),
     'a negative step': (lambda t, a: _set(t, 'step', -5), 'step -5 is not a count'),
+    'an array the file lacks': (
+        lambda t, a: t['state']['__dict__']['rl']['leaves'][0].update(__array__='a999'),
+        r"/state/rl leaf 0 names array 'a999', which the file does not hold"),
     'a step past the run': (lambda t, a: _set(t, 'step', 10**6),
                             r"step 1000000 is past this run's last step 600 \(num_env_steps 600\)"),
     'a next_index past the replay': (
@@ -220,6 +319,77 @@ def test_an_array_swapped_in_of_the_same_shape_fails_the_checksum(finished_run, 
     checkpoints.load_checkpoint(str(tmp_path / 'run'))
 
 
+def _same_shape_leaves(tree, arrays):
+  """Two different RL leaves of one shape (the biases of two layers)."""
+  names = [_array_of(leaf) for leaf in tree['state']['__dict__']['rl']['leaves']]
+  by_shape: dict = {}
+  for name in names:
+    by_shape.setdefault(arrays[name].shape, []).append(name)
+  return next(n for n in by_shape.values() if len(n) > 1)[:2]
+
+
+def test_a_description_pointing_a_leaf_at_another_array_fails_the_checksum(finished_run,
+                                                                            tmp_path):
+  def point(tree, arrays):
+    first, second = _same_shape_leaves(tree, arrays)
+    leaves = tree['state']['__dict__']['rl']['leaves']
+    leaves[[_array_of(leaf) for leaf in leaves].index(first)]['__array__'] = second
+  _edited_checkpoint(finished_run, tmp_path / 'run', point, keep_checksum=True)
+  with pytest.raises(checkpoints.CheckpointError, match='description or arrays do not match'):
+    checkpoints.load_checkpoint(str(tmp_path / 'run'))
+
+
+def _unchecked(src, dst, version):
+  """A copy of ``src``'s run whose checkpoint has no checksum (``version`` 2) or version 1's,
+  of the arrays only."""
+  shutil.copytree(src, dst)
+  with np.load(dst / checkpoints.CHECKPOINT) as f:
+    arrays = {k: f[k] for k in f.files}
+  meta = json.loads(arrays.pop('__meta__').tobytes())
+  meta.pop('checksum')
+  meta['version'] = version
+  if version == 1:
+    digest = hashlib.sha256()
+    for name in sorted(arrays):
+      digest.update(f'{name}:{arrays[name].dtype.str}:{arrays[name].shape};'.encode())
+      digest.update(np.ascontiguousarray(arrays[name]).tobytes())
+    meta['checksum'] = digest.hexdigest()
+  np.savez(dst / checkpoints.CHECKPOINT, __meta__=np.frombuffer(json.dumps(meta).encode(),
+                                                                np.uint8), **arrays)
+
+
+@pytest.mark.parametrize('version, what', [(2, 'has no checksum'), (1, 'is of version 1')])
+def test_a_checkpoint_no_checksum_covers_whole_loads_only_when_trusted(finished_run, tmp_path,
+                                                                        version, what):
+  _unchecked(finished_run, tmp_path / 'run', version)
+  args = ['ailgin.commands.train', f'--workdir={tmp_path / "run"}', '--noprogress',
+          *[f'--gin_files={f}' for f in FILES],
+          *[f'--gin_bindings={b}' for b in TINY]]
+  line = _one_line_error(_command(args))
+  assert line.startswith('ailgin-train: checkpoint error:') and what in line, line
+  assert checkpoints.TRUST_FLAG in line
+  trusted = checkpoints.load_checkpoint(str(tmp_path / 'run'), trust_unchecked=True)
+  assert trusted['state']['step'] == 600
+
+
+def test_a_trusted_checkpoint_with_a_bad_key_is_a_checkpoint_error_naming_file_and_leaf(
+    finished_run, tmp_path):
+  _unchecked(finished_run, tmp_path / 'run', 2)
+  with np.load(tmp_path / 'run' / checkpoints.CHECKPOINT) as f:
+    arrays = {k: f[k] for k in f.files}
+  meta = json.loads(arrays['__meta__'].tobytes())
+  key = _array_of(meta['tree']['__dict__']['state']['__dict__']['key'])
+  arrays[key] = arrays[key].astype(np.float32)
+  np.savez(tmp_path / 'run' / checkpoints.CHECKPOINT, **arrays)
+  os.remove(tmp_path / 'run' / train.RESULT)  # Resume it rather than leave it finished.
+  proc = _command(['ailgin.commands.train', f'--workdir={tmp_path / "run"}', '--noprogress',
+                   f'{checkpoints.TRUST_FLAG}', *[f'--gin_files={f}' for f in FILES],
+                   *[f'--gin_bindings={b}' for b in TINY]])
+  line = _one_line_error(proc)
+  assert line.startswith(f'ailgin-train: checkpoint error: {tmp_path / "run" / "checkpoint.npz"}')
+  assert 'state/key is float32 of shape (2,), not a PRNG key' in line, line
+
+
 # 4. Gin input: dynamic registration is refused unless asked for.
 
 DYNAMIC = 'from __gin__ import dynamic_registration\nimport os\n'
@@ -237,6 +407,71 @@ def test_gin_dynamic_registration_is_refused_in_files_and_bindings(tmp_path):
   assert config.parse(FILES, ['from __gin__ import dynamic_registration'], finalize=False,
                       allow_dynamic_registration=True)['regularizer'] == 'spectral_norm'
   assert not planted.exists() and not (tmp_path / 'run').exists()
+
+
+def _folder(src, dst, head, imports=None):
+  """A copy of run ``src`` whose config.gin starts with ``head`` (and whose imports.json is
+  ``imports``, where given): a run folder as a stranger could hand it over."""
+  shutil.copytree(src, dst)
+  (dst / 'config.gin').write_text(head + (dst / 'config.gin').read_text())
+  if imports is not None:
+    (dst / envs.IMPORTS).write_text(json.dumps(imports))
+  return dst
+
+
+EVIL = "import pathlib\npathlib.Path({planted!r}).mkdir()\n"
+
+
+@pytest.mark.parametrize('case', ['dynamic registration', 'an import', 'a task module'])
+def test_a_run_folder_is_read_as_data_unless_trusted(finished_run, tmp_path, case):
+  """ailgin-demos --expert_workdir reads a folder's config.gin running none of its code: gin's
+  dynamic registration, a module its imports.json path would find, the module of its task."""
+  planted, lib = tmp_path / 'planted', tmp_path / 'lib'
+  lib.mkdir()
+  (lib / 'evilmod.py').write_text(EVIL.format(planted=str(planted)))
+  head, module = {
+      'dynamic registration': (DYNAMIC + f'os.system.command = "mkdir {planted}"\n', '__gin__'),
+      'an import': ('import evilmod\n', 'evilmod'),
+      'a task module': ("task = 'evilmod:Evil-v0'\n", 'evilmod')}[case]
+  run = _folder(finished_run, tmp_path / 'run', head, {'paths': [str(lib)]})
+  proc = _command(['ailgin.commands.demos', f'--expert_workdir={run}',
+                   f'--out={tmp_path / "d.h5"}'])
+  line = _one_line_error(proc)
+  assert f'{run / "config.gin"}' in line and module in line, line
+  assert line.endswith('Pass --trust_expert if you trust the folder.') and not planted.exists()
+
+
+def test_a_recorded_import_of_a_module_already_imported_is_read_and_trust_runs_the_rest(
+    finished_run, tmp_path, monkeypatch):
+  run = _folder(finished_run, tmp_path / 'run', 'import json\n')
+  config.parse_recorded(str(run / 'config.gin'))
+  assert gin.query_parameter('%task') == 'InvertedPendulum-v5'
+  planted, lib = tmp_path / 'planted', tmp_path / 'lib'
+  lib.mkdir()
+  (lib / 'evilmod2.py').write_text(EVIL.format(planted=str(planted)))
+  monkeypatch.syspath_prepend(str(lib))
+  other = _folder(finished_run, tmp_path / 'other', 'import evilmod2\n')
+  with pytest.raises(config.ConfigError, match="would import module 'evilmod2'"):
+    config.parse_recorded(str(other / 'config.gin'), trust_flag='--trust_it')
+  assert not planted.exists()
+  config.parse_recorded(str(other / 'config.gin'), trust=True)
+  assert planted.exists()
+  gin.clear_config()
+
+
+def test_only_the_config_module_hands_text_to_gins_parser():
+  """Every gin input goes through ailgin.config (parse for the user's files, parse_recorded for
+  a run folder's), whose guards a direct call would skip."""
+  root = os.path.join(config.REPO_ROOT, 'ailgin')
+  callers = []
+  for folder, _, names in os.walk(root):
+    for name in names:
+      path = os.path.join(folder, name)
+      if name.endswith('.py') and path != os.path.join(root, 'config.py'):
+        with open(path) as f:
+          if re.search(r'\bparse_config(_file|_files_and_bindings)?\(', f.read()):
+            callers.append(os.path.relpath(path, root))
+  assert not callers
 
 
 # 5. Write failures: one line naming the path and the cause; no partial file left behind.
@@ -414,3 +649,88 @@ def test_every_console_command_turns_bad_input_into_one_line(tmp_path):
     lines = [line for line in proc.stderr.splitlines() if line.strip()]
     assert proc.returncode != 0 and 'Traceback' not in proc.stderr, (case, proc.stderr[-2000:])
     assert len(lines) == 1 and lines[0].startswith('ailgin-'), (case, proc.stderr[-2000:])
+
+
+# 9. Signals: SIGINT and SIGTERM are a clean stop, with a checkpoint a resume goes on from.
+
+SIGNAL_RUN = TINY + ['num_env_steps = 1500', 'RunConfig.log_interval = 50',
+                     'RunConfig.checkpoint_interval = 100000']  # No checkpoint but the stop's.
+
+
+def _start(module, args):
+  return subprocess.Popen([sys.executable, '-m', module, *args], cwd=config.REPO_ROOT,
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _logged_past(proc, path, step, timeout=180):
+  """Waits until the train rows at ``path`` reach past env step ``step`` (True), or the process
+  ends first (False)."""
+  deadline = time.time() + timeout
+  while time.time() < deadline:
+    if proc.poll() is not None:
+      return False
+    try:
+      rows = [json.loads(line) for line in path.read_text().splitlines()]
+    except (OSError, ValueError):  # Not written yet, or a row half written.
+      rows = []
+    if rows and rows[-1]['step'] > step:
+      return True
+    time.sleep(0.05)
+  raise AssertionError(f'no train row past step {step} in {timeout} s')
+
+
+def test_sigint_and_sigterm_stop_a_run_with_a_checkpoint_and_the_resume_is_bit_identical(
+    tmp_path):
+  run = tmp_path / 'run'
+  args = [f'--workdir={run}', '--noprogress', *[f'--gin_files={f}' for f in FILES],
+          *[f'--gin_bindings={b}' for b in SIGNAL_RUN]]
+  step = 0
+  for signum, code in [(signal.SIGINT, 130), (signal.SIGTERM, 143)]:
+    proc = _start('ailgin.commands.train', args)
+    assert _logged_past(proc, run / 'train.jsonl', step), proc.communicate()
+    proc.send_signal(signum)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == code, err
+    assert 'Traceback' not in err and 'Fatal Python error' not in err, err
+    stopped = checkpoints.load_checkpoint(str(run))['state']['step']
+    assert stopped > step
+    step = stopped
+    assert (f'ailgin-train: stopped by {signum.name} at env step {step}, its checkpoint written; '
+            'the same command resumes it: ') in err.splitlines()[-1]
+  proc = _start('ailgin.commands.train', args)
+  _, err = proc.communicate(timeout=300)
+  assert proc.returncode == 0, err
+  full = tmp_path / 'full'
+  train.run(str(full), 0, FILES, SIGNAL_RUN, progress=False)
+  gin.clear_config()
+  for name in ('train', 'eval'):
+    assert (_drop_timing(metrics.MetricsWriter(str(run)).read(name))
+            == _drop_timing(metrics.MetricsWriter(str(full)).read(name))), name
+  assert (json.loads((run / train.RESULT).read_text())
+          == json.loads((full / train.RESULT).read_text()))
+
+
+def test_a_signal_stops_the_sweep_after_its_running_run_checkpoints_and_starts_no_other(
+    tmp_path):
+  bindings = '\n'.join([
+      'num_env_steps = 3000', 'min_replay_size = 200', 'bc_steps = 10', 'eval_episodes = 2',
+      'num_evaluations = 2', 'policy_layer_size = 16', 'critic_layer_size = 16',
+      'gail_mlp_num_width = 16', 'batch_size = 32', 'samples_per_insert = 32',
+      'grad_updates_per_batch = 4'])
+  path = _raw_sweep(tmp_path / 's.toml', 'experiment = "main"\ntasks = ["quickstart"]\n'
+                    'grid = ["gail_reward"]\n[values]\ngail_reward = ["airl", "log_d"]\n'
+                    f'[bindings]\n{bindings}\n')
+  sweep_dir = tmp_path / 'sweep'
+  proc = _start('ailgin.commands.sweep', [f'--sweep={path}', f'--workdir={sweep_dir}',
+                                          '--workers=1'])
+  first, second = (sweep_dir / 'runs' / f'c00000{k}-quickstart-s0' for k in (0, 1))
+  assert _logged_past(proc, first / 'train.jsonl', 0), proc.communicate()
+  proc.send_signal(signal.SIGINT)
+  _, err = proc.communicate(timeout=120)
+  assert proc.returncode == 130, err
+  assert 'Traceback' not in err and 'stopped by SIGINT: the runs that were running' in err, err
+  assert checkpoints.load_checkpoint(str(first))['state']['step'] > 0
+  assert not (second / 'train.jsonl').exists()
+  assert 'exit code 130' in (first / 'log.txt').read_text()
+  assert {r['run_id']: r['status'] for r in store.read_index(str(sweep_dir))} == {
+      first.name: 'pending', second.name: 'pending'}

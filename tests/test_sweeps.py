@@ -95,10 +95,11 @@ def test_the_index_records_the_defaults_that_depend_on_a_swept_choice():
 
 def test_grid_errors(tmp_path):
   bad = tmp_path / 'grid.toml'
-  bad.write_text('experiment = "main"\ngrid = ["discount"]\nnum_configs = 3\n')
+  bad.write_text('experiment = "main"\ntasks = ["quickstart"]\ngrid = ["discount"]\n'
+                 'num_configs = 3\n')
   with pytest.raises(sweeps.SweepError, match='the grid has 2 combinations, num_configs says 3'):
     sweeps.load(str(bad))
-  bad.write_text('experiment = "wide"\ngrid = ["batch_size"]\n')  # Listed per algorithm.
+  bad.write_text('experiment = "wide"\ntasks = ["quickstart"]\ngrid = ["batch_size"]\n')
   with pytest.raises(sweeps.SweepError, match=r"grid choices \['batch_size'\] need one value"):
     sweeps.load(str(bad))
 
@@ -122,7 +123,7 @@ def test_bad_sweep_files(tmp_path):
   bad.write_text('experiment = "huge"\n')
   with pytest.raises(sweeps.SweepError, match='experiment must be one of'):
     sweeps.load(str(bad))
-  bad.write_text('experiment = "main"\n[values]\nsac_lr = [1.0]\n')
+  bad.write_text('experiment = "main"\ntasks = ["quickstart"]\n[values]\nsac_lr = [1.0]\n')
   with pytest.raises(sweeps.SweepError, match="unknown choices \\['sac_lr'\\]"):
     sweeps.load(str(bad))
   with pytest.raises(sweeps.SweepError, match='does not exist'):

@@ -145,8 +145,28 @@ def test_a_workdir_of_another_run_is_refused_before_its_record_is_rewritten(tmp_
   del meta['tree']['__dict__']['seed']
   arrays['__meta__'] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
   np.savez(run / checkpoints.CHECKPOINT, **arrays)
+  (run / 'result.json').unlink()  # Unfinished: it resumes from that checkpoint.
   gin.clear_config()
   assert train.run(str(run), 3, FILES, TINY, progress=False) == scores
+
+
+def test_a_finished_run_is_left_as_it_is_unless_overwritten(tmp_path):
+  run = tmp_path / 'run'
+  command = [sys.executable, '-m', 'ailgin.commands.train', f'--workdir={run}', '--noprogress',
+             '--gin_files=launch/quickstart.gin'] + [f'--gin_bindings={b}' for b in TINY]
+  subprocess.run(command, check=True, capture_output=True, cwd=config.REPO_ROOT)
+  files = {p: p.read_bytes() for p in run.rglob('*') if p.is_file()}
+  again = subprocess.run(command, capture_output=True, text=True, cwd=config.REPO_ROOT)
+  final = json.loads((run / 'result.json').read_text())['normalized_final']
+  assert again.returncode == 0, again.stderr
+  assert again.stdout.strip() == (f'{run} already finished (normalized final {final:.2f}; '
+                                  '--overwrite to train again)')
+  assert {p: p.read_bytes() for p in run.rglob('*') if p.is_file()} == files
+  (run / 'result.json').write_text('{"normalized_final": 7.0}')  # Trained again: rewritten.
+  over = subprocess.run(command + ['--overwrite'], capture_output=True, text=True,
+                        cwd=config.REPO_ROOT)
+  assert over.returncode == 0 and over.stdout.startswith('done: '), over.stderr
+  assert json.loads((run / 'result.json').read_text())['normalized_final'] == final
 
 
 def test_non_finite_loss_stops_the_run_and_keeps_the_checkpoint(tmp_path, monkeypatch):

@@ -52,11 +52,18 @@ def run(main: Callable, doc: Optional[str], module: str,
             if f.name in shared + ('verbose',)]
   for flag in own + common:
     flags.FLAGS.register_key_flag_for_module(sys.argv[0], flag)
+  program = program_name(module)
+  app.run(lambda argv: one_line_errors(main, argv, program))
+
+
+def program_name(module: str) -> str:
+  """The command's name in its messages: the console script's, or ailgin-<name> for ``python -m
+  ailgin.commands.<name>`` (``module``: the command's module)."""
   program = os.path.basename(sys.argv[0])
-  if not program.startswith('ailgin-'):  # python -m ailgin.commands.<name>
+  if not program.startswith('ailgin-'):
     spec = getattr(sys.modules['__main__'], '__spec__', None)
     program = 'ailgin-' + (spec.name if spec else module).rsplit('.', 1)[-1]
-  app.run(lambda argv: one_line_errors(main, argv, program))
+  return program
 
 
 def one_line_errors(main: Callable, argv: Sequence[str], program: str,

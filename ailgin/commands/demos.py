@@ -65,27 +65,30 @@ flags.DEFINE_string('scores_file', None, 'The score table --update_scores writes
                     f'${evaluation.SCORES_ENV}, else ~/.config/ailgin/scores.json; runs read it '
                     'over the shipped ailgin/data/scores.json, which only an explicit path here '
                     'changes).')
+flags.DEFINE_boolean('trust_expert', False, 'Read --expert_workdir or --expert as code you '
+                     'trust: the modules its gin file imports (or its task\'s module:EnvId names; '
+                     "with the directories the run's imports.json records), gin's dynamic "
+                     'registration, and a checkpoint no checksum covers whole. Without it, it is '
+                     'read as data: one that would import a module this command did not is '
+                     'refused.')
 FLAGS = flags.FLAGS
 
 
-def load_expert(workdir: str) -> tuple:
+def load_expert(workdir: str, trust: bool = False) -> tuple:
   """(task, policy_fn(obs [E, d] raw) -> actions, env steps trained, params, stats) of an
-  expert run's last checkpoint."""
+  expert run's last checkpoint. Its folder is read as data (config.parse_recorded) unless
+  ``trust``, which also puts the import directories it recorded on sys.path."""
   if not os.path.isfile(os.path.join(workdir, 'config.gin')):
     raise demos.DemonstrationError(f'{workdir!r} is not an expert run directory (no config.gin): '
                                    'give the --workdir of an ailgin-expert run.')
-  envs.add_recorded_paths(workdir)
-  config.import_configurables()
-  gin.clear_config()
-  try:
-    gin.parse_config_file(os.path.join(workdir, 'config.gin'))
-  except ImportError as e:
-    raise config.ConfigError(f'{workdir}/config.gin imports a module that cannot be imported '
-                             f'({e}): put its directory on PYTHONPATH.') from e
+  if trust:
+    envs.add_recorded_paths(workdir)
+  config.parse_recorded(os.path.join(workdir, 'config.gin'), trust, '--trust_expert')
   task = gin.query_parameter('%task')
   learner = expert_policy.learner(task)
   obs_dim = learner.obs_dim - 1  # Without the absorbing indicator.
-  ckpt = checkpoints.load_checkpoint(workdir, {'/state/rl': learner.init(jax.random.PRNGKey(0))})
+  ckpt = checkpoints.load_checkpoint(workdir, {'/state/rl': learner.init(jax.random.PRNGKey(0))},
+                                     trust)
   if ckpt is None:
     raise demos.DemonstrationError(f'No checkpoint in {workdir!r}: the expert run has not saved '
                                    'one yet.')
@@ -172,7 +175,7 @@ def pick_snapshot(workdir: str) -> str:
   candidates = sorted(prefixes, key=lambda p: -expert_policy.metadata(p, 'eval_return'))
   rows = []
   for prefix in candidates[:FLAGS.snapshot_candidates]:
-    task, policy_fn, _, _ = expert_policy.load(prefix)
+    task, policy_fn, _, _ = expert_policy.load(prefix, FLAGS.trust_expert)
     returns = score_episodes(task, policy_fn, evaluation.SELECTION_STREAM)  # Not the scores'.
     rows.append({'snapshot': prefix,
                  'env_steps': expert_policy.metadata(prefix, 'expert_env_steps'),
@@ -233,12 +236,13 @@ def make() -> None:
     provenance = {'expert_command': f'--policy={FLAGS.policy}', 'expert_env_steps': 0,
                   'expert_policy': FLAGS.policy}
   elif expert:
-    task, policy_fn, params, stats = expert_policy.load(expert)
+    task, policy_fn, params, stats = expert_policy.load(expert, FLAGS.trust_expert)
     provenance = {k: expert_policy.metadata(expert, k)
                   for k in ('expert_command', 'expert_env_steps')}
     provenance['expert_policy'] = expert
   else:
-    task, policy_fn, expert_steps, params, stats = load_expert(FLAGS.expert_workdir)
+    task, policy_fn, expert_steps, params, stats = load_expert(FLAGS.expert_workdir,
+                                                               FLAGS.trust_expert)
     with open(os.path.join(FLAGS.expert_workdir, 'command.txt')) as f:
       provenance = {'expert_command': f.read().strip(), 'expert_env_steps': expert_steps,
                     'expert_checkpoint': os.path.join(FLAGS.expert_workdir, checkpoints.CHECKPOINT)}

@@ -22,6 +22,7 @@ ones out (they start again, and end as uninterrupted runs would), so the sweep's
 --workdir=NEW goes on from the finished runs, on any machine.
 """
 import os
+import signal
 import sys
 from typing import Sequence
 
@@ -30,6 +31,7 @@ from absl import flags
 
 from ailgin import config
 from ailgin.commands import cli
+from ailgin.run import runio, stopping
 from ailgin.study import sweeps
 from ailgin.study.executors import RayExecutor
 from ailgin.study.exports import export, portable_copy
@@ -58,6 +60,8 @@ flags.DEFINE_boolean('status', False, "Print the index summary, each running run
 flags.DEFINE_string('export', None,
                     'Write the results table to this file (.csv or .parquet) and exit.')
 FLAGS = flags.FLAGS
+DRIVER_STOP = ('stopping: no new run starts, the running ones are passed the signal and write '
+               'their checkpoints')
 
 
 def main(argv: Sequence[str]) -> None:
@@ -104,16 +108,32 @@ def main(argv: Sequence[str]) -> None:
   except (sweeps.SweepError, config.ConfigError) as e:
     sys.exit(f'ailgin-sweep: {e}')
   forward_import_paths(FLAGS.sweep)
+  program = cli.program_name(__name__)
+
+  def handle_signals():
+    stopping.install(program, DRIVER_STOP)
+    stopping.waiting(True)  # A driver can always stop with its runs' checkpoints.
   executor = None
   if FLAGS.backend == 'ray':
     cpus = FLAGS.ray_cpus_per_run or max(1, FLAGS.cores_per_run)
-    executor = lambda index: RayExecutor(index, FLAGS.ray_address, cpus, FLAGS.ray_gpus_per_run,
-                                         FLAGS.ray_max_retries, cores_per_run=FLAGS.cores_per_run)
+
+    def executor(index):  # Ray's init sets handlers of its own: ours go on after it.
+      ray = RayExecutor(index, FLAGS.ray_address, cpus, FLAGS.ray_gpus_per_run,
+                        FLAGS.ray_max_retries, cores_per_run=FLAGS.cores_per_run)
+      handle_signals()
+      return ray
+  if not FLAGS.dry_run:
+    handle_signals()
   try:
     rows = run_sweep(sweep, workdir, FLAGS.workers, FLAGS.max_runs, FLAGS.dry_run,
                      executor=executor, cores_per_run=FLAGS.cores_per_run)
   except RuntimeError as e:
     sys.exit(f'ailgin-sweep: {e}')
+  except stopping.Stopped as e:
+    print(f'{program}: stopped by {signal.Signals(e.signum).name}: the runs that were running '
+          'wrote their checkpoints and are pending again; the same command resumes the sweep: '
+          f'{runio.command_line(sys.argv)}', file=sys.stderr)
+    sys.exit(stopping.EXIT_CODES[e.signum])
   if not FLAGS.dry_run:
     print(summary(rows))
 

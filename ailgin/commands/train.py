@@ -7,15 +7,18 @@
 ailgin-expert trains RL on the environment reward (SAC unless the gin files bind another C8): it
 binds gin/expert/sac.gin after the gin files (before the bindings).
 
-Re-running the same command on the same workdir resumes from its last checkpoint. To carry a
+Re-running the same command on the same workdir resumes from its last checkpoint, and on a
+finished run (its result.json written) says so and leaves it as it is; --overwrite trains it
+again from the start. To carry a
 long run to another machine (or into a commit), --portable_copy=DIR copies it without its replay
 (a few MB); the same command with --workdir=DIR resumes it there, refilling the replay to
 min_replay_size transitions before the updates go on, or, with --refill_per_snapshot=N, first
 with N env steps of each of its policy snapshots (an expert run's).
 """
+import json
 import os
 import sys
-from typing import Sequence
+from typing import Optional, Sequence
 
 from absl import app
 from absl import flags
@@ -23,7 +26,7 @@ import gin
 
 from ailgin import config
 from ailgin.commands import cli
-from ailgin.run import checkpoints, metrics, runio
+from ailgin.run import checkpoints, metrics, runio, stopping
 from ailgin.study import processes
 from ailgin.tasks import demos, envs
 
@@ -39,7 +42,14 @@ flags.DEFINE_boolean(
     'gin_dynamic_registration', False, "Allow gin's `from __gin__ import dynamic_registration` "
     'in the gin files and bindings, which lets a binding call any Python function: only for '
     'gin input you wrote or trust (refused by default).')
+flags.DEFINE_boolean(
+    checkpoints.TRUST_FLAG[2:], False, 'Resume (or --portable_copy) a checkpoint that no '
+    'checksum covers whole (one without a checksum, or of version 1, whose checksum leaves out '
+    'which array is which): nothing then shows it is the state its run wrote.')
+flags.DEFINE_boolean('overwrite', False, 'Train a finished run (its workdir holds result.json) '
+                     'again from the start instead of leaving it as it is.')
 FLAGS = flags.FLAGS
+RESULT = 'result.json'
 
 
 def write_run_record(workdir: str, choices: dict) -> None:
@@ -51,17 +61,37 @@ def write_run_record(workdir: str, choices: dict) -> None:
                    envs.import_record(config.query('%task'), config.GIN_IMPORTS))
 
 
+def finished(workdir: str) -> Optional[dict]:
+  """The scores of the finished run in ``workdir`` (its result.json), None if it has none."""
+  path = os.path.join(workdir, RESULT)
+  if not os.path.exists(path):
+    return None
+  with open(path) as f:
+    return json.load(f)
+
+
 def run(workdir: str, seed: int, gin_files: Sequence[str] = (), gin_bindings: Sequence[str] = (),
         progress: bool = True, refill_per_snapshot: int = 0,
-        allow_dynamic_registration: bool = False) -> dict:
+        allow_dynamic_registration: bool = False, overwrite: bool = False,
+        trust_unchecked_checkpoint: bool = False) -> dict:
   """Parses the configuration, writes the run record, and trains; returns the scores. A workdir
-  holding another run's checkpoint is refused before its record is overwritten."""
+  holding another run's checkpoint is refused before its record is overwritten; one holding this
+  run finished returns its recorded scores untouched, or with ``overwrite`` trains it again from
+  the start. ``trust_unchecked_checkpoint``: see checkpoints.TRUST_FLAG."""
   envs.add_recorded_paths(workdir)
   choices = config.parse(gin_files, gin_bindings,
                          allow_dynamic_registration=allow_dynamic_registration)
   from ailgin.run import experiment  # pylint: disable=import-outside-toplevel
-  exp = experiment.Experiment(workdir=workdir, seed=seed, progress=progress)
+  exp = experiment.Experiment(workdir=workdir, seed=seed, progress=progress,
+                              trust_unchecked_checkpoint=trust_unchecked_checkpoint)
   exp.check_checkpoint()
+  done = finished(workdir)
+  if done is not None and not overwrite:
+    return done
+  if done is not None:
+    for name in (RESULT, checkpoints.CHECKPOINT):  # A stop between them leaves a run to resume.
+      if os.path.exists(os.path.join(workdir, name)):
+        os.remove(os.path.join(workdir, name))
   removed = runio.remove_stale_temporaries(workdir)
   if removed and progress:
     print(f'removed {removed} temporary files interrupted writes left in {workdir}',
@@ -69,7 +99,7 @@ def run(workdir: str, seed: int, gin_files: Sequence[str] = (), gin_bindings: Se
   write_run_record(workdir, choices)
   scores = exp.run(refill_per_snapshot)
   runio.atomic_write(os.path.join(workdir, 'operative_config.gin'), gin.operative_config_str())
-  runio.write_json(os.path.join(workdir, 'result.json'), {'seed': seed, **scores})
+  runio.write_json(os.path.join(workdir, RESULT), {'seed': seed, **scores})
   return scores
 
 
@@ -82,15 +112,20 @@ def main(argv: Sequence[str], extra_files: Sequence[str] = ()) -> None:
   processes.die_with_parent()
   if cli.PORTABLE_COPY.value:
     try:
-      size = checkpoints.portable_copy(cli.require_workdir(), cli.PORTABLE_COPY.value)
+      size = checkpoints.portable_copy(cli.require_workdir(), cli.PORTABLE_COPY.value,
+                                       FLAGS.trust_unchecked_checkpoint)
     except (checkpoints.CheckpointError, FileExistsError) as e:
       sys.exit(f'ailgin-train: {e}')
     print(f'{cli.PORTABLE_COPY.value}: the run without its replay (checkpoint {size / 1e6:.1f} MB)')
     return
+  workdir = cli.require_workdir()
+  already = finished(workdir) is not None and not FLAGS.overwrite
+  stopping.install(cli.program_name(__name__))
   try:
-    scores = run(cli.require_workdir(), FLAGS.seed, cli.GIN_FILES.value + list(extra_files),
+    scores = run(workdir, FLAGS.seed, cli.GIN_FILES.value + list(extra_files),
                  cli.GIN_BINDINGS.value, FLAGS.progress, FLAGS.refill_per_snapshot,
-                 FLAGS.gin_dynamic_registration)
+                 FLAGS.gin_dynamic_registration, FLAGS.overwrite,
+                 FLAGS.trust_unchecked_checkpoint)
   except config.ConfigError as e:
     sys.exit(f'ailgin-train: configuration error: {cli.one_line(e)}')
   except demos.DemonstrationError as e:
@@ -99,6 +134,15 @@ def main(argv: Sequence[str], extra_files: Sequence[str] = ()) -> None:
     sys.exit(f'ailgin-train: checkpoint error: {cli.one_line(e)}')
   except (envs.NonFiniteError, metrics.NonFiniteLossError) as e:
     sys.exit(f'ailgin-train: {cli.one_line(e)}')
+  except stopping.Stopped as e:
+    print(f'ailgin-train: {e}, its checkpoint written; the same command resumes it: '
+          f'{runio.command_line(sys.argv)}', file=sys.stderr)
+    sys.exit(stopping.EXIT_CODES[e.signum])
+  if already:
+    final = scores.get('normalized_final')
+    print(f'{workdir} already finished (normalized final '
+          f'{"—" if final is None else f"{final:.2f}"}; --overwrite to train again)')
+    return
   print(f'done: {scores}')
 
 

@@ -1,6 +1,6 @@
 """Checkpoints: a run's state as arrays and their JSON description (no pickle: loading one runs no
-code), checked on load leaf by leaf and against their SHA-256; portable copies without the
-replay; ``Checkpointer``, what a run saves."""
+code), checked on load leaf by leaf and against one SHA-256 of their description and arrays;
+portable copies without the replay; ``Checkpointer``, what a run saves."""
 import hashlib
 import io
 import json
@@ -21,11 +21,16 @@ CHECKPOINT = 'checkpoint.npz'
 CHECKPOINT_FORMAT = 'ailgin-checkpoint'
 
 
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2  # Version 1 checksummed the arrays only, not the description.
 
 
 class CheckpointError(ValueError):
-  """A checkpoint that cannot be loaded: truncated, corrupt, or of another format version."""
+  """A checkpoint that cannot be loaded: truncated, corrupt, changed, or of another format
+  version."""
+
+
+# The flag that loads a checkpoint no checksum covers whole (none, or version 1's of the arrays).
+TRUST_FLAG = '--trust_unchecked_checkpoint'
 
 
 def _encode(value, arrays, where=''):
@@ -62,6 +67,9 @@ def _encode(value, arrays, where=''):
 def _decode(obj, arrays, structures, where):
   if isinstance(obj, dict):
     if '__array__' in obj:
+      if obj['__array__'] not in arrays:
+        raise CheckpointError(f'{where or "the state"} names array {obj["__array__"]!r}, which '
+                              'the file does not hold')
       return arrays[obj['__array__']]
     if '__float__' in obj:
       return float(obj['__float__'])
@@ -72,7 +80,8 @@ def _decode(obj, arrays, structures, where):
                for i, v in enumerate(obj.get('__list__', obj.get('__tuple__')))]
       return items if '__list__' in obj else tuple(items)
     if '__pytree__' in obj:
-      leaves = [_decode(v, arrays, structures, where) for v in obj['leaves']]
+      leaves = [_decode(v, arrays, structures, f'{where} leaf {i}')
+                for i, v in enumerate(obj['leaves'])]
       template = structures.get(where)
       if template is None:
         return leaves
@@ -101,10 +110,13 @@ def save_checkpoint(workdir: str, tree: Any) -> None:
   _write(workdir, meta, arrays)
 
 
-def _checksum(arrays):
-  """SHA-256 over every array's name, dtype, shape and bytes: a checkpoint whose arrays were
-  changed (a same-shape array swapped in) does not load."""
+def _checksum(meta, arrays):
+  """SHA-256 over the description (all of ``meta`` but its checksum, as canonical JSON) and
+  every array's name, dtype, shape and bytes: a checkpoint whose arrays or description were
+  changed (a same-shape array swapped in, a leaf pointed at another array) does not load."""
   digest = hashlib.sha256()
+  described = {k: v for k, v in meta.items() if k != 'checksum'}
+  digest.update(json.dumps(described, sort_keys=True).encode())
   for name in sorted(arrays):
     a = np.ascontiguousarray(arrays[name])
     digest.update(f'{name}:{a.dtype.str}:{a.shape};'.encode())
@@ -115,16 +127,17 @@ def _checksum(arrays):
 def _write(workdir, meta, arrays):
   """Writes a checkpoint's description (with the arrays' checksum) and arrays; returns its size
   in bytes."""
-  meta = {**meta, 'checksum': _checksum(arrays)}
+  meta = {**meta, 'version': CHECKPOINT_VERSION, 'checksum': _checksum(meta, arrays)}
   buffer = io.BytesIO()
   np.savez(buffer, __meta__=np.frombuffer(json.dumps(meta).encode(), np.uint8), **arrays)
   runio.atomic_write(os.path.join(workdir, CHECKPOINT), buffer.getvalue())
   return len(buffer.getvalue())
 
 
-def _read(path, with_arrays=True):
+def _read(path, with_arrays=True, trust_unchecked=False):
   """(description, arrays) of the checkpoint file ``path`` (no arrays unless ``with_arrays``);
-  CheckpointError where it is not one of this format version."""
+  CheckpointError where it is not one of this format, where its checksum does not match, or,
+  unless ``trust_unchecked``, where no checksum covers it whole (none, or version 1's)."""
   try:
     with np.load(path, allow_pickle=False) as f:
       meta = json.loads(f['__meta__'].tobytes().decode())
@@ -132,39 +145,59 @@ def _read(path, with_arrays=True):
   except Exception as e:  # A truncated or foreign file: zip, key or JSON errors.
     raise CheckpointError(f'{path} is not a readable ailgin checkpoint ({type(e).__name__}: '
                           f'{e}); delete it to start the run afresh.') from e
-  if meta.get('format') != CHECKPOINT_FORMAT or meta.get('version') != CHECKPOINT_VERSION:
-    raise CheckpointError(f'{path} is a checkpoint of format {meta.get("format")!r} version '
-                          f'{meta.get("version")!r}; this version of ailgin reads '
-                          f'{CHECKPOINT_FORMAT!r} version {CHECKPOINT_VERSION}.')
-  # Checkpoints written before checksums (no field) load unchecked.
-  if with_arrays and 'checksum' in meta and meta['checksum'] != _checksum(arrays):
-    raise CheckpointError(f'{path}: its arrays do not match its checksum (changed after it was '
-                          'written); delete it to start the run afresh.')
+  if not isinstance(meta, dict) or meta.get('format') != CHECKPOINT_FORMAT or meta.get(
+      'version') not in (1, CHECKPOINT_VERSION):
+    found = meta if not isinstance(meta, dict) else (meta.get('format'), meta.get('version'))
+    raise CheckpointError(f'{path} is not a checkpoint this version of ailgin reads (format, '
+                          f'version: {found!r}; it reads {CHECKPOINT_FORMAT!r} version '
+                          f'{CHECKPOINT_VERSION}).')
+  whole = meta['version'] == CHECKPOINT_VERSION and 'checksum' in meta
+  if not whole and not trust_unchecked:
+    what = ('has no checksum' if 'checksum' not in meta else
+            "is of version 1, whose checksum leaves out the description of which array is which")
+    raise CheckpointError(f'{path} {what}: nothing shows it is the state its run wrote. Pass '
+                          f'{TRUST_FLAG} to load it anyway (a changed one may train on a wrong '
+                          'state), or delete it to start the run afresh.')
+  if with_arrays and whole and meta['checksum'] != _checksum(meta, arrays):
+    raise CheckpointError(f'{path}: its description or arrays do not match its checksum (changed '
+                          'after it was written); delete it to start the run afresh.')
   return meta, arrays
 
 
-def load_checkpoint(workdir: str, structures: Optional[dict] = None) -> Optional[dict]:
+def load_checkpoint(workdir: str, structures: Optional[dict] = None,
+                    trust_unchecked: bool = False) -> Optional[dict]:
   """The tree ``save_checkpoint`` wrote, or None where ``workdir`` has no checkpoint.
 
   ``structures`` maps a path in the tree (``'/state/rl'``) to a pytree of the structure expected
   there (a learner's fresh state); a learner state without one comes back as its list of leaves.
-  Raises CheckpointError for a file that is not a readable checkpoint of this format version.
+  Raises CheckpointError (naming the file, and the leaf where one is wrong) for a file that is
+  not a checkpoint of this format whose checksum matches (``trust_unchecked``: see ``_read``).
   """
   path = os.path.join(workdir, CHECKPOINT)
   if not os.path.exists(path):
     return None
-  meta, arrays = _read(path)
-  return _decode(meta['tree'], arrays, structures or {}, '')
+  meta, arrays = _read(path, trust_unchecked=trust_unchecked)
+  try:
+    return _decode(meta['tree'], arrays, structures or {}, '')
+  except CheckpointError as e:
+    raise CheckpointError(f'{path}: {e}') from e
+  except (KeyError, TypeError, ValueError, AttributeError) as e:  # An unchecked, edited one.
+    raise CheckpointError(f'{path}: its description does not decode ({type(e).__name__}: '
+                          f'{e}).') from e
 
 
-def checkpoint_fields(workdir: str, names: Sequence[str]) -> Optional[list]:
+def checkpoint_fields(workdir: str, names: Sequence[str],
+                      trust_unchecked: bool = False) -> Optional[list]:
   """The values of the plain top-level fields ``names`` of the workdir's checkpoint (None for a
   field it lacks), or None where there is no checkpoint; reads its description, not its arrays."""
   path = os.path.join(workdir, CHECKPOINT)
   if not os.path.exists(path):
     return None
-  meta, _ = _read(path, with_arrays=False)
-  return [meta['tree']['__dict__'].get(name) for name in names]
+  meta, _ = _read(path, with_arrays=False, trust_unchecked=trust_unchecked)
+  try:
+    return [meta['tree']['__dict__'].get(name) for name in names]
+  except (KeyError, TypeError, AttributeError) as e:
+    raise CheckpointError(f'{path}: its description has no top-level fields ({e!r}).') from e
 
 
 def _replay_node(tree):
@@ -175,7 +208,7 @@ def _replay_node(tree):
     raise CheckpointError('the checkpoint has no replay to leave out') from e
 
 
-def portable_copy(workdir: str, dst: str) -> int:
+def portable_copy(workdir: str, dst: str, trust_unchecked: bool = False) -> int:
   """Copies the run in ``workdir`` to ``dst`` with an empty replay; returns the checkpoint's size.
 
   Every file of the run (its config, logs, TensorBoard events, policy snapshots) is copied as it
@@ -188,7 +221,7 @@ def portable_copy(workdir: str, dst: str) -> int:
   if not os.path.exists(src):
     raise CheckpointError(f'{workdir} holds no checkpoint ({CHECKPOINT}) to copy.')
   runio.require_new_directory(dst)
-  meta, arrays = _read(src)
+  meta, arrays = _read(src, trust_unchecked=trust_unchecked)
   replay = _replay_node(meta['tree'])
   replay['next_index'] = 0
   for field in replay['data']['__dict__'].values():

@@ -8,6 +8,7 @@ parts, bundled in one ``Loop``, to the loop of its learner's kind: ailgin.run.of
 TD3, D4PG) or ailgin.run.onpolicy (PPO).
 """
 import contextlib
+import os
 import sys
 from typing import Any, List, Optional, Tuple
 
@@ -18,7 +19,7 @@ from ailgin import absorbing, agent as agent_lib, config, normalization, rl as r
 from ailgin.discriminator import learner as discriminator, rewards
 from ailgin.rl import networks
 from ailgin.run import (checkpoints, configs, evaluation, expert_policy, metrics, offpolicy,
-                        onpolicy, replay as replay_lib)
+                        onpolicy, replay as replay_lib, stopping)
 from ailgin.run.state import Loop, RunState, Schedule
 from ailgin.tasks import demos, envs
 from ailgin.types import Stats
@@ -42,11 +43,16 @@ def scores(task: str, score_key: str, evals: List[dict]) -> dict:
           'train_episode_lengths': [e.get('train_episode_length') for e in evals]}
 
 
+FEW_UPDATES = 100  # Fewer RL updates than this draw a warning (check_updates).
+
+
 class Experiment:
   """One run: its configuration (from gin, ailgin.run.configs) and the parts built from it."""
 
-  def __init__(self, workdir: str, seed: int, progress: bool = True):
+  def __init__(self, workdir: str, seed: int, progress: bool = True,
+               trust_unchecked_checkpoint: bool = False):
     self.workdir, self.seed, self.progress = workdir, seed, progress
+    self.trust_unchecked_checkpoint = trust_unchecked_checkpoint
     self.config = cfg = configs.Config.from_gin()
     run, imitation = cfg.run, cfg.imitation
     envs.check_task(run.task)  # A missing one is refused by config.check_runnable before this.
@@ -64,6 +70,8 @@ class Experiment:
     self.rl, self.disc, self.agent = self.make_learners()
     self.on_policy = self.rl.on_policy
     self.replay = self.make_replay()
+    if not self.on_policy:
+      self.check_updates()
     self.normalizer = self.make_normalizer()
     self.sampler = self.make_sampler()
     self.evaluator = self.make_evaluator()
@@ -116,6 +124,29 @@ class Experiment:
                        imitation.gail_max_replay_size if imitation.imitation else 0),
                    2 * self.schedule.num_env_steps)
     return replay_lib.FifoReplay(capacity, self.obs_dim + 1, self.action_dim)
+
+  def check_updates(self) -> None:
+    """ConfigError where an off-policy run could not learn: a minibatch larger than its replay
+    can hold, or a schedule of no RL update; a warning line where it makes fewer than
+    FEW_UPDATES."""
+    replay, run = self.config.replay, self.config.run
+    if replay.batch_size > self.replay.capacity:
+      raise config.ConfigError(
+          f'C7 batch_size {replay.batch_size} is larger than the replay can ever hold '
+          f'({self.replay.capacity} transitions: max_replay_size, gail_max_replay_size and twice '
+          'num_env_steps bound it).')
+    updates = offpolicy.planned_updates(run.num_env_steps, replay.min_replay_size,
+                                        replay.samples_per_insert, replay.batch_size,
+                                        replay.grad_updates_per_batch)
+    schedule = (f'{run.num_env_steps} env steps, updates from the {replay.min_replay_size}th on '
+                f'(min_replay_size), C27 samples_per_insert / C7 batch_size = '
+                f'{replay.samples_per_insert} / {replay.batch_size} per step, in groups of C56 '
+                f'grad_updates_per_batch = {replay.grad_updates_per_batch}')
+    if updates == 0:
+      raise config.ConfigError(f'The run would make no RL update: {schedule}.')
+    if updates < FEW_UPDATES:
+      print(f'ailgin: warning: the run makes only {updates} RL updates ({schedule}); it is '
+            'unlikely to learn anything.', file=sys.stderr)
 
   def make_normalizer(self) -> normalization.Normalizer:
     """C55's normalizer; fixed statistics come from the demonstrations."""
@@ -225,13 +256,14 @@ class Experiment:
     structures = {'/state/rl': self.rl.init(key)}
     if self.disc:
       structures['/state/disc'] = self.disc.init(key)
-    return checkpoints.load_checkpoint(self.workdir, structures)
+    return checkpoints.load_checkpoint(self.workdir, structures, self.trust_unchecked_checkpoint)
 
   def check_checkpoint(self) -> None:
     """Raises ConfigError where the workdir holds the checkpoint of another run: one of another
     gin config, or of another seed (a checkpoint written before checkpoints kept their seed is
     taken to be this seed's)."""
-    fields = checkpoints.checkpoint_fields(self.workdir, ('config_hash', 'seed'))
+    fields = checkpoints.checkpoint_fields(self.workdir, ('config_hash', 'seed'),
+                                           self.trust_unchecked_checkpoint)
     if fields is None:
       return
     config_hash, seed = fields
@@ -253,13 +285,20 @@ class Experiment:
       self.rng.bit_generator.state = ckpt['rng']
       state = RunState.from_dict(ckpt['state'])
       self._check_counters(state)
-    except (ValueError, TypeError, KeyError) as e:
-      raise checkpoints.CheckpointError(f'{self.workdir}: the checkpoint does not fit this run: '
-                                  f'{type(e).__name__}: {e}') from e
+    except (ValueError, TypeError, KeyError, AttributeError) as e:
+      path = os.path.join(self.workdir, checkpoints.CHECKPOINT)
+      raise checkpoints.CheckpointError(f'{path} does not fit this run: '
+                                        f'{type(e).__name__}: {e}') from e
     return state
 
   def _check_counters(self, state):
-    """ValueError where a restored state's counters are not those of a run of this schedule."""
+    """ValueError where a restored state's key or counters are not those of a run of this
+    schedule."""
+    want = jax.random.PRNGKey(0)
+    if np.shape(state.key) != want.shape or np.asarray(state.key).dtype != want.dtype:
+      raise ValueError(f'state/key is {np.asarray(state.key).dtype} of shape '
+                       f'{np.shape(state.key)}, not a PRNG key ({want.dtype} of shape '
+                       f'{want.shape})')
     num = self.schedule.num_env_steps
     ints = {'step': state.step, 'episode': state.episode, 'rl_updates': state.rl_updates,
             'discriminator_updates': state.discriminator_updates}
@@ -324,10 +363,13 @@ class Experiment:
     writer.tensorboard(purge_step=state.step + 1)
     loop = onpolicy.train if self.on_policy else offpolicy.train
     try:
+      stopping.waiting(True)
       loop(state, self.make_loop(self.make_recorder(writer)))
     except BaseException:
       with contextlib.suppress(Exception):  # Its own error (a full disk) must not hide the run's.
         writer.close()
       raise
+    finally:
+      stopping.waiting(False)
     writer.close()
     return scores(self.config.run.task, self.score_key, state.evals)

@@ -61,13 +61,14 @@ def save(prefix: str, params: Params, stats: Stats, metadata: dict) -> None:
   runio.atomic_write(prefix + '.gin', '\n'.join(lines) + '\n')
 
 
-def load(prefix: str) -> tuple:
-  """(task, policy_fn, params, stats) of a policy written by ``save``."""
+def load(prefix: str, trust: bool = False, trust_flag: str = '--trust_expert') -> tuple:
+  """(task, policy_fn, params, stats) of a policy written by ``save``; its gin file is read as
+  data (config.parse_recorded) unless ``trust``."""
   for ext in ('.npz', '.gin'):
     if not os.path.isfile(prefix + ext):
       raise demos.DemonstrationError(f'No expert policy {prefix + ext!r}: an expert is a '
                                      '<name>.npz and <name>.gin pair (ailgin/data/experts/).')
-  config.parse([os.path.abspath(prefix + '.gin')], [], finalize=False)
+  config.parse_recorded(prefix + '.gin', trust, trust_flag)
   params, stats = read_arrays(prefix)
   task = gin.query_parameter('%task')
   return task, policy_fn(learner(task), params, stats), params, stats

@@ -13,7 +13,7 @@ import jax
 import numpy as np
 
 from ailgin import absorbing, types
-from ailgin.run import evaluation, metrics
+from ailgin.run import evaluation, metrics, stopping
 from ailgin.types import Params, Stats, Transition, UpdateBatches
 from ailgin.run.state import Loop, RunState
 from ailgin.run.replay import FifoReplay
@@ -22,6 +22,16 @@ from ailgin.run.replay import FifoReplay
 def updates_per_env_step(samples_per_insert: int, batch_size: int) -> float:
   """RL batches per env step by the paper's rule (C27 vs C7): spi / B, fractional when B > spi."""
   return samples_per_insert / batch_size
+
+
+def planned_updates(num_env_steps: int, min_replay_size: int, samples_per_insert: int,
+                    batch_size: int, grad_updates_per_batch: int) -> int:
+  """The RL gradient steps a run of this schedule makes (``train``'s credit rule from the first
+  step at which the replay holds ``min_replay_size`` transitions; absorbing transitions, which
+  reach it a little sooner, left out)."""
+  steps = num_env_steps - max(min_replay_size, 1) + 1
+  per_step = updates_per_env_step(samples_per_insert, batch_size)
+  return max(0, int(steps * per_step // grad_updates_per_batch) * grad_updates_per_batch)
 
 
 def update_calls_due(state: RunState, grad_updates_per_batch: int) -> int:
@@ -216,5 +226,6 @@ def train(state: RunState, loop: Loop) -> None:
       if state.step - last_ckpt >= schedule.checkpoint_interval:
         loop.checkpoint(state)
         last_ckpt = state.step
+      stopping.check(state, loop.checkpoint)  # A signal's stop: here, where a resume starts.
       obs = reset(env, seed, state, normalizer)
   loop.checkpoint(state)

@@ -20,7 +20,7 @@ import numpy as np
 
 from ailgin import absorbing, agent as agent_lib, normalization, types
 from ailgin.rl import ppo
-from ailgin.run import evaluation, metrics
+from ailgin.run import evaluation, metrics, stopping
 from ailgin.tasks import envs as envs_lib
 from ailgin.run.state import Loop, RunState
 
@@ -231,4 +231,5 @@ def train(state: RunState, loop: Loop) -> None:
     if state.step - last_ckpt >= schedule.checkpoint_interval:
       save(state)
       last_ckpt = state.step
+    stopping.check(state, save)
   save(state)

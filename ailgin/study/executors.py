@@ -1,6 +1,7 @@
 """The executors that launch a sweep's runs: ``LocalExecutor`` (a pool of concurrent subprocesses)
 and ``RayExecutor`` (a Ray task per run, on this machine or a cluster, a node that cannot see the
-sweep directory given no runs). ``submit(run id, arguments, log path)`` returns a future."""
+sweep directory given no runs). ``submit(run id, arguments, log path)`` returns a future;
+``stop(signum)`` passes a stop signal on to the running runs, which checkpoint and end."""
 import concurrent.futures
 import os
 import socket
@@ -25,6 +26,9 @@ class LocalExecutor:
       self.index.set(rid, status='running', started=time.time(), error=None)
       processes.execute_run(args, log_path, self.cores_per_run, self.cwd)
     return self.pool.submit(job)
+
+  def stop(self, signum: int) -> None:
+    processes.forward(signum)
 
   def shutdown(self) -> None:
     self.pool.shutdown()
@@ -93,6 +97,8 @@ class RayExecutor:
     runio.atomic_write(*self.check)
     self.unseen: set = set()
     self.lock = threading.Lock()  # Nodes given no more runs.
+    self.refs: set = set()  # The tasks in flight.
+    self.stopping = False
     if not ray.is_initialized():  # No address: a Ray of this process, not a cluster found.
       ray.init(address=address or 'local', num_cpus=num_cpus, include_dashboard=False,
                log_to_driver=False)
@@ -114,9 +120,24 @@ class RayExecutor:
     needed = [a.split('=', 1)[1] for a in args if a.startswith('--gin_files=')]
     ref = self.task.options(**options).remote(self.check, needed, args, log_path,
                                               self.cores_per_run, self.cwd, self.env)
-    ref.future().add_done_callback(lambda f: self._ended(f, outer, args, log_path))
+    with self.lock:
+      self.refs.add(ref)
+    ref.future().add_done_callback(lambda f: self._ended(f, outer, args, log_path, ref))
 
-  def _ended(self, future, outer, args, log_path):
+  def stop(self, signum: int) -> None:
+    """Cancels every task in flight: a running one gets a KeyboardInterrupt, which
+    ``processes.execute_run`` passes on to its run as SIGINT and waits for its checkpoint; a
+    queued one never starts. (Ray delivers one kind of interrupt, whatever ``signum``.)"""
+    del signum
+    with self.lock:
+      self.stopping = True
+      refs = list(self.refs)
+    for ref in refs:
+      self.ray.cancel(ref, force=False)
+
+  def _ended(self, future, outer, args, log_path, ref):
+    with self.lock:
+      self.refs.discard(ref)
     try:
       self._settle(future, outer, args, log_path)
     except Exception as e:  # pylint: disable=broad-except  # Never a future left unsettled.
@@ -125,7 +146,7 @@ class RayExecutor:
   def _settle(self, future, outer, args, log_path):
     error = future.exception()
     error = getattr(error, 'cause', None) or error  # A task's own exception, not Ray's wrapper.
-    if not isinstance(error, SweepNotSeen):
+    if not isinstance(error, SweepNotSeen) or self.stopping:
       if error is None:
         outer.set_result(None)
       else:

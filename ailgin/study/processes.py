@@ -2,6 +2,7 @@
 its own (claimed through lock files shared by every sweep on the machine), dying with the process
 that started it, and its attempts written to its log.txt (host, process, times, the wait for a
 core), where --status and the index read them."""
+import contextlib
 import ctypes
 import fcntl
 import os
@@ -11,6 +12,7 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
@@ -18,6 +20,7 @@ from ailgin import config
 
 
 PARENT_PID_ENV = 'AILGIN_PARENT_PID'
+STOPPED_CODES = (130, 143)  # ailgin-train's exits on SIGINT and SIGTERM (ailgin.run.stopping).
 
 
 def die_with_parent() -> None:
@@ -155,6 +158,41 @@ def run_environment(gpus_per_run: float = 0) -> Dict[str, str]:
   return env
 
 
+class RunStopped(RuntimeError):
+  """A run that stopped on a signal forwarded to it (exit 130 or 143), its checkpoint written:
+  it is pending again, not failed."""
+
+
+_LIVE: set = set()  # The run processes this process started that are running.
+_LIVE_LOCK = threading.Lock()
+
+
+def forward(signum: int) -> None:
+  """Sends ``signum`` to every run process this process started that is running (each stops at
+  its next point of rest with a checkpoint, ailgin.run.stopping)."""
+  with _LIVE_LOCK:
+    for proc in _LIVE:
+      with contextlib.suppress(ProcessLookupError):
+        proc.send_signal(signum)
+
+
+def _wait(proc: subprocess.Popen) -> int:
+  """``proc``'s exit code; a KeyboardInterrupt while waiting (a cancelled Ray task) is passed on
+  to it as SIGINT, and the wait goes on until it has checkpointed and exited."""
+  with _LIVE_LOCK:
+    _LIVE.add(proc)
+  try:
+    while True:
+      try:
+        return proc.wait()
+      except KeyboardInterrupt:
+        with contextlib.suppress(ProcessLookupError):
+          proc.send_signal(signal.SIGINT)
+  finally:
+    with _LIVE_LOCK:
+      _LIVE.discard(proc)
+
+
 def execute_run(args: List[str], log_path: str, cores_per_run: int = 0, cwd: Optional[str] = None,
                 env: Optional[Dict[str, str]] = None, where: Optional[str] = None) -> None:
   """Runs ``python -m ailgin.commands.train args`` with this process's Python, appending its
@@ -164,7 +202,8 @@ def execute_run(args: List[str], log_path: str, cores_per_run: int = 0, cwd: Opt
   working directory, so that relative paths in its gin files mean what they mean there) where
   this machine has it, else in the repository, with ``env`` (``run_environment``) over this
   process's environment. Each attempt is a line of the run's log: ``where`` (default: the
-  host), process, time; a wait for free cores is another."""
+  host), process, time; a wait for free cores is another. The run has a session of its own, so
+  that a terminal's Ctrl-C reaches the driver alone, which forwards it (``forward``)."""
   python = [sys.executable]
   env = {**os.environ, **(env or {}), PARENT_PID_ENV: str(os.getpid())}  # Dies with this process.
   cores: Optional[List[int]] = None
@@ -182,17 +221,21 @@ def execute_run(args: List[str], log_path: str, cores_per_run: int = 0, cwd: Opt
         log.write(f'[ailgin-sweep] pinned to cores {cores}\n')
         log.flush()
       cmd = python + ['-m', 'ailgin.commands.train', *args]
-      proc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, env=env,
-                            cwd=cwd if cwd and os.path.isdir(cwd) else config.REPO_ROOT)
+      proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env,
+                              cwd=cwd if cwd and os.path.isdir(cwd) else config.REPO_ROOT,
+                              start_new_session=True)
+      code = _wait(proc)
     finally:
       for f in locks:
         f.close()
-    log.write(f'{ENDED} at {time.strftime(TIME_FORMAT)}: exit code {proc.returncode}\n')
-  if proc.returncode != 0:
+    log.write(f'{ENDED} at {time.strftime(TIME_FORMAT)}: exit code {code}\n')
+  if code in STOPPED_CODES:
+    raise RunStopped(f'stopped by a signal (exit code {code}); it resumes from its checkpoint')
+  if code != 0:
     with open(log_path) as f:
       tail = f.read()[-2000:]
     lines = [line for line in tail.strip().splitlines() if not line.startswith(ENDED)] or ['']
     # The entry point's own one-line error if it printed one, else the last line.
     message = next((line for line in reversed(lines) if line.startswith('ailgin-train:')),
                    lines[-1])
-    raise RuntimeError(f'exit code {proc.returncode}: {message}')
+    raise RuntimeError(f'exit code {code}: {message}')

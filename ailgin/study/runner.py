@@ -16,8 +16,8 @@ import sys
 import time
 from typing import Any, List, Optional, Sequence
 
-from ailgin.run import checkpoints
-from ailgin.study import executors, monitor, store, sweeps
+from ailgin.run import checkpoints, stopping
+from ailgin.study import executors, monitor, processes, store, sweeps
 
 
 def run_id(config_id: int, task: str, seed: int) -> str:
@@ -83,7 +83,9 @@ def run_sweep(sweep: sweeps.Sweep, workdir: str, workers: int = 1, max_runs: Opt
   """Queues every unfinished run of ``sweep`` and runs them with ``executor`` (a function
   index -> executor; default: a LocalExecutor of ``workers``, each run on ``cores_per_run``
   cores of its own); returns the index rows. ``dry_run`` prints their commands instead,
-  writing nothing."""
+  writing nothing. Once a stop is requested (ailgin.run.stopping: the command's first SIGINT or
+  SIGTERM) no run starts, the running ones are passed the signal and checkpoint, every run not
+  done is pending again, and Stopped is raised when they have ended."""
   if dry_run:
     rows = store.read_index(workdir)
     for rid, seed, files, bindings in pending_runs(sweep, workdir, rows, max_runs):
@@ -106,24 +108,46 @@ def run_sweep(sweep: sweeps.Sweep, workdir: str, workers: int = 1, max_runs: Opt
         os.makedirs(os.path.join(workdir, 'runs', rid), exist_ok=True)
         log = os.path.join(workdir, 'runs', rid, 'log.txt')
         futures[runner.submit(rid, train_args(workdir, rid, seed, files, bindings), log)] = rid
-      pending = set(futures)
+      pending, stop, printed = set(futures), None, time.time()
       while pending:  # A progress line at each finished run, and every ``progress_every`` s.
         finished, pending = concurrent.futures.wait(
-            pending, timeout=progress_every, return_when=concurrent.futures.FIRST_COMPLETED)
+            pending, timeout=1.0, return_when=concurrent.futures.FIRST_COMPLETED)
+        requested = stopping.requested()
+        if stop is None and requested is not None:
+          stop = requested
+          for future in pending:
+            future.cancel()  # Not started yet: it never will.
+          runner.stop(stop)
         for future in finished:
-          rid = futures[future]
-          try:
-            future.result()
-            with open(os.path.join(workdir, 'runs', rid, 'result.json')) as f:
-              index.set(rid, status='done', ended=time.time(), result=f.read())
-            outcome = 'done'
-          except Exception as e:  # A failed run is recorded and does not stop the sweep.
-            error = ' '.join(re.sub(r'\x1b\[[0-9;]*m', '', str(e)).split())  # One plain line.
-            index.set(rid, status='failed', ended=time.time(), error=error)
-            outcome = 'failed'
-          index.add_attempts(rid, os.path.join(workdir, 'runs', rid), submitted, outcome)
-          progress.finished.append(rid)
-        print(progress.line(index.rows(), time.time() - start), file=out, flush=True)
+          _settle(index, workdir, futures[future], future, submitted, stop is not None)
+          progress.finished.append(futures[future])
+        if finished or time.time() - printed >= progress_every:
+          print(progress.line(index.rows(), time.time() - start), file=out, flush=True)
+          printed = time.time()
     finally:
       runner.shutdown()
+  if stop is not None:
+    raise stopping.Stopped(stop, 0)
   return index.rows()
+
+
+def _settle(index, workdir, rid, future, submitted, stopped):
+  """Records how run ``rid``'s future ended: done, failed, or (cancelled, stopped by a signal,
+  or ended otherwise after a stop was asked for) pending again, to resume."""
+  try:
+    if future.cancelled():
+      raise processes.RunStopped('not started')
+    future.result()
+    with open(os.path.join(workdir, 'runs', rid, 'result.json')) as f:
+      index.set(rid, status='done', ended=time.time(), result=f.read())
+    outcome = 'done'
+  except Exception as e:  # A failed run is recorded and does not stop the sweep.
+    if stopped or isinstance(e, processes.RunStopped):
+      index.set(rid, status='pending', error=None)
+      outcome = 'stopped'
+    else:
+      error = ' '.join(re.sub(r'\x1b\[[0-9;]*m', '', str(e)).split())  # One plain line.
+      index.set(rid, status='failed', ended=time.time(), error=error)
+      outcome = 'failed'
+  if not future.cancelled():
+    index.add_attempts(rid, os.path.join(workdir, 'runs', rid), submitted, outcome)

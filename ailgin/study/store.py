@@ -87,9 +87,9 @@ class Index:
       self.db.execute('UPDATE runs SET spec = ? WHERE run_id = ?', (spec_json, run_id))
 
   def add_attempts(self, run_id: str, rundir: str, since: float, outcome: Optional[str]) -> None:
-    """Records the attempts of a run that ended with ``outcome`` ('done' or 'failed'), as its
-    log.txt has them from ``since`` (this driver's submission) on: the last with ``outcome``,
-    each earlier one 'lost' (its worker or node died; Ray retried the run)."""
+    """Records the attempts of a run that ended with ``outcome`` ('done', 'failed' or 'stopped'
+    by a signal), as its log.txt has them from ``since`` (this driver's submission) on: the last
+    with ``outcome``, each earlier one 'lost' (its worker or node died; Ray retried the run)."""
     found = processes.attempts(rundir, since)
     with self.lock:
       for i, (host, pid, started, ended, _) in enumerate(found):

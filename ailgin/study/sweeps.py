@@ -83,8 +83,13 @@ def load(path: str) -> 'Sweep':
     raise SweepError(f'{path!r}: experiment must be one of {registry.EXPERIMENTS}, '
                      f'got {experiment!r}.')
   here = os.path.dirname(os.path.abspath(path))
+  tasks = data.get('tasks')
+  if (not isinstance(tasks, list) or not tasks
+      or not all(isinstance(t, str) and t for t in tasks)):
+    raise SweepError(f'{path!r}: tasks must be a non-empty list of task launch files (e.g. '
+                     f'tasks = ["hopper", "walker2d"]), got {tasks!r}.')
   task_files = {}
-  for task in data.get('tasks', []):
+  for task in tasks:
     file = task if task.endswith('.gin') else f'{task}.gin'
     label = os.path.basename(file)[:-len('.gin')]
     if label in task_files:
@@ -101,13 +106,24 @@ def load(path: str) -> 'Sweep':
   value_sets = {c.name: c.values[experiment] for c in registry.CHOICES
                 if experiment in c.values and c.name not in data.get('exclude', [])}
   for name, values in data.get('values', {}).items():
-    value_sets[name] = [_from_toml(v) for v in values]
-  for name in data.get('bindings', {}):
+    if not isinstance(values, list) or not values:
+      raise SweepError(f'{path!r}: [values] {name} must be a non-empty list of values, got '
+                       f'{values!r}.')
+    value_sets[name] = [_checked(path, f'[values] {name}', name, _from_toml(v)) for v in values]
+  bindings = {k: _checked(path, f'[bindings] {k}', k, _from_toml(v))
+              for k, v in data.get('bindings', {}).items()}
+  for name in bindings:
     value_sets.pop(name, None)
-  seeds = list(data.get('seeds', [0]))
+  seeds = data.get('seeds', [0])
+  if (not isinstance(seeds, list) or not seeds
+      or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)):
+    raise SweepError(f'{path!r}: seeds must be a non-empty list of integers >= 0, got {seeds!r}.')
   if len(set(seeds)) != len(seeds):
     raise SweepError(f'{path!r}: seeds {seeds} repeat a seed (two runs would share a directory).')
   num_configs = data.get('num_configs', 1)
+  if isinstance(num_configs, bool) or not isinstance(num_configs, int) or num_configs < 1:
+    raise SweepError(f'{path!r}: num_configs must be an integer >= 1 (the configurations '
+                     f'sampled), got {num_configs!r}.')
   if grid:
     bad = [n for n in grid if not isinstance(value_sets.get(n), list)]
     if bad:
@@ -119,14 +135,33 @@ def load(path: str) -> 'Sweep':
     if num_configs != size:
       raise SweepError(f'{path!r}: the grid has {size} combinations, num_configs says '
                        f'{num_configs}.')
-  return Sweep(path, experiment, tuple(task_files), int(num_configs),
-               tuple(data.get('seeds', [0])), int(data.get('sampler_seed', 0)), gin_files,
-               value_sets, {k: _from_toml(v) for k, v in data.get('bindings', {}).items()}, grid,
-               task_files)
+  sampler_seed = data.get('sampler_seed', 0)
+  if isinstance(sampler_seed, bool) or not isinstance(sampler_seed, int):
+    raise SweepError(f'{path!r}: sampler_seed must be an integer, got {sampler_seed!r}.')
+  return Sweep(path, experiment, tuple(task_files), num_configs, tuple(seeds), sampler_seed,
+               gin_files, value_sets, bindings, grid, task_files)
 
 
 def _from_toml(value):
   return float('inf') if value == 'inf' else value
+
+
+def _checked(path, where, name, value):
+  """``value``, where a run takes it as choice or run setting ``name`` (config.coerce, or a run
+  setting's minimum); SweepError naming ``where`` and what is allowed otherwise."""
+  if name in config.RUN_SETTING_MINIMUM:
+    minimum = config.RUN_SETTING_MINIMUM[name]
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+      raise SweepError(f'{path!r}: {where}: {name} must be an integer >= {minimum}, got '
+                       f'{value!r}.')
+    return value
+  if name not in registry.BY_NAME:
+    return value
+  try:
+    config.coerce(registry.BY_NAME[name], value)
+  except config.ConfigError as e:
+    raise SweepError(f'{path!r}: {where}: {e}') from e
+  return value
 
 
 def _draw(sampler_seed, k, name, n):

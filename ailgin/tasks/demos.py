@@ -101,7 +101,7 @@ def load(path: str, obs_dim: Optional[int] = None, action_dim: Optional[int] = N
       if f.attrs.get('format') == FORMAT and 'trajectories' in f:
         trajectories, metadata = _load_ailgin(path, f)
       elif all(k in f for k in D4RL_KEYS):
-        trajectories, metadata = _load_d4rl(f), {'source_format': 'd4rl'}
+        trajectories, metadata = _load_d4rl(f, path), {'source_format': 'd4rl'}
       else:
         raise DemonstrationError(
             f'{path!r} is neither an ailgin demonstration file (attribute format='
@@ -180,11 +180,18 @@ def _load_ailgin(path, f):
   return trajectories, metadata
 
 
-def _load_d4rl(f):
+def _load_d4rl(f, path=''):
   data = {k: f[k][()] for k in D4RL_KEYS}
   n = len(data['actions'])
   has_next = 'next_observations' in f
   nxt = f['next_observations'][()] if has_next else None
+  lengths = {k: len(v) for k, v in data.items()}
+  if has_next:
+    lengths['next_observations'] = len(nxt)
+  if len(set(lengths.values())) > 1:
+    raise DemonstrationError(f'{path!r}: its fields have different lengths '
+                             f'({", ".join(f"{v} {k}" for k, v in lengths.items())}); a D4RL file '
+                             'has one row per transition in each.')
   ends = np.flatnonzero(np.logical_or(data['terminals'], data['timeouts']))
   if len(ends) == 0 or ends[-1] != n - 1:
     ends = np.append(ends, n - 1)  # An unfinished last trajectory ends with the data.
