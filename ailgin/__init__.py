@@ -1,2 +1,16 @@
-"""ailgin: the generic adversarial imitation learning agent of Orsini et al. (NeurIPS 2021)."""
+"""ailgin: the generic adversarial imitation learning agent of Orsini et al. (NeurIPS 2021).
+
+The Python API (ailgin.api) is ``ailgin.train``, ``ailgin.load_run``, ``ailgin.rollout``,
+``ailgin.record`` (a video), ``ailgin.read_results`` and ``ailgin.percentiles``; it is
+imported on first use, so that the commands that need no JAX (``ailgin-choices``) start without
+it.
+"""
 __version__ = '0.1.0'
+API = ('train', 'load_run', 'Run', 'rollout', 'record', 'read_results', 'percentiles')
+
+
+def __getattr__(name):
+  if name in API:
+    from ailgin import api  # pylint: disable=import-outside-toplevel
+    return getattr(api, name)
+  raise AttributeError(f'module {__name__!r} has no attribute {name!r}')

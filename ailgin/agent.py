@@ -150,9 +150,10 @@ def bc_loss(rl: Any, policy_params: Params, obs: Array, actions: Array) -> Array
 
 
 def pretrain_bc(rl: Any, policy_params: Params, expert: Transition, stats: Stats,
-                rng: np.random.Generator, num_steps: int,
-                chunk: int = 1000) -> Tuple[Params, float]:
-  """Behavior cloning (C34): ``num_steps`` Adam steps, lr 1e-4, batch 256, MSE loss.
+                rng: np.random.Generator, num_steps: int, chunk: int = 1000,
+                on_chunk: Optional[Callable[[int], None]] = None) -> Tuple[Params, float]:
+  """Behavior cloning (C34): ``num_steps`` Adam steps, lr 1e-4, batch 256, MSE loss;
+  ``on_chunk(steps done)`` after each jitted chunk of ``chunk`` steps (a progress display).
 
   ``expert`` holds the demonstration transitions (absorbing ones excluded by the caller);
   minibatches are drawn uniformly with the numpy generator ``rng``. Returns params, final loss.
@@ -179,4 +180,7 @@ def pretrain_bc(rl: Any, policy_params: Params, expert: Transition, stats: Stats
     idx = rng.integers(0, len(actions), size=(n, BC_BATCH_SIZE))
     policy_params, opt_state, loss = run(policy_params, opt_state, idx)
     done += n
+    if on_chunk is not None:
+      loss.block_until_ready()  # Shown once computed, not once queued.
+      on_chunk(done)
   return policy_params, float(loss)

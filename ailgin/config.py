@@ -7,6 +7,7 @@ files, then ``--gin_bindings``. So ``gp_coef = 10.0`` and ``Discriminator.gp_coe
 work, and a later binding wins.
 """
 import difflib
+import importlib.resources
 import logging
 import os
 import sys
@@ -19,8 +20,14 @@ from gin import config_parser
 
 from ailgin import registry
 
+# The checkout (or, installed, the site-packages directory) that holds the package.
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SEARCH_PATHS = (os.path.join(REPO_ROOT, 'gin'), os.path.join(REPO_ROOT, 'launch'), REPO_ROOT)
+# Where gin/ and launch/ are: the checkout's, or in an installed wheel the copies its build puts
+# in the package (setup.py), found through importlib.resources.
+CONFIG_ROOT = (REPO_ROOT if os.path.isdir(os.path.join(REPO_ROOT, 'launch')) else
+               str(importlib.resources.files('ailgin').joinpath('configs')))
+SEARCH_PATHS = (os.path.join(CONFIG_ROOT, 'gin'), os.path.join(CONFIG_ROOT, 'launch'),
+                CONFIG_ROOT)
 
 # Run settings that are not paper choices: plain gin macros -> (consumer, default, meaning).
 RUN_SETTINGS = {
@@ -132,16 +139,25 @@ def find_data_file(path: str) -> str:
   return candidate if os.path.exists(candidate) else path
 
 
-def find_gin_file(path: str, beside: Optional[str] = None) -> str:
-  """A gin file: beside the file that includes it (``beside``, a directory) first, then as
-  given (absolute, or relative to the working directory), then under gin/, launch/ and the
-  repository root."""
+def find_config_file(path: str, beside: Optional[str] = None, suffix: str = '.gin',
+                     what: str = 'Gin file') -> str:
+  """A gin, sweep or claims file: beside the file that names it (``beside``, a directory)
+  first, then as given (absolute, or relative to the working directory), then under the shipped
+  gin/, launch/ and their parent (CONFIG_ROOT); ``path`` without ``suffix`` also as
+  ``path + suffix`` (``--gin_files=hopper``)."""
+  names = (path,) if path.endswith(suffix) else (path, path + suffix)
   for root in ((beside,) if beside else ()) + ('',) + SEARCH_PATHS:
-    candidate = os.path.join(root, path)
-    if os.path.isfile(candidate):
-      return os.path.abspath(candidate)
+    for name in names:
+      candidate = os.path.join(root, name)
+      if os.path.isfile(candidate):
+        return os.path.abspath(candidate)
   searched = ', '.join(((beside,) if beside else ()) + ('the working directory',) + SEARCH_PATHS)
-  raise ConfigError(f'Gin file {path!r} does not exist (searched {searched}).')
+  raise ConfigError(f'{what} {path!r} does not exist (searched {searched}).')
+
+
+def find_gin_file(path: str, beside: Optional[str] = None) -> str:
+  """A gin file (``find_config_file``)."""
+  return find_config_file(path, beside)
 
 
 def _statements(text, filename):
@@ -254,8 +270,11 @@ def _new_code(statement) -> Optional[str]:
   return f'{what} would import module {module!r}, which this command did not'
 
 
-def parse_recorded(path: str, trust: bool = False, trust_flag: str = '') -> None:
-  """Parses a run folder's recorded gin file ``path`` (its config.gin) as data, gin cleared first.
+def parse_recorded(path: str, trust: bool = False, trust_flag: str = '',
+                   defaults: bool = False) -> None:
+  """Parses a run folder's recorded gin file ``path`` (its config.gin) as data, gin cleared first
+  (with ``defaults``, the defaults and wiring then parsed first: an expert policy's .gin records
+  only what builds its network).
 
   Run folders travel (a colleague's expert, a downloaded study), so reading one runs no code the
   user's own command did not: an ``import`` of a module this process has not imported, the
@@ -265,6 +284,9 @@ def parse_recorded(path: str, trust: bool = False, trust_flag: str = '') -> None
   """
   import_configurables()
   gin.clear_config()
+  if defaults:
+    gin.parse_config(defaults_str())
+    gin.parse_config(wiring_str())
   with open(path) as f:
     text = f.read()
   if not trust:

@@ -2,7 +2,7 @@
 
   python bench/analysis.py [--sweep=launch/sweeps/main.toml] [--num_configs=25334] [--nofigures]
 
-The table is ``synthetic_results`` (bench/synthetic.py) of the sweep: its configurations (the
+The table is ``synthetic_results`` (tests/synthetic.py) of the sweep: its configurations (the
 main design has 25,334, each on its 10 tasks: 253,340 runs, as the paper's main experiment) with
 a planted effect. Prints the time of every stage of the analysis and in total (table generation
 excluded), with the default settings of ailgin-analyze (20 halves, 1,000 bootstrap samples, the
@@ -17,11 +17,12 @@ import time
 from absl import app
 from absl import flags
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+_REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path[:0] = [_REPO, os.path.join(_REPO, 'tests')]
 # ailgin.commands.analyze also defines --figures (time the figures and the report too).
 from ailgin.commands import analyze  # pylint: disable=wrong-import-position
 from ailgin.study import sweeps
-from synthetic import synthetic_results  # bench/synthetic.py, beside this script.
+from synthetic import synthetic_results  # tests/synthetic.py: a test fixture.
 
 flags.DEFINE_string('sweep', 'launch/sweeps/main.toml', 'Sweep whose design the table follows.')
 flags.DEFINE_integer('num_configs', 25334, 'Configurations (each run on every task).')

@@ -15,7 +15,7 @@ Prints, as JSON:
   holds that share, the file's familywise rate, at alpha);
 - ``stability``: each claim's verdict on the real results over ``--seeds`` resampling seeds,
   the claims whose verdict changed, and those the table marks on_the_line;
-- ``synthetic``: the seconds of the claims on bench/synthetic.py's table of the main design at
+- ``synthetic``: the seconds of the claims on tests/synthetic.py's table of the main design at
   ``--synthetic_configs`` configurations (25,334 x 10 tasks = 253,340 runs: the paper's scale);
   0 skips it.
 """
@@ -30,10 +30,11 @@ from absl import flags
 import numpy as np
 import pandas as pd
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+_REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path[:0] = [_REPO, os.path.join(_REPO, 'tests')]
 # pylint: disable=wrong-import-position
 from ailgin.study import analysis, claims, results, sweeps
-from synthetic import synthetic_results  # bench/synthetic.py, beside this script.
+from synthetic import synthetic_results  # tests/synthetic.py: a test fixture.
 
 flags.DEFINE_string('results', 'bench/results/study/main_gym/results.csv', 'An export.')
 flags.DEFINE_string('claims', 'launch/claims/main_gym.toml', 'The claims file read.')

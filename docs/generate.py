@@ -9,11 +9,13 @@ a figure in a table is the figure in its file. Prose around a table quotes the s
 """
 import csv
 import glob
+import io
 import json
 import math
 import os
 import re
 import sys
+import tarfile
 import tomllib
 
 import numpy as np
@@ -393,15 +395,15 @@ def main_gym_reward_bias():
 def main_gym_falls():
   """The runs with the absorbing state that fell on Hopper or Walker2d (training episodes under
   20 steps at 100k), and what their discriminators paid at 100k (their train.csv in the portable
-  copy, as bench/rewards.py reads it)."""
+  copy's archive, as bench/rewards.py reads it)."""
   runs = study('main_gym')
+  archive = tarfile.open(os.path.join(ROOT, 'bench', 'runs', 'sweeps', 'main_gym.tar.gz'))
   fell = runs[(runs['status'] == 'done') & runs['task'].isin(['hopper', 'walker2d'])
               & (runs['explicit_absorbing_state'] == 'True') & (runs['ep_len_9'] < 20)]
   rows = []
   for r in fell.sort_values(['config_id', 'task']).itertuples():
-    with open(os.path.join(ROOT, 'bench', 'runs', 'sweeps', 'main_gym', 'runs', r.run_id,
-                           'train.csv')) as f:
-      last = list(csv.DictReader(f))[-1]
+    last = list(csv.DictReader(io.TextIOWrapper(archive.extractfile(
+        f'runs/{r.run_id}/train.csv'))))[-1]
     rows.append((r.config_id, TASK_IDS[r.task], r.gail_reward, REGULARIZER_LABELS[r.regularizer],
                  r.gail_discriminator_learning_rate, num(r.avg), f'{r.ep_len_9:.0f}',
                  num(float(last['reward_absorbing']), 3), num(float(last['reward_ordinary']), 3),

@@ -1,5 +1,4 @@
 """The analysis library and ailgin-analyze: hand-computed statistics on small tables."""
-import importlib.util
 import math
 import os
 import subprocess
@@ -15,11 +14,7 @@ from ailgin.commands import analyze
 from ailgin import config
 from ailgin.study import analysis, claims, report, results, sweeps
 
-# The synthetic tables live beside the benchmark that uses them too (bench/synthetic.py).
-_spec = importlib.util.spec_from_file_location(
-    'synthetic', os.path.join(config.REPO_ROOT, 'bench', 'synthetic.py'))
-synthetic = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(synthetic)
+import synthetic  # tests/synthetic.py: results tables with planted effects (bench/ uses them too).
 
 
 def table(rows, choices):

@@ -28,7 +28,7 @@ BAD_INPUTS = [
     ('ailgin.commands.demos', ['--expert=/nope', '--out={tmp}/x.h5'],
      "ailgin-demos: No expert policy '/nope.npz'"),
     ('ailgin.commands.demos', ['--expert_workdir=/nope', '--out={tmp}/x.h5'],
-     "ailgin-demos: '/nope' is not an expert run"),
+     "ailgin-demos: '/nope' is not a run directory (no config.gin)"),
     ('ailgin.commands.demos', ['--task=Hoper-v5', '--score_key=x'],
      "ailgin-demos: Unknown task 'Hoper-v5'. Did you mean 'Hopper-v5'?"),
     ('ailgin.commands.choices', ['--filter=C99'], 'ailgin-choices: no choice matches'),

@@ -1,7 +1,9 @@
+import csv
 import dataclasses
 import glob
 import hashlib
 import importlib
+import io
 import json
 import os
 import subprocess
@@ -13,6 +15,7 @@ import numpy as np
 import pytest
 
 from ailgin import config, registry
+from ailgin.study import claims, sweeps
 from ailgin.commands import choices as choices_cli
 from ailgin.discriminator import learner as discriminator, rewards
 from ailgin.rl import d4pg, networks, ppo, sac, td3
@@ -256,6 +259,21 @@ def test_listing_json(capsys):
   assert [r['cnum'] for r in choices_cli.rows(['C45', 'gp_'])] == [45, 46, 47]
 
 
+@pytest.mark.parametrize('args', [[], ['--experiment=main'],
+                                  ['--experiment=tradeoffs', '--gin_files=quickstart']])
+def test_the_listing_fits_100_columns_and_says_what_each_choice_is(args):
+  out = subprocess.run([sys.executable, '-m', 'ailgin.commands.choices'] + args,
+                       capture_output=True, text=True, check=True, cwd=REPO).stdout
+  assert max(len(line) for line in out.splitlines()) <= 100
+  words = ' '.join(out.split())
+  for c in choices_cli.rows():  # Each description whole, wrapped; each name (cut where long).
+    assert ' '.join(c['description'].split()) in words, c['name']
+    assert f"C{c['cnum']} " in out and c['name'][:29] in out
+  rows = list(csv.DictReader(io.StringIO(choices_cli.render(choices_cli.rows(), 'csv', 'main'))))
+  assert len(rows) == 56 and rows[44]['name'] == 'regularizer' and rows[44]['C'] == 'C45'
+  assert rows[44]['main'].startswith('{gp, ') and rows[44]['description']
+
+
 def test_listing_command_runs():
   out = subprocess.run([sys.executable, '-m', 'ailgin.commands.choices', '--format=markdown',
                         '--experiment=tradeoffs', '--filter=C56',
@@ -321,3 +339,42 @@ def test_a_gin_import_that_fails_is_one_line(tmp_path):
   with pytest.raises(config.ConfigError, match="A gin import failed: No module named "
                      "'not_a_module_anywhere_x'"):
     config.parse([str(tmp_path / 'imp.gin')], finalize=False)
+
+
+def test_gin_sweep_and_claims_files_are_found_from_any_directory(tmp_path, monkeypatch):
+  """The working directory first, then the shipped gin/ and launch/ (config.CONFIG_ROOT), with
+  or without the suffix: what an installed wheel resolves from anywhere (.ci/wheel installs one
+  and runs from a temporary directory)."""
+  monkeypatch.chdir(tmp_path)
+  launch = os.path.join(config.CONFIG_ROOT, 'launch')
+  assert config.find_gin_file('hopper') == os.path.join(launch, 'hopper.gin')
+  assert config.find_gin_file('launch/hopper.gin') == os.path.join(launch, 'hopper.gin')
+  assert config.find_gin_file('rl/sac') == os.path.join(config.CONFIG_ROOT, 'gin', 'rl', 'sac.gin')
+  assert sweeps.load('sweeps/main_gym').path == os.path.join(launch, 'sweeps', 'main_gym.toml')
+  assert claims.load('claims/main_gym').claims
+  (tmp_path / 'hopper.gin').write_text("include 'launch/hopper.gin'\n")
+  assert config.find_gin_file('hopper') == str(tmp_path / 'hopper.gin')  # Yours first.
+  with pytest.raises(config.ConfigError, match="Gin file 'nope' does not exist"):
+    config.find_gin_file('nope')
+  with pytest.raises(sweeps.SweepError, match="Sweep file 'nope.toml' does not exist"):
+    sweeps.load('nope.toml')
+
+
+COMMANDS = ('train', 'choices', 'demos', 'render', 'sweep', 'analyze')
+
+
+@pytest.mark.parametrize('command', COMMANDS)
+def test_every_command_prints_its_version_and_its_help_is_no_error(command):
+  """--version prints the one version; --help shows the command's own text and exits 0."""
+  import ailgin  # pylint: disable=import-outside-toplevel
+  module = f'ailgin.commands.{command}'
+  proc = subprocess.run([sys.executable, '-m', module, '--version'],
+                        capture_output=True, text=True, check=True, cwd=config.REPO_ROOT)
+  assert proc.stdout.strip() == f'ailgin-{command} {ailgin.__version__}'
+  proc = subprocess.run([sys.executable, '-m', module, '--help'], capture_output=True, text=True,
+                        cwd=config.REPO_ROOT)
+  assert proc.returncode == 0, proc.stderr
+  assert f'ailgin-{command}' in proc.stdout and "Print ailgin's version" in proc.stdout
+  if command == 'train':  # The flag a checkpoint's refusal names.
+    from ailgin.run import checkpoints  # pylint: disable=import-outside-toplevel
+    assert f'--[no]{checkpoints.TRUST_FLAG[2:]}:' in proc.stdout

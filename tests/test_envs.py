@@ -75,3 +75,17 @@ def test_an_env_without_a_readable_simulator_state_has_none():
   assert envs.get_state(env)['state'].shape == (2,)  # Classic control: its state array.
   env.unwrapped.state = None
   assert envs.get_state(env) is None
+
+
+def test_mujoco_warnings_reach_stderr_once_and_write_no_file_where_the_user_is(tmp_path):
+  """HalfCheetah's model warns of a deprecated attribute at every build: one line on stderr,
+  and no MUJOCO_LOG.TXT in the working directory."""
+  import subprocess  # pylint: disable=import-outside-toplevel
+  import sys  # pylint: disable=import-outside-toplevel
+  code = ('from ailgin.tasks import envs\n'
+          "for _ in range(2): envs.make_env('HalfCheetah-v5').reset(seed=0)\n")
+  out = subprocess.run([sys.executable, '-c', code], cwd=tmp_path, capture_output=True, text=True)
+  assert out.returncode == 0, out.stderr
+  lines = [line for line in out.stderr.splitlines() if 'settotalmass' in line]
+  assert len(lines) == 1 and lines[0].startswith('MuJoCo warning: ')
+  assert not (tmp_path / 'MUJOCO_LOG.TXT').exists()

@@ -438,7 +438,7 @@ def test_a_run_folder_is_read_as_data_unless_trusted(finished_run, tmp_path, cas
                    f'--out={tmp_path / "d.h5"}'])
   line = _one_line_error(proc)
   assert f'{run / "config.gin"}' in line and module in line, line
-  assert line.endswith('Pass --trust_expert if you trust the folder.') and not planted.exists()
+  assert line.endswith('(or --trust_expert) if you trust the folder.') and not planted.exists()
 
 
 def test_a_recorded_import_of_a_module_already_imported_is_read_and_trust_runs_the_rest(

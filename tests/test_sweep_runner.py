@@ -2,6 +2,7 @@ import concurrent.futures
 import contextlib
 import csv
 import dataclasses
+import io
 import json
 import os
 import shutil
@@ -110,18 +111,23 @@ def test_a_killed_driver_takes_its_runs_with_it_and_a_restart_finishes_them(tmp_
   assert _done_lines(str(workdir)) == {sweep_runner.run_id(k, 'quickstart', 0): 1 for k in range(3)}
 
 
-def test_a_failing_run_is_recorded_and_does_not_stop_the_sweep(tmp_path):
-  # Configuration 0 samples a reward that does not exist (its run exits with a configuration
-  # error), configuration 1 a real one.
+def _mixed_sweep(tmp_path, batch_sizes):
+  """The smoke sweep as a grid over ``batch_sizes`` (1000: more than its replay of twice 400 env
+  steps holds); its path."""
   path = tmp_path / 'mixed.toml'
-  path.write_text(open(SMOKE).read().replace('num_configs = 3', 'num_configs = 2')
-                  .replace('[bindings]', '[values]\ngail_reward = ["airl", "no_such_reward"]\n'
-                           '[bindings]'))
-  sweep = sweeps.load(str(path))
-  assert [sweeps.sample(sweep, k)['gail_reward'] for k in range(2)] == ['no_such_reward', 'airl']
+  path.write_text(open(SMOKE).read().replace('num_configs = 3\n', 'grid = ["batch_size"]\n')
+                  .replace('[bindings]', f'[values]\nbatch_size = {batch_sizes}\n[bindings]'))
+  return str(path)
+
+
+def test_a_failing_run_is_recorded_and_does_not_stop_the_sweep(tmp_path):
+  # Configuration 0 binds a minibatch larger than its replay can ever hold (a value the sweep
+  # accepts, whose run exits with a configuration error), configuration 1 a real one.
+  sweep = sweeps.load(_mixed_sweep(tmp_path, [1000, 64]))
+  assert [sweeps.sample(sweep, k)['batch_size'] for k in range(2)] == [1000, 64]
   rows = sweep_runner.run_sweep(sweep, str(tmp_path / 'sweep'), workers=2)
   assert [r['status'] for r in rows] == ['failed', 'done']
-  assert 'no_such_reward' in rows[0]['error'] and 'ailgin-train' in rows[0]['error']
+  assert 'batch_size 1000' in rows[0]['error'] and 'ailgin-train' in rows[0]['error']
   assert monitor.summary(rows) == 'done: 1, failed: 1'
 
 
@@ -134,13 +140,11 @@ def test_ray_backend_runs_the_smoke_sweep(tmp_path, capsys):
   assert [r['status'] for r in rows] == ['done'] * 3
   assert _done_lines(workdir) == {sweep_runner.run_id(k, 'quickstart', 0): 1 for k in range(3)}
   # A failed run's error is its own line, not Ray's traceback.
-  path = tmp_path / 'mixed.toml'
-  path.write_text(open(SMOKE).read().replace('num_configs = 3', 'num_configs = 1')
-                  .replace('[bindings]', '[values]\ngail_reward = ["no_such_reward"]\n[bindings]'))
-  rows = sweep_runner.run_sweep(sweeps.load(str(path)), str(tmp_path / 'mixed'), executor=executor)
+  rows = sweep_runner.run_sweep(sweeps.load(_mixed_sweep(tmp_path, [1000])),
+                                str(tmp_path / 'mixed'), executor=executor)
   assert rows[0]['error'].startswith('exit code 1: ailgin-train: ')
   assert '\x1b' not in rows[0]['error']
-  assert 'no_such_reward' in rows[0]['error'] and 'Traceback' not in rows[0]['error']
+  assert 'batch_size 1000' in rows[0]['error'] and 'Traceback' not in rows[0]['error']
   # Where no node reads the driver's token in the sweep directory (another directory at its
   # path), the run fails with one line saying so, and the node is reported once.
   def blind(index):
@@ -504,3 +508,66 @@ def test_a_ray_cluster_loses_a_node_mid_run_and_skips_one_that_cannot_see_the_sw
   attempts = store.Index(str(workdir), read_only=True).attempt_rows()
   assert sorted(a['outcome'] for a in attempts) == ['done'] * 3 + ['lost']
   assert {a['host'].split('/')[1] for a in attempts} <= {n.node_id[:8] for n in good}
+
+
+def _fake_sweep(path):
+  """A sweep directory by hand: a finished run (result, logs, TensorBoard events, checkpoint)
+  and a started one (a checkpoint only)."""
+  done = path / 'runs' / 'c000000-quickstart-s0'
+  (done / 'tb').mkdir(parents=True)
+  for name, text in (('result.json', '{"avg": 1.0}'), ('train.jsonl', '{"step": 1}\n'),
+                     ('config.gin', "task = 'x'\n"), (checkpoints.CHECKPOINT, 'arrays'),
+                     ('tb/events.out', 'events')):
+    (done / name).write_text(text)
+  started = path / 'runs' / 'c000001-quickstart-s0'
+  started.mkdir()
+  (started / checkpoints.CHECKPOINT).write_text('arrays')
+  return done
+
+
+def test_a_portable_copy_archive_is_the_same_bytes_and_unpacks_to_the_finished_runs(tmp_path):
+  """--portable_copy=X.tar.gz: the finished runs without checkpoints or TensorBoard events, the
+  same bytes when written again; --unpack gives back exactly those files in a new directory."""
+  done = _fake_sweep(tmp_path / 'sweep')
+  first, again = str(tmp_path / 'a.tar.gz'), str(tmp_path / 'b.tar.gz')
+  assert exports.portable_copy(str(tmp_path / 'sweep'), first) == (1, 1)
+  os.utime(done / 'train.jsonl', (1, 1))  # Times and owners do not reach the archive.
+  exports.portable_copy(str(tmp_path / 'sweep'), again)
+  assert open(first, 'rb').read() == open(again, 'rb').read()
+  with pytest.raises(FileExistsError, match='new file'):
+    exports.portable_copy(str(tmp_path / 'sweep'), first)
+  out = subprocess.run([sys.executable, '-m', 'ailgin.commands.sweep',
+                        f'--workdir={tmp_path / "copy"}', f'--unpack={first}'],
+                       cwd=config.REPO_ROOT, capture_output=True, text=True)
+  assert out.returncode == 0 and ': 1 runs from ' in out.stdout, out.stderr
+  unpacked = sorted(str(p.relative_to(tmp_path / 'copy')) for p in (tmp_path / 'copy').rglob('*'))
+  assert unpacked == ['runs', 'runs/c000000-quickstart-s0',
+                      'runs/c000000-quickstart-s0/config.gin',
+                      'runs/c000000-quickstart-s0/result.json',
+                      'runs/c000000-quickstart-s0/train.jsonl']
+  assert (tmp_path / 'copy' / 'runs' / 'c000000-quickstart-s0' / 'result.json').read_text() == \
+      '{"avg": 1.0}'
+
+
+@pytest.mark.parametrize('member', ['link', 'outside', 'not_runs'])
+def test_an_archive_with_anything_but_run_files_is_refused_before_a_file_is_written(tmp_path,
+                                                                                     member):
+  import tarfile  # pylint: disable=import-outside-toplevel
+  path = tmp_path / 'bad.tar.gz'
+  with tarfile.open(path, 'w:gz') as tar:
+    ok = tarfile.TarInfo('runs/c000000-quickstart-s0/result.json')
+    ok.size = 2
+    tar.addfile(ok, io.BytesIO(b'{}'))
+    bad = tarfile.TarInfo({'link': 'runs/x/link', 'outside': 'runs/../../evil',
+                           'not_runs': 'setup.py'}[member])
+    if member == 'link':
+      bad.type, bad.linkname = tarfile.SYMTYPE, '/etc/passwd'
+    else:
+      bad.size = 1
+    tar.addfile(bad, io.BytesIO(b'x'))
+  out = subprocess.run([sys.executable, '-m', 'ailgin.commands.sweep',
+                        f'--workdir={tmp_path / "copy"}', f'--unpack={path}'],
+                       cwd=config.REPO_ROOT, capture_output=True, text=True)
+  assert out.returncode != 0 and 'Traceback' not in out.stderr
+  assert 'is not a run file of a portable copy' in out.stderr.strip().splitlines()[-1]
+  assert not (tmp_path / 'copy').exists() or not any((tmp_path / 'copy').iterdir())

@@ -141,10 +141,9 @@ def test_a_workdir_of_another_run_is_refused_before_its_record_is_rewritten(tmp_
     train.run(str(run), 4, FILES, TINY, progress=False)
   assert {name: (run / name).read_bytes() for name in names} == record
   arrays = dict(np.load(run / checkpoints.CHECKPOINT))
-  meta = json.loads(arrays['__meta__'].tobytes())
-  del meta['tree']['__dict__']['seed']
-  arrays['__meta__'] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
-  np.savez(run / checkpoints.CHECKPOINT, **arrays)
+  meta = json.loads(arrays.pop('__meta__').tobytes())
+  del meta['tree']['__dict__']['seed'], meta['checksum']
+  checkpoints._write(str(run), meta, arrays)  # pylint: disable=protected-access
   (run / 'result.json').unlink()  # Unfinished: it resumes from that checkpoint.
   gin.clear_config()
   assert train.run(str(run), 3, FILES, TINY, progress=False) == scores
@@ -499,3 +498,16 @@ def test_metrics_drop_a_row_a_kill_cut_off_on_resume(tmp_path):
     f.write('{"step": 3000, "episode_re\n{"step": 4000}\n')
   with pytest.raises(json.JSONDecodeError):
     writer.read('train')
+
+
+def test_every_run_writes_its_training_log_to_its_last_step(tmp_path):
+  """A row every log interval, and one at the last step where the interval does not divide the
+  run (600 env steps, an interval of 250: rows at 250, 500 and 600; of 1000: at 600 only)."""
+  for interval, steps in ((250, [250, 500, 600]), (1000, [600])):
+    workdir = tmp_path / str(interval)
+    train.run(str(workdir), 0, FILES, TINY + [f'RunConfig.log_interval = {interval}'],
+              progress=False)
+    gin.clear_config()
+    rows = [json.loads(line) for line in (workdir / 'train.jsonl').read_text().splitlines()]
+    assert [r['step'] for r in rows] == steps
+    assert (workdir / 'train.csv').read_text().count('\n') == len(steps) + 1

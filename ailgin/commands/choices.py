@@ -1,13 +1,16 @@
 """ailgin-choices: list the paper's 56 choices, their gin bindings, defaults and sweep values.
 
-  ailgin-choices                               # readable table of all choices
-  ailgin-choices --format=json --experiment=main
+  ailgin-choices                               # all choices, what each is, in 100 columns
+  ailgin-choices --format=json --experiment=main   # or csv, markdown
   ailgin-choices --filter=C45 --filter=gp      # by name or C-number
   ailgin-choices --gin_files=launch/quickstart.gin --gin_bindings="regularizer='gp'"
                                                # plus the value each choice resolves to
 """
+import csv
+import io
 import json
 import sys
+import textwrap
 from typing import List, Optional, Sequence
 
 from absl import app
@@ -17,7 +20,13 @@ from ailgin import config, registry
 from ailgin.commands import cli
 from ailgin.run import runio
 
-flags.DEFINE_enum('format', 'table', ['table', 'markdown', 'json'], 'Output format.')
+WIDTH = 100  # Of the table format's lines.
+# The table's columns but the last (what the choice is): their widest, a longer value cut.
+CAPS = {'C': 3, 'name': 30, 'default': 14, 'resolved': 14, 'active': 6}
+MIN_WHAT = 36  # The narrowest what-it-is column beside them.
+
+flags.DEFINE_enum('format', 'table', ['table', 'markdown', 'csv', 'json'], 'Output format: a table '
+                  f'of {WIDTH} columns with what each choice is, or for machines and pages.')
 flags.DEFINE_enum('experiment', None, list(registry.EXPERIMENTS),
                   "Show this sweep's value sets (default: all three in JSON, none in tables).")
 flags.DEFINE_multi_string('filter', [], 'Keep choices whose name contains TEXT or whose C-number '
@@ -69,33 +78,62 @@ def _fmt(v):
   return str(v)
 
 
+def _cut(text: str, width: int) -> str:
+  return text if len(text) <= width else text[:width - 1] + '…'
+
+
+def _cells(r: dict, experiment: Optional[str]) -> dict:
+  """A row's cells as text (the table's, CSV's and Markdown's)."""
+  default = r['default'] if r['default'] is not None else f"({r.get('default_note', '')})"
+  cells = {'C': f"C{r['cnum']}", 'name': r['name'], 'gin': r['gin'], 'default': _fmt(default),
+           'condition': r['condition']}
+  if experiment:
+    cells[experiment] = _fmt(r['values'][experiment])
+  if 'resolved' in r:
+    cells.update(resolved=_fmt(r['resolved']), active='yes' if r['active'] else 'no')
+  cells['description'] = r['description']
+  return cells
+
+
+def _table(data: List[dict], experiment: Optional[str]) -> str:
+  """Lines of at most WIDTH columns: C, name, default (and the experiment's values, the resolved
+  value) cut to CAPS, then what the choice is and when it applies, wrapped."""
+  rows_ = [_cells(r, experiment) for r in data]
+  headers = ['C', 'name', 'default'] + ([experiment] if experiment else [])
+  headers += ['resolved', 'active'] if 'resolved' in rows_[0] else []
+  widths = [min(CAPS.get(h, 22), max(len(h), *(len(r[h]) for r in rows_))) for h in headers]
+  left = sum(widths) + 2 * len(widths)
+  beside = WIDTH - left >= MIN_WHAT  # Else what it is goes on lines of its own, indented.
+  indent = left if beside else 5
+  fmt_line = lambda cells: ''.join(c.ljust(w) + '  ' for c, w in zip(cells, widths))
+  lines = [fmt_line(headers) + ('what it is' if beside else ''), '-' * WIDTH]
+  for r in rows_:
+    what = r['description'] + ('' if r['condition'] == 'always' else f" (if {r['condition']})")
+    wrapped = textwrap.wrap(what, WIDTH - indent, break_long_words=False,
+                            break_on_hyphens=False) or ['']
+    cells = fmt_line([_cut(r[h], w) for h, w in zip(headers, widths)])
+    lines += [cells + wrapped[0]] if beside else [cells, ' ' * indent + wrapped[0]]
+    lines += [' ' * indent + more for more in wrapped[1:]]
+  return '\n'.join(line.rstrip() for line in lines)
+
+
 def render(data: List[dict], fmt: str, experiment: Optional[str]) -> str:
   if fmt == 'json':
     return json.dumps(data, indent=2)
-  headers = ['C', 'name', 'gin', 'default', 'condition']
-  if experiment:
-    headers.append(experiment)
-  if data and 'resolved' in data[0]:
-    headers += ['resolved', 'active']
-  table = []
-  for r in data:
-    default = r['default'] if r['default'] is not None else f"({r.get('default_note', '')})"
-    line = [f"C{r['cnum']}", r['name'], r['gin'], _fmt(default), r['condition']]
-    if experiment:
-      line.append(_fmt(r['values'][experiment]))
-    if 'resolved' in r:
-      line += [_fmt(r['resolved']), 'yes' if r['active'] else 'no']
-    table.append(line)
-  if fmt == 'markdown':
-    esc = lambda s: s.replace('|', '\\|')
-    lines = ['| ' + ' | '.join(headers) + ' |', '|' + '---|' * len(headers)]
-    lines += ['| ' + ' | '.join(esc(x) for x in line) + ' |' for line in table]
-    return '\n'.join(lines)
-  widths = [max(len(h), *(len(line[i]) for line in table)) if table else len(h)
-            for i, h in enumerate(headers)]
-  fmt_line = lambda cells: '  '.join(c.ljust(w) for c, w in zip(cells, widths)).rstrip()
-  return '\n'.join([fmt_line(headers), fmt_line(['-' * w for w in widths])] +
-                   [fmt_line(line) for line in table])
+  if fmt == 'table':
+    return _table(data, experiment)
+  rows_ = [_cells(r, experiment) for r in data]
+  if fmt == 'csv':
+    out = io.StringIO()
+    writer = csv.DictWriter(out, fieldnames=list(rows_[0]), lineterminator='\n')
+    writer.writeheader()
+    writer.writerows(rows_)
+    return out.getvalue().rstrip('\n')
+  headers = [h for h in rows_[0] if h != 'description']
+  esc = lambda s: s.replace('|', '\\|')
+  lines = ['| ' + ' | '.join(headers) + ' |', '|' + '---|' * len(headers)]
+  lines += ['| ' + ' | '.join(esc(r[h]) for h in headers) + ' |' for r in rows_]
+  return '\n'.join(lines)
 
 
 def main(argv: Sequence[str]) -> None:

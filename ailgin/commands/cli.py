@@ -7,7 +7,8 @@ from absl import app
 from absl import flags
 
 GIN_FILES = flags.DEFINE_multi_string(
-    'gin_files', [], 'Gin files to compose, in order (a path, or relative to gin/ or launch/).')
+    'gin_files', [], 'Gin files to compose, in order: a path, or one under the shipped gin/ or '
+    'launch/, with or without .gin (launch/hopper.gin, hopper).')
 WORKDIR = flags.DEFINE_string(
     'workdir', None, 'ailgin-train / ailgin-expert: the run directory (config, metrics, '
     'checkpoints); ailgin-sweep: the sweep directory (index.sqlite, runs/).')
@@ -22,9 +23,23 @@ PORTABLE_COPY = flags.DEFINE_string(
     'the run (sweep) in --workdir to this new directory in a few MB and exit: a run without its '
     'replay (every other file and checkpoint array as they are), a sweep\'s finished runs without '
     'their checkpoints. Resuming from the copy, on any machine, refills the replay first.')
+EXPERT = flags.DEFINE_string(
+    'expert', None, 'ailgin-demos / ailgin-render: a shipped expert policy, the path of its .npz '
+    '/ .gin pair without the extension (ailgin/data/experts/Hopper-v5).')
+TASK = flags.DEFINE_string(
+    'task', None, 'ailgin-demos: the task of --dataset or --policy; ailgin-render: the task of '
+    '--demonstrations (default: the one an ailgin file records).')
+TRUST_EXPERT = flags.DEFINE_boolean(
+    'trust_expert', False, 'ailgin-demos / ailgin-render: read the run folder or --expert as code '
+    "you trust: the modules its gin file imports (or its task's module:EnvId names; with the "
+    "directories the run's imports.json records), gin's dynamic registration, and a checkpoint "
+    'no checksum covers whole. Without it, it is read as data: one that would import a module '
+    'this command did not is refused.')
 VERBOSE = flags.DEFINE_boolean(
     'verbose', False, 'On an error, show its Python traceback instead of one line.')
+VERSION = flags.DEFINE_boolean('version', False, "Print ailgin's version and exit.")
 GIN_FLAGS = ('gin_files', 'gin_bindings', 'workdir')
+HELP_FLAGS = {'--help', '-h', '-?', '--helpshort', '--helpfull'}
 def require_workdir() -> str:
   if not WORKDIR.value:
     raise app.UsageError('--workdir is required.')
@@ -49,11 +64,22 @@ def run(main: Callable, doc: Optional[str], module: str,
   sys.modules['__main__'].__doc__ = doc
   own = flags.FLAGS.get_flags_for_module(module)
   common = [f for f in flags.FLAGS.get_flags_for_module(__name__)
-            if f.name in shared + ('verbose',)]
+            if f.name in shared + ('verbose', 'version')]
   for flag in own + common:
     flags.FLAGS.register_key_flag_for_module(sys.argv[0], flag)
   program = program_name(module)
-  app.run(lambda argv: one_line_errors(main, argv, program))
+  try:
+    app.run(lambda argv: print_version(program) if VERSION.value else
+            one_line_errors(main, argv, program))
+  except SystemExit as e:  # absl ends --help with exit code 1: asking for help is no error.
+    if e.code == 1 and HELP_FLAGS & set(sys.argv[1:]):
+      sys.exit(0)
+    raise
+
+
+def print_version(program: str) -> None:
+  from ailgin import __version__  # pylint: disable=import-outside-toplevel
+  print(f'{program} {__version__}')
 
 
 def program_name(module: str) -> str:

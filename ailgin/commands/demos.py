@@ -27,18 +27,14 @@ from typing import Any, Callable, Dict, List, Sequence
 
 from absl import app
 from absl import flags
-import gin
-import jax
 import numpy as np
 
-from ailgin import config, normalization
+from ailgin import api, config
 from ailgin.commands import cli
 from ailgin.run import checkpoints, evaluation, expert_policy, runio
 from ailgin.tasks import demos, envs
 
 flags.DEFINE_string('expert_workdir', None, 'Workdir of an ailgin-train run (imitation=False).')
-flags.DEFINE_string('expert', None, 'A shipped expert policy to roll out: the path of its .npz / '
-                    '.gin pair without the extension, e.g. ailgin/data/experts/Hopper-v5.')
 flags.DEFINE_string('policy_out', None, 'With --expert_workdir: also ship the expert\'s policy '
                     'as <policy_out>.npz and <policy_out>.gin (e.g. ailgin/data/experts/Task).')
 flags.DEFINE_boolean('pick_snapshot', False, 'With --expert_workdir: roll out the run\'s best '
@@ -53,7 +49,6 @@ flags.DEFINE_string('policy', None, 'With --task: roll out a Python callable "mo
                     'expert; its module is found on sys.path or in the working directory.')
 flags.DEFINE_string('dataset', None, 'A D4RL HDF5 file, or a Minari dataset id or directory, '
                     'to score.')
-flags.DEFINE_string('task', None, 'With --dataset: the task the dataset was recorded on.')
 flags.DEFINE_string('score_key', None, 'With --dataset: the scores.json row to write '
                     '(default: "<task>/<dataset file name>").')
 flags.DEFINE_integer('num_trajectories', 11, 'Trajectories to write.')
@@ -65,42 +60,14 @@ flags.DEFINE_string('scores_file', None, 'The score table --update_scores writes
                     f'${evaluation.SCORES_ENV}, else ~/.config/ailgin/scores.json; runs read it '
                     'over the shipped ailgin/data/scores.json, which only an explicit path here '
                     'changes).')
-flags.DEFINE_boolean('trust_expert', False, 'Read --expert_workdir or --expert as code you '
-                     'trust: the modules its gin file imports (or its task\'s module:EnvId names; '
-                     "with the directories the run's imports.json records), gin's dynamic "
-                     'registration, and a checkpoint no checksum covers whole. Without it, it is '
-                     'read as data: one that would import a module this command did not is '
-                     'refused.')
 FLAGS = flags.FLAGS
 
 
 def load_expert(workdir: str, trust: bool = False) -> tuple:
-  """(task, policy_fn(obs [E, d] raw) -> actions, env steps trained, params, stats) of an
-  expert run's last checkpoint. Its folder is read as data (config.parse_recorded) unless
-  ``trust``, which also puts the import directories it recorded on sys.path."""
-  if not os.path.isfile(os.path.join(workdir, 'config.gin')):
-    raise demos.DemonstrationError(f'{workdir!r} is not an expert run directory (no config.gin): '
-                                   'give the --workdir of an ailgin-expert run.')
-  if trust:
-    envs.add_recorded_paths(workdir)
-  config.parse_recorded(os.path.join(workdir, 'config.gin'), trust, '--trust_expert')
-  task = gin.query_parameter('%task')
-  learner = expert_policy.learner(task)
-  obs_dim = learner.obs_dim - 1  # Without the absorbing indicator.
-  ckpt = checkpoints.load_checkpoint(workdir, {'/state/rl': learner.init(jax.random.PRNGKey(0))},
-                                     trust)
-  if ckpt is None:
-    raise demos.DemonstrationError(f'No checkpoint in {workdir!r}: the expert run has not saved '
-                                   'one yet.')
-  params = jax.device_get(ckpt['state']['rl'].policy_params)
-  norm = gin.query_parameter('%obs_normalization')
-  if norm == 'fixed':  # Demonstration statistics: an expert run has no demonstrations.
-    raise ValueError("Expert runs use obs_normalization 'none' or 'online', not 'fixed'.")
-  normalizer = normalization.Normalizer(norm, obs_dim)
-  normalizer.running.load_state_dict(ckpt['running_stats'])
-  stats = normalizer.stats()
-  return (task, expert_policy.policy_fn(learner, params, stats), int(ckpt['state']['step']),
-          params, stats)
+  """(task, policy_fn(obs [E, d] raw) -> actions, env steps trained, params, stats) of a run's
+  last checkpoint (ailgin.api.load_run: its folder read as data unless ``trust``)."""
+  run = api.load_run(workdir, trust)
+  return run.task, run.policy, run.step, run.params, run.stats
 
 
 def rollout(env: Any, policy_fn: Callable, seed: int) -> dict:
@@ -274,7 +241,7 @@ def make() -> None:
 
 
 def console_main() -> None:
-  cli.run(main, __doc__, __name__, shared=('out',))
+  cli.run(main, __doc__, __name__, shared=('out', 'expert', 'trust_expert', 'task'))
 
 
 if __name__ == '__main__':

@@ -6,6 +6,8 @@
                                                         # run's progress, each failed run's error
   ailgin-sweep --workdir=DIR --export=results.csv       # the analysis input (or .parquet)
   ailgin-sweep --workdir=DIR --portable_copy=NEW        # the sweep in a few MB, to move
+  ailgin-sweep --workdir=DIR --portable_copy=NEW.tar.gz # the same as one archive
+  ailgin-sweep --workdir=NEW --unpack=COPY.tar.gz       # an archive back into a directory
 
   ailgin-sweep --sweep=... --workdir=DIR --backend=ray [--ray_address=auto]
 
@@ -19,7 +21,9 @@ the same command skips finished runs and re-queues failed and unfinished ones, w
 their own checkpoints (DIR/runs/<run id>/). A run whose directory holds its result.json is
 finished: --portable_copy writes those runs without their checkpoints and leaves the started
 ones out (they start again, and end as uninterrupted runs would), so the sweep's command with
---workdir=NEW goes on from the finished runs, on any machine.
+--workdir=NEW goes on from the finished runs, on any machine. A copy whose name ends in .tar.gz
+is one archive of those runs (without their TensorBoard events: train.jsonl and eval.jsonl hold
+the same scalars), the same bytes for the same runs; --unpack reads it into a new --workdir.
 """
 import os
 import signal
@@ -29,16 +33,7 @@ from typing import Sequence
 from absl import app
 from absl import flags
 
-from ailgin import config
 from ailgin.commands import cli
-from ailgin.run import runio, stopping
-from ailgin.study import sweeps
-from ailgin.study.executors import RayExecutor
-from ailgin.study.exports import export, portable_copy
-from ailgin.study.monitor import attempt_lines, run_lines, summary, unrecorded_finished
-from ailgin.study.processes import forward_import_paths
-from ailgin.study.runner import run_sweep
-from ailgin.study.store import driver_running, read_index
 
 flags.DEFINE_string('sweep', None, 'Sweep file (TOML, e.g. launch/sweeps/main.toml).')
 flags.DEFINE_integer('workers', 1, 'Runs at once (local backend).')
@@ -57,6 +52,9 @@ flags.DEFINE_integer('max_runs', None, 'Stop after queueing this many runs (for 
 flags.DEFINE_boolean('dry_run', False, 'Print the commands of the pending runs and exit.')
 flags.DEFINE_boolean('status', False, "Print the index summary, each running run's progress and "
                      "each failed run's error, and exit.")
+flags.DEFINE_string('unpack', None, 'Unpack this portable copy archive (.tar.gz, written by '
+                    '--portable_copy) into the new --workdir and exit; the sweep\'s command then '
+                    'goes on from its runs.')
 flags.DEFINE_string('export', None,
                     'Write the results table to this file (.csv or .parquet) and exit.')
 FLAGS = flags.FLAGS
@@ -67,8 +65,27 @@ DRIVER_STOP = ('stopping: no new run starts, the running ones are passed the sig
 def main(argv: Sequence[str]) -> None:
   if len(argv) > 1:
     raise app.UsageError(f'Unexpected arguments: {argv[1:]}')
+  # Imported once the flags are parsed, so that --help and --version answer at once.
+  # pylint: disable=import-outside-toplevel
+  from ailgin import config
+  from ailgin.run import runio, stopping
+  from ailgin.study import sweeps
+  from ailgin.study.executors import RayExecutor
+  from ailgin.study.exports import export, portable_copy, unpack
+  from ailgin.study.monitor import attempt_lines, run_lines, summary, unrecorded_finished
+  from ailgin.study.processes import forward_import_paths
+  from ailgin.study.runner import run_sweep
+  from ailgin.study.store import driver_running, read_index
   # Absolute once, here: runs start in other directories (and on other nodes).
   workdir = os.path.abspath(cli.require_workdir())
+  if FLAGS.unpack:
+    try:
+      count = unpack(FLAGS.unpack, workdir)
+    except (OSError, ValueError) as e:
+      sys.exit(f'ailgin-sweep: {e}')
+    print(f'{workdir}: {count} runs from {FLAGS.unpack}; the sweep\'s command with this --workdir '
+          'records them and runs the rest')
+    return
   if cli.PORTABLE_COPY.value:
     try:
       finished, left_out = portable_copy(workdir, cli.PORTABLE_COPY.value)
@@ -107,7 +124,7 @@ def main(argv: Sequence[str]) -> None:
     sweep = sweeps.load(FLAGS.sweep)
   except (sweeps.SweepError, config.ConfigError) as e:
     sys.exit(f'ailgin-sweep: {e}')
-  forward_import_paths(FLAGS.sweep)
+  forward_import_paths(sweep.path)
   program = cli.program_name(__name__)
 
   def handle_signals():

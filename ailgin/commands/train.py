@@ -18,20 +18,22 @@ with N env steps of each of its policy snapshots (an expert run's).
 import json
 import os
 import sys
+import time
 from typing import Optional, Sequence
 
 from absl import app
 from absl import flags
-import gin
 
-from ailgin import config
 from ailgin.commands import cli
-from ailgin.run import checkpoints, metrics, runio, stopping
-from ailgin.study import processes
-from ailgin.tasks import demos, envs
+
+# The training stack (JAX, gymnasium, gin) is imported once the flags are parsed, so that --help
+# and --version answer at once.
+# pylint: disable=import-outside-toplevel
 
 flags.DEFINE_integer('seed', 0, 'Seed of the run.')
-flags.DEFINE_boolean('progress', True, 'Print a progress line every few seconds.')
+flags.DEFINE_boolean('progress', True, 'Show the run\'s progress on stderr, phase by phase (BC '
+                     'pretraining, filling the replay, training, evaluation): a bar with its ETA '
+                     'on a terminal, else a line every 30 s.')
 flags.DEFINE_integer(
     'refill_per_snapshot', 0, 'Resuming a checkpoint without replay (a --portable_copy) of an '
     'off-policy run: first add this many env steps of each policy snapshot\'s exploration '
@@ -43,16 +45,28 @@ flags.DEFINE_boolean(
     'in the gin files and bindings, which lets a binding call any Python function: only for '
     'gin input you wrote or trust (refused by default).')
 flags.DEFINE_boolean(
-    checkpoints.TRUST_FLAG[2:], False, 'Resume (or --portable_copy) a checkpoint that no '
+    'trust_unchecked_checkpoint', False, 'Resume (or --portable_copy) a checkpoint that no '
     'checksum covers whole (one without a checksum, or of version 1, whose checksum leaves out '
     'which array is which): nothing then shows it is the state its run wrote.')
 flags.DEFINE_boolean('overwrite', False, 'Train a finished run (its workdir holds result.json) '
                      'again from the start instead of leaving it as it is.')
+flags.DEFINE_string('wandb_project', None, 'Also log the run to this Weights & Biases project '
+                    '(pip install "ailgin[wandb]"): the rows of train.jsonl and eval.jsonl under '
+                    'the names TensorBoard has, the choices and gin config as its config; a '
+                    'resumed run continues the same W&B run (its id in <workdir>/wandb.json).')
+flags.DEFINE_string('wandb_entity', None, 'With --wandb_project: the W&B entity (team or user).')
+flags.DEFINE_string('wandb_group', None, 'With --wandb_project: the W&B group of the run.')
+flags.DEFINE_enum('wandb_mode', None, ['online', 'offline', 'disabled'], 'With --wandb_project: '
+                  "W&B's mode (default: its own, WANDB_MODE, else online).")
 FLAGS = flags.FLAGS
 RESULT = 'result.json'
 
 
 def write_run_record(workdir: str, choices: dict) -> None:
+  import gin
+  from ailgin import config
+  from ailgin.run import runio
+  from ailgin.tasks import envs
   os.makedirs(workdir, exist_ok=True)
   runio.atomic_write(os.path.join(workdir, 'command.txt'), runio.command_line(sys.argv) + '\n')
   runio.atomic_write(os.path.join(workdir, 'config.gin'), gin.config_str())
@@ -73,15 +87,20 @@ def finished(workdir: str) -> Optional[dict]:
 def run(workdir: str, seed: int, gin_files: Sequence[str] = (), gin_bindings: Sequence[str] = (),
         progress: bool = True, refill_per_snapshot: int = 0,
         allow_dynamic_registration: bool = False, overwrite: bool = False,
-        trust_unchecked_checkpoint: bool = False) -> dict:
-  """Parses the configuration, writes the run record, and trains; returns the scores. A workdir
+        trust_unchecked_checkpoint: bool = False, wandb: Optional[dict] = None) -> dict:
+  """Parses the configuration, writes the run record, and trains; returns the result (the seed
+  and the scores, as result.json). A workdir
   holding another run's checkpoint is refused before its record is overwritten; one holding this
   run finished returns its recorded scores untouched, or with ``overwrite`` trains it again from
-  the start. ``trust_unchecked_checkpoint``: see checkpoints.TRUST_FLAG."""
+  the start. ``trust_unchecked_checkpoint``: see checkpoints.TRUST_FLAG. ``wandb``: the
+  keywords of a W&B tracker (run.tracking.WandbTracker: project, entity, group, mode)."""
+  import gin
+  from ailgin import config
+  from ailgin.run import checkpoints, experiment, runio, tracking
+  from ailgin.tasks import envs
   envs.add_recorded_paths(workdir)
   choices = config.parse(gin_files, gin_bindings,
                          allow_dynamic_registration=allow_dynamic_registration)
-  from ailgin.run import experiment  # pylint: disable=import-outside-toplevel
   exp = experiment.Experiment(workdir=workdir, seed=seed, progress=progress,
                               trust_unchecked_checkpoint=trust_unchecked_checkpoint)
   exp.check_checkpoint()
@@ -97,18 +116,43 @@ def run(workdir: str, seed: int, gin_files: Sequence[str] = (), gin_bindings: Se
     print(f'removed {removed} temporary files interrupted writes left in {workdir}',
           file=sys.stderr)
   write_run_record(workdir, choices)
-  scores = exp.run(refill_per_snapshot)
-  runio.atomic_write(os.path.join(workdir, 'operative_config.gin'), gin.operative_config_str())
-  runio.write_json(os.path.join(workdir, RESULT), {'seed': seed, **scores})
-  return scores
+  tracker = tracking.WandbTracker(workdir, choices=choices, **wandb) if wandb else None
+  try:
+    scores = exp.run(refill_per_snapshot, tracker)
+  except BaseException:
+    if tracker is not None:
+      tracker.finish()
+    raise
+  operative = gin.operative_config_str()
+  runio.atomic_write(os.path.join(workdir, 'operative_config.gin'), operative)
+  result = {'seed': seed, **scores}
+  runio.write_json(os.path.join(workdir, RESULT), result)
+  if tracker is not None:
+    tracker.finish(result, operative)
+  return result
 
 
 EXPERT_FRAGMENT = 'expert/sac.gin'
 
 
+def wandb_options() -> Optional[dict]:
+  """The W&B tracker's keywords the --wandb_* flags give, None without --wandb_project."""
+  rest = [n for n in ('wandb_entity', 'wandb_group', 'wandb_mode') if FLAGS[n].value]
+  if not FLAGS.wandb_project:
+    if rest:
+      raise app.UsageError(f'--{rest[0]} applies with --wandb_project.')
+    return None
+  return {'project': FLAGS.wandb_project, 'entity': FLAGS.wandb_entity,
+          'group': FLAGS.wandb_group, 'mode': FLAGS.wandb_mode}
+
+
 def main(argv: Sequence[str], extra_files: Sequence[str] = ()) -> None:
   if len(argv) > 1:
     raise app.UsageError(f'Unexpected arguments: {argv[1:]}')
+  from ailgin import config
+  from ailgin.run import checkpoints, metrics, runio, stopping
+  from ailgin.study import processes
+  from ailgin.tasks import demos, envs
   processes.die_with_parent()
   if cli.PORTABLE_COPY.value:
     try:
@@ -119,13 +163,13 @@ def main(argv: Sequence[str], extra_files: Sequence[str] = ()) -> None:
     print(f'{cli.PORTABLE_COPY.value}: the run without its replay (checkpoint {size / 1e6:.1f} MB)')
     return
   workdir = cli.require_workdir()
-  already = finished(workdir) is not None and not FLAGS.overwrite
+  already, started = finished(workdir) is not None and not FLAGS.overwrite, time.time()
   stopping.install(cli.program_name(__name__))
   try:
     scores = run(workdir, FLAGS.seed, cli.GIN_FILES.value + list(extra_files),
                  cli.GIN_BINDINGS.value, FLAGS.progress, FLAGS.refill_per_snapshot,
                  FLAGS.gin_dynamic_registration, FLAGS.overwrite,
-                 FLAGS.trust_unchecked_checkpoint)
+                 FLAGS.trust_unchecked_checkpoint, wandb_options())
   except config.ConfigError as e:
     sys.exit(f'ailgin-train: configuration error: {cli.one_line(e)}')
   except demos.DemonstrationError as e:
@@ -143,7 +187,21 @@ def main(argv: Sequence[str], extra_files: Sequence[str] = ()) -> None:
     print(f'{workdir} already finished (normalized final '
           f'{"—" if final is None else f"{final:.2f}"}; --overwrite to train again)')
     return
-  print(f'done: {scores}')
+  print(summary_line(workdir, scores, time.time() - started))
+
+
+def summary_line(workdir: str, scores: dict, seconds: float) -> str:
+  """The line a finished run ends with: its task, score and wall time, and where its files are."""
+  minutes, secs = divmod(int(round(seconds)), 60)
+  evals = len(scores.get('evals', []))
+  if scores.get('normalized_final') is not None:
+    score = (f'normalized final {scores["normalized_final"]:.3f}, area '
+             f'{scores["normalized_avg"]:.3f}')
+  else:
+    score = f'final return {scores["final"]:.1f}, mean return {scores["avg"]:.1f}'
+  return (f'done: {scores["task"]} seed {scores["seed"]} in {minutes}m{secs:02d}s: {score} '
+          f'(over {evals} evaluations); files in {workdir}/ (result.json, eval.csv, train.csv, '
+          f'tb/; ailgin-render --workdir={workdir} films the policy)')
 
 
 SHARED_FLAGS = cli.GIN_FLAGS + ('portable_copy',)

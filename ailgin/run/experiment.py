@@ -19,7 +19,7 @@ from ailgin import absorbing, agent as agent_lib, config, normalization, rl as r
 from ailgin.discriminator import learner as discriminator, rewards
 from ailgin.rl import networks
 from ailgin.run import (checkpoints, configs, evaluation, expert_policy, metrics, offpolicy,
-                        onpolicy, replay as replay_lib, stopping)
+                        onpolicy, progress, replay as replay_lib, stopping)
 from ailgin.run.state import Loop, RunState, Schedule
 from ailgin.tasks import demos, envs
 from ailgin.types import Stats
@@ -233,8 +233,9 @@ class Experiment:
     """The normalization statistics of the raw observations now (C55)."""
     return self.normalizer.stats()
 
-  def fresh_state(self) -> RunState:
-    """The state of a new run: fresh learners, the policy pretrained by BC where C34 says so."""
+  def fresh_state(self, display: Optional[progress.Progress] = None) -> RunState:
+    """The state of a new run: fresh learners, the policy pretrained by BC where C34 says so
+    (shown on ``display``)."""
     key = jax.random.PRNGKey(self.seed)
     key, k_rl, k_disc = jax.random.split(key, 3)
     rl_state = self.rl.init(k_rl)
@@ -245,8 +246,11 @@ class Experiment:
       assert self.expert is not None  # Imitation loads demonstrations.
       real = self.expert.obs[:, -1] == 0  # Absorbing transitions are not demonstrated.
       expert = types.index(self.expert, real)
-      params, bc_loss = agent_lib.pretrain_bc(self.rl, rl_state.policy_params, expert,
-                                              self.stats(), self.rng, imitation.bc_steps)
+      if display is not None:
+        display.start('BC pretraining', imitation.bc_steps, unit='steps')
+      params, bc_loss = agent_lib.pretrain_bc(
+          self.rl, rl_state.policy_params, expert, self.stats(), self.rng, imitation.bc_steps,
+          on_chunk=display.advance if display is not None else None)
       rl_state = agent_lib.with_policy(rl_state, params)
     return RunState(rl=rl_state, disc=disc_state, key=key, bc_loss=bc_loss)
 
@@ -335,14 +339,17 @@ class Experiment:
                      self.seed, self.config.imitation.explicit_absorbing_state)
     self.checkpoint(state)
 
-  def make_recorder(self, writer: metrics.MetricsWriter) -> metrics.Recorder:
+  def make_recorder(self, writer: metrics.MetricsWriter,
+                    display: Optional[progress.Progress] = None) -> metrics.Recorder:
     imitation = self.config.imitation
     ratio = imitation.discriminator_to_rl_updates_ratio if imitation.imitation else 0
+    display = display or progress.Progress(self.progress, self.config.run.task)
     return metrics.Recorder(writer, self.config.run.task, self.schedule.num_env_steps, ratio,
-                            self.progress)
+                            display)
 
-  def run(self, refill_per_snapshot: int = 0) -> dict:
-    """Trains to ``num_env_steps`` (resuming from the workdir's checkpoint) and returns scores.
+  def run(self, refill_per_snapshot: int = 0, tracker: Optional[Any] = None) -> dict:
+    """Trains to ``num_env_steps`` (resuming from the workdir's checkpoint) and returns scores;
+    every logged row also goes to ``tracker`` (run.tracking) where given.
 
     ``refill_per_snapshot``: where the checkpoint has no replay (a portable copy), first add
     this many env steps of each policy snapshot's exploration policy to it (``refill``).
@@ -351,10 +358,11 @@ class Experiment:
       raise config.ConfigError(
           'refill_per_snapshot applies to the off-policy learners (SAC, TD3, D4PG), which keep a '
           f'replay; {self.config.run.direct_rl_algorithm} has none.')
-    writer = metrics.MetricsWriter(self.workdir)
+    writer = metrics.MetricsWriter(self.workdir, tracker=tracker)
+    display = progress.Progress(self.progress, self.config.run.task)
     state = self._restore()
     if state is None:
-      state = self.fresh_state()
+      state = self.fresh_state(display)
       writer.truncate(-1)
     else:
       writer.truncate(state.step)
@@ -364,12 +372,17 @@ class Experiment:
     loop = onpolicy.train if self.on_policy else offpolicy.train
     try:
       stopping.waiting(True)
-      loop(state, self.make_loop(self.make_recorder(writer)))
+      filling = not self.on_policy and len(self.replay) < self.config.replay.min_replay_size
+      display.start('filling the replay' if filling else 'training', self.schedule.num_env_steps,
+                    state.step)
+      loop(state, self.make_loop(self.make_recorder(writer, display)))
     except BaseException:
+      display.close()
       with contextlib.suppress(Exception):  # Its own error (a full disk) must not hide the run's.
         writer.close()
       raise
     finally:
       stopping.waiting(False)
+    display.close()
     writer.close()
     return scores(self.config.run.task, self.score_key, state.evals)

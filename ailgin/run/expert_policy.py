@@ -68,7 +68,7 @@ def load(prefix: str, trust: bool = False, trust_flag: str = '--trust_expert') -
     if not os.path.isfile(prefix + ext):
       raise demos.DemonstrationError(f'No expert policy {prefix + ext!r}: an expert is a '
                                      '<name>.npz and <name>.gin pair (ailgin/data/experts/).')
-  config.parse_recorded(prefix + '.gin', trust, trust_flag)
+  config.parse_recorded(prefix + '.gin', trust, trust_flag, defaults=True)
   params, stats = read_arrays(prefix)
   task = gin.query_parameter('%task')
   return task, policy_fn(learner(task), params, stats), params, stats

@@ -6,26 +6,27 @@ import io
 import json
 import math
 import os
-import sys
-import time
 from typing import Any, List, Optional, Sequence
 
 import gin
 import numpy as np
 
-from ailgin.run import runio
+from ailgin.run import progress, runio
 
 
 class MetricsWriter:
-  """Appends rows to ``<name>.jsonl`` and ``<name>.csv`` and scalars to TensorBoard.
+  """Appends rows to ``<name>.jsonl`` and ``<name>.csv`` and scalars to TensorBoard (and to a
+  tracker, W&B's, where the run has one).
 
   On resume, ``truncate(step)`` drops rows written after the checkpoint's step, so a resumed run
   ends with the same files as an uninterrupted one.
   """
 
-  def __init__(self, workdir: str, names: Sequence[str] = ('train', 'eval')):
+  def __init__(self, workdir: str, names: Sequence[str] = ('train', 'eval'),
+               tracker: Optional[Any] = None):
     self.workdir = workdir
     self.names = names
+    self.tracker = tracker  # A run.tracking tracker, sent every row too.
     self._tb = None
 
   def _paths(self, name):
@@ -69,6 +70,8 @@ class MetricsWriter:
       if k != 'step' and isinstance(v, (int, float)) and not isinstance(v, bool):
         tb.add_scalar(f'{name}/{k}', v, row['step'])
     tb.flush()
+    if self.tracker is not None:
+      self.tracker.log(name, row)
 
   def close(self) -> None:
     if self._tb is not None:
@@ -97,10 +100,9 @@ class Recorder:
   """
 
   def __init__(self, writer: MetricsWriter, task: str, num_env_steps: int, discriminator_ratio: int,
-               progress: bool):
+               display: progress.Progress):
     self.writer, self.task, self.num_env_steps = writer, task, num_env_steps
-    self.discriminator_ratio, self.progress = discriminator_ratio, progress
-    self._last_print = 0.0
+    self.discriminator_ratio, self.display = discriminator_ratio, display
 
   def update(self, state: Any, info: dict, rl_updates: int) -> None:
     """Keeps an update's logged values and counts its RL and discriminator gradient steps."""
@@ -112,12 +114,20 @@ class Recorder:
       runio.atomic_write(os.path.join(self.writer.workdir, 'operative_config.gin'),
                    gin.operative_config_str())
 
+  def env_steps(self, step: int, training: bool) -> None:
+    """The run is at env step ``step``: filling the replay (no update yet) or ``training``."""
+    self.display.rename('training' if training else 'filling the replay')
+    self.display.advance(step)
+
+  def evaluation_starts(self) -> None:
+    self.display.rename('evaluation')
+
   def evaluation(self, result: dict) -> None:
     self.writer.write('eval', result)
 
   def train_row(self, state: Any, steps_per_sec: float) -> None:
-    """Writes a train row (the episodes ended since the last one) and, every few seconds, the
-    progress line."""
+    """Writes a train row (the episodes ended since the last one) and puts its signs beside the
+    progress display."""
     ended, state.episodes = state.episodes, []
     row = {'step': state.step, 'episode': state.episode, 'episode_return': state.last_return,
            'mean_episode_return': float(np.mean([r for r, _ in ended])) if ended else None,
@@ -125,27 +135,26 @@ class Recorder:
            'steps_per_sec': steps_per_sec, 'rl_updates': state.rl_updates,
            'discriminator_updates': state.discriminator_updates, **state.last_info}
     self.writer.write('train', row)
-    if self.progress and time.time() - self._last_print > 5:
-      self._print_progress(state.step, row, state.evals[-1] if state.evals else None)
-      self._last_print = time.time()
+    self.display.advance(state.step, note(row, state.evals[-1] if state.evals else None))
 
-  def _print_progress(self, step, row, last):
-    """One line: progress, speed, the last evaluation, and the signs of an AIL failure (episode
-    length, the absorbing self-loop's reward against the ordinary ones', the logits)."""
-    parts = [f'[{self.task}] step {step}/{self.num_env_steps}',
-             f'{row["steps_per_sec"]:.0f} steps/s']
-    if last:
-      norm = last['normalized_return']
-      parts.append(f'last eval {last["return"]:.1f}'
-                   + (f' ({norm:.2f} normalized)' if norm is not None else ''))
-    else:
-      parts.append('no evaluation yet')
-    if row['mean_episode_length'] is not None:
-      parts.append(f'episode length {row["mean_episode_length"]:.0f}')
-    fmt = {'reward_ordinary': 'reward {:.2f}', 'reward_absorbing': 'absorbing {:.2f}',
-           'disc_expert_logit': 'logit expert {:.2f}', 'disc_policy_logit': 'policy {:.2f}'}
-    parts += [f.format(row[k]) for k, f in fmt.items() if k in row]
-    print(' | '.join(parts), file=sys.stderr, flush=True)
+
+def note(row: dict, last: Optional[dict]) -> str:
+  """What goes beside the progress display: speed, the last evaluation, and the signs of an AIL
+  failure (episode length, the absorbing self-loop's reward against the ordinary ones', the
+  logits)."""
+  parts = [f'{row["steps_per_sec"]:.0f} steps/s']
+  if last:
+    norm = last['normalized_return']
+    parts.append(f'last eval {last["return"]:.1f}'
+                 + (f' ({norm:.2f} normalized)' if norm is not None else ''))
+  else:
+    parts.append('no evaluation yet')
+  if row['mean_episode_length'] is not None:
+    parts.append(f'episode length {row["mean_episode_length"]:.0f}')
+  fmt = {'reward_ordinary': 'reward {:.2f}', 'reward_absorbing': 'absorbing {:.2f}',
+         'disc_expert_logit': 'logit expert {:.2f}', 'disc_policy_logit': 'policy {:.2f}'}
+  parts += [f.format(row[k]) for k, f in fmt.items() if k in row]
+  return ' | '.join(parts)
 
 
 class NonFiniteLossError(RuntimeError):

@@ -214,7 +214,9 @@ def train(state: RunState, loop: Loop) -> None:
                                               imitation.discriminator_to_rl_updates_ratio)
         info = update(state, agent, batches, normalizer.stats(), grad_updates_per_batch, workdir)
         recorder.update(state, info, grad_updates_per_batch)
+    recorder.env_steps(state.step, training=len(replay) >= replay_cfg.min_replay_size)
     if state.step in eval_steps:
+      recorder.evaluation_starts()
       recorder.evaluation(loop.evaluator.evaluate(state, normalizer.stats()))
     if state.step % schedule.log_interval == 0:
       sps = (state.step - steps_log) / (time.time() - t_log)  # Over the last interval.
@@ -228,4 +230,6 @@ def train(state: RunState, loop: Loop) -> None:
         last_ckpt = state.step
       stopping.check(state, loop.checkpoint)  # A signal's stop: here, where a resume starts.
       obs = reset(env, seed, state, normalizer)
+  if state.step % schedule.log_interval:  # A last, shorter interval: every run has its log.
+    recorder.train_row(state, (state.step - steps_log) / (time.time() - t_log))
   loop.checkpoint(state)

@@ -222,8 +222,10 @@ def train(state: RunState, loop: Loop) -> None:
                      loop.sampler, disc_steps, normalizer, imitation.explicit_absorbing_state)
     metrics.check_finite(info, state.step, recorder.writer.workdir)
     recorder.update(state, info, cfg.num_epochs * cfg.num_minibatches)
+    recorder.env_steps(state.step, training=True)
     while (len(state.evals) < len(schedule.eval_steps)
            and state.step >= schedule.eval_steps[len(state.evals)]):
+      recorder.evaluation_starts()
       recorder.evaluation(loop.evaluator.evaluate(state, normalizer.stats()))
     sps = (state.step - steps_log) / (time.time() - t_log)
     t_log, steps_log = time.time(), state.step

@@ -7,22 +7,32 @@ import math
 import os
 import shlex
 import tempfile
-from typing import Any, Sequence, Union
+from typing import Any, Iterator, Sequence, Union
 
 import numpy as np
 
 
 def atomic_write(path: str, data: Union[str, bytes]) -> None:
   """Writes ``data`` (str or bytes) to ``path`` through a temporary file and ``os.replace``."""
-  directory = os.path.dirname(os.path.abspath(path))
-  os.makedirs(directory, exist_ok=True)
-  fd, tmp = tempfile.mkstemp(dir=directory, prefix=TMP_PREFIX, suffix='.tmp')
-  try:
-    os.chmod(tmp, 0o644)
-    with os.fdopen(fd, 'wb') as f:
+  with atomic_path(path) as tmp:
+    with open(tmp, 'wb') as f:
       f.write(data.encode() if isinstance(data, str) else data)
       f.flush()
       os.fsync(f.fileno())
+
+
+@contextlib.contextmanager
+def atomic_path(path: str, suffix: str = '') -> Iterator[str]:
+  """A temporary file's name beside ``path`` (ending in ``.tmp`` + ``suffix``, for a writer
+  that reads the format off the name) for the caller to write; it replaces ``path`` when the
+  block ends, and is removed when the block raises."""
+  directory = os.path.dirname(os.path.abspath(path))
+  os.makedirs(directory, exist_ok=True)
+  fd, tmp = tempfile.mkstemp(dir=directory, prefix=TMP_PREFIX, suffix='.tmp' + suffix)
+  os.close(fd)
+  try:
+    os.chmod(tmp, 0o644)
+    yield tmp
     os.replace(tmp, path)
   except BaseException as e:  # A full disk, a size limit: leave no partial file behind.
     with contextlib.suppress(OSError):
@@ -39,8 +49,8 @@ def remove_stale_temporaries(directory: str) -> int:
   """Removes what interrupted atomic writes (a kill between write and rename) left in
   ``directory`` and its subdirectories (policies/); returns how many. Only a run's own process
   writes its directory, so at its start every such file is stale."""
-  stale = (glob.glob(os.path.join(glob.escape(directory), f'{TMP_PREFIX}*.tmp'))
-           + glob.glob(os.path.join(glob.escape(directory), '*', f'{TMP_PREFIX}*.tmp')))
+  stale = (glob.glob(os.path.join(glob.escape(directory), f'{TMP_PREFIX}*.tmp*'))
+           + glob.glob(os.path.join(glob.escape(directory), '*', f'{TMP_PREFIX}*.tmp*')))
   for path in stale:
     with contextlib.suppress(OSError):
       os.unlink(path)

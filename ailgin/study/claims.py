@@ -159,7 +159,7 @@ def _claim(raw: dict, i: int, path: str) -> Claim:
 
 def load(path: str) -> Claims:
   """Reads and checks a claims file (ClaimsError naming what is wrong)."""
-  data = sweeps.read_toml(path, 'Claims file', ClaimsError)
+  _, data = sweeps.read_toml(path, 'Claims file', ClaimsError)
   unknown = set(data) - {'tolerance', 'alpha', 'claim', 'unaddressed'}
   if unknown:
     raise ClaimsError(f'{path}: unknown keys {sorted(unknown)}; allowed: alpha, claim, '

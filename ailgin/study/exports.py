@@ -1,12 +1,36 @@
 """What leaves a sweep directory: the results table the analysis reads (``export``, in the
-columns of ailgin.study.schema) and the portable copy that carries a sweep to another machine."""
+columns of ailgin.study.schema) and the portable copy that carries a sweep to another machine (a
+directory, or one archive: ``ARCHIVE``, which ``unpack`` reads back)."""
+import gzip
 import json
 import os
 import shutil
+import tarfile
 from typing import List, Tuple
 
 from ailgin.run import checkpoints, runio
 from ailgin.study import schema, sweeps
+
+
+ARCHIVE = '.tar.gz'
+# Left out of an archive: the checkpoints (a copy's runs are finished) and the TensorBoard
+# events, whose scalars train.jsonl and eval.jsonl hold too.
+ARCHIVE_LEAVES_OUT = (checkpoints.CHECKPOINT, 'tb')
+
+
+def _finished_runs(workdir: str) -> Tuple[List[str], int]:
+  """(the finished runs' directories, the number of started ones) of the sweep in ``workdir``."""
+  runs = os.path.join(workdir, 'runs')
+  if not os.path.isdir(runs):
+    raise FileNotFoundError(f'{workdir} is not a sweep directory (it has no runs/).')
+  finished, left_out = [], 0
+  for rid in sorted(os.listdir(runs)):
+    src = os.path.join(runs, rid)
+    if os.path.exists(os.path.join(src, 'result.json')):
+      finished.append(src)
+    elif os.path.exists(os.path.join(src, checkpoints.CHECKPOINT)):
+      left_out += 1
+  return finished, left_out
 
 
 def portable_copy(workdir: str, dst: str) -> Tuple[int, int]:
@@ -16,22 +40,57 @@ def portable_copy(workdir: str, dst: str) -> Tuple[int, int]:
   its configuration and seed would: resumed without its replay it would not (it refills the
   replay with its current policy first; docs/runs.md). The copy has no
   index: the sweep's command with ``--workdir=dst`` writes one, skips the finished runs and runs
-  the others."""
+  the others. A ``dst`` ending in ARCHIVE is one compressed archive of the same runs (without
+  their TensorBoard events either), the same bytes for the same runs, for ``unpack``."""
+  finished, left_out = _finished_runs(workdir)
+  if dst.endswith(ARCHIVE):
+    _archive(finished, dst)
+    return len(finished), left_out
   runio.require_new_directory(dst)
-  runs = os.path.join(workdir, 'runs')
-  if not os.path.isdir(runs):
-    raise FileNotFoundError(f'{workdir} is not a sweep directory (it has no runs/).')
-  finished = left_out = 0
-  for rid in sorted(os.listdir(runs)):
-    src = os.path.join(runs, rid)
-    if os.path.exists(os.path.join(src, 'result.json')):
-      shutil.copytree(src, os.path.join(dst, 'runs', rid),
-                      ignore=shutil.ignore_patterns(checkpoints.CHECKPOINT))
-      finished += 1
-    elif os.path.exists(os.path.join(src, checkpoints.CHECKPOINT)):
-      left_out += 1
+  for src in finished:
+    shutil.copytree(src, os.path.join(dst, 'runs', os.path.basename(src)),
+                    ignore=shutil.ignore_patterns(checkpoints.CHECKPOINT))
   os.makedirs(os.path.join(dst, 'runs'), exist_ok=True)
-  return finished, left_out
+  return len(finished), left_out
+
+
+def _archive(rundirs: List[str], path: str) -> None:
+  """``rundirs`` as runs/<run id>/... in a gzip tar at ``path`` (a new file, written atomically),
+  its members in name order with no owner and no time, so that the same runs give the same
+  bytes."""
+  if os.path.exists(path):
+    raise FileExistsError(f'{path} exists: a portable copy goes to a new file.')
+  with runio.atomic_path(path, ARCHIVE) as tmp, open(tmp, 'wb') as f:
+    with gzip.GzipFile(filename='', fileobj=f, mode='wb', mtime=0) as zipped, \
+        tarfile.open(fileobj=zipped, mode='w', format=tarfile.PAX_FORMAT) as tar:
+      for src in rundirs:
+        for root, dirs, files in os.walk(src):
+          dirs[:] = sorted(d for d in dirs if d not in ARCHIVE_LEAVES_OUT)
+          for name in sorted(f for f in files if f not in ARCHIVE_LEAVES_OUT):
+            full = os.path.join(root, name)
+            info = tarfile.TarInfo(os.path.join('runs', os.path.relpath(full,
+                                                                        os.path.dirname(src))))
+            info.size, info.mode = os.path.getsize(full), 0o644
+            with open(full, 'rb') as data:
+              tar.addfile(info, data)
+
+
+def unpack(path: str, dst: str) -> int:
+  """Unpacks the archive ``path`` (a portable copy) into the new sweep directory ``dst``; returns
+  its runs. Only plain files under runs/ are taken (tarfile's 'data' filter: no link, device or
+  path outside ``dst``); anything else is refused before a file is written."""
+  runio.require_new_directory(dst)
+  try:
+    with tarfile.open(path, 'r:gz') as tar:
+      members = tar.getmembers()
+      for m in members:
+        if not (m.isfile() or m.isdir()) or not os.path.normpath(m.name).startswith('runs/'):
+          raise ValueError(f'{path}: {m.name!r} is not a run file of a portable copy.')
+      tar.extractall(dst, members=members, filter='data')
+  except (tarfile.TarError, EOFError, gzip.BadGzipFile) as e:
+    raise ValueError(f'{path} is not a readable portable copy ({e}).') from e
+  return len(os.listdir(os.path.join(dst, 'runs'))) if os.path.isdir(
+      os.path.join(dst, 'runs')) else 0
 
 
 def export(rows: List[dict], path: str) -> None:

@@ -30,7 +30,7 @@ import hashlib
 import math
 import os
 import tomllib
-from typing import Iterator, List, Sequence
+from typing import Iterator, List, Sequence, Tuple
 
 from ailgin import config, registry
 
@@ -58,21 +58,23 @@ def _depth(choice):
   return 0 if choice.parent is None else 1 + _depth(registry.BY_NAME[choice.parent])
 
 
-def read_toml(path: str, what: str, error: type) -> dict:
-  """The TOML file ``path`` (a sweep or claims file, ``what`` in the message) as a dict; ``error``
-  (a ValueError class) in one line where it is missing or not TOML."""
+def read_toml(path: str, what: str, error: type) -> Tuple[str, dict]:
+  """(its path, its contents) of the TOML file ``path`` (a sweep or claims file, ``what`` in the
+  message), found as config.find_config_file finds it (the working directory, then the shipped
+  launch/); ``error`` (a ValueError class) in one line where it is missing or not TOML."""
   try:
+    path = config.find_config_file(path, suffix='.toml', what=what)
     with open(path, 'rb') as f:
-      return tomllib.load(f)
-  except FileNotFoundError as e:
-    raise error(f'{what} {path!r} does not exist.') from e
+      return path, tomllib.load(f)
+  except config.ConfigError as e:
+    raise error(str(e)) from e
   except tomllib.TOMLDecodeError as e:
     raise error(f'{what} {path!r} is not valid TOML: {e}') from e
 
 
 def load(path: str) -> 'Sweep':
   """Reads and checks a sweep file."""
-  data = read_toml(path, 'Sweep file', SweepError)
+  path, data = read_toml(path, 'Sweep file', SweepError)
   known = {'experiment', 'tasks', 'num_configs', 'seeds', 'sampler_seed', 'gin_files', 'exclude',
            'values', 'bindings', 'grid'}
   unknown = set(data) - known

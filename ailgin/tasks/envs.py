@@ -182,14 +182,37 @@ def dims(env: Any) -> Tuple[int, int]:
   return env.observation_space.shape[0], env.action_space.shape[0]
 
 
+_MUJOCO_WARNED: set = set()
+
+
+def _mujoco_warning(message: str) -> None:
+  if message not in _MUJOCO_WARNED:
+    _MUJOCO_WARNED.add(message)
+    print(f'MuJoCo warning: {message}', file=sys.stderr, flush=True)
+
+
+def route_mujoco_warnings() -> None:
+  """MuJoCo's warnings to stderr (a run's log), each once: its own handler prints every one and
+  appends it to MUJOCO_LOG.TXT in the working directory (HalfCheetah's model warns three times
+  per env of a deprecated attribute)."""
+  try:
+    import mujoco  # pylint: disable=import-outside-toplevel
+  except ImportError:
+    return
+  if mujoco.get_mju_user_warning() is None:
+    mujoco.set_mju_user_warning(_mujoco_warning)
+
+
 @gin.configurable
-def make_env(task: str = gin.REQUIRED, seed: Optional[int] = None) -> Any:
-  """Builds ``task`` with actions scaled to [-1, 1]; ``seed`` seeds the action space too.
+def make_env(task: str = gin.REQUIRED, seed: Optional[int] = None, **make_kwargs: Any) -> Any:
+  """Builds ``task`` with actions scaled to [-1, 1]; ``seed`` seeds the action space too;
+  ``make_kwargs`` go to gymnasium.make (ailgin.video's render_mode, width and height).
 
   Episodes end with gymnasium's (terminated, truncated): termination is a true end of the
   task, truncation a time limit, which the absorbing state treats differently.
   """
-  env = gym.make(check_task(task))
+  route_mujoco_warnings()
+  env = gym.make(check_task(task), **make_kwargs)
   check_spaces(task, env)
   env = RescaleAction(CheckFinite(env, task))
   if seed is not None:
