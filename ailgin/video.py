@@ -21,7 +21,9 @@ from ailgin.tasks import demos, envs
 # and browsers slow down frames shorter than 2); a faster task keeps every k-th step's frame.
 MAX_FPS = {'.mp4': 60.0, '.gif': 25.0}
 TRACKING_CAMERA = 'track'
-SHADOW_SIZE = 1024  # Of the shadow map (MuJoCo's default 4096 costs a software renderer 2x).
+# Of the shadow map: MuJoCo's default, 4096, made a 480x480 Hopper frame take 1.5x as long with
+# Mesa's software renderer (0.30 s against 0.19 s on a shared core).
+SHADOW_SIZE = 1024
 Size = Optional[Tuple[int, int]]
 
 
