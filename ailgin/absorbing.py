@@ -12,7 +12,7 @@ learners therefore bootstrap from Q(absorbing, 0) (no sampled action, no entropy
 train their policies on ordinary states only (``zero_action_at_absorbing``, ``ordinary_mean``),
 as DAC's own TD3 does. A policy that picked the bootstrap action at the absorbing state would
 query the critic at actions it has never been trained on there, and a deterministic actor
-trained to maximize Q(absorbing, .) finds an overestimated one: falling then pays (issue 11).
+trained to maximize Q(absorbing, .) finds an overestimated one: falling then pays.
 The network inputs of the absorbing state are normalized like any observation's
 (``ailgin.normalization``).
 """

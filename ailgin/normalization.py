@@ -8,7 +8,7 @@ to the inputs of all networks, so the absorbing state's network input is (0 - mu
 the normalized origin. The origin is the demonstrations' mean state under ``fixed``
 normalization: mapping the absorbing state there put it at distance 1 (the indicator) from the
 expert's typical state, where a 1-Lipschitz discriminator cannot score it much below the expert
-and an agent is paid for ending its episodes (issue 11).
+and an agent is paid for ending its episodes (docs/findings/reward-absorbing.md).
 """
 from typing import Optional
 import numpy as np

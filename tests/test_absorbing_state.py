@@ -1,4 +1,4 @@
-"""The absorbing state must not pay for dying (issue 11): its normalization and its one action."""
+"""The absorbing state must not pay for dying: its normalization and its one action."""
 import jax
 import jax.numpy as jnp
 import numpy as np

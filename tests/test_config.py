@@ -375,6 +375,9 @@ def test_every_command_prints_its_version_and_its_help_is_no_error(command):
                         cwd=config.REPO_ROOT)
   assert proc.returncode == 0, proc.stderr
   assert f'ailgin-{command}' in proc.stdout and "Print ailgin's version" in proc.stdout
+  if command == 'demos':  # Named without importing its module (JAX).
+    from ailgin.run import evaluation  # pylint: disable=import-outside-toplevel
+    assert f'${evaluation.SCORES_ENV},' in proc.stdout
   if command == 'train':  # The flag a checkpoint's refusal names.
     from ailgin.run import checkpoints  # pylint: disable=import-outside-toplevel
     assert f'--[no]{checkpoints.TRUST_FLAG[2:]}:' in proc.stdout

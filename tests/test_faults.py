@@ -1,6 +1,6 @@
 """Bad input and faults: each ends in one clear line, nothing is lost, no input runs code.
 
-Each test names the case of issue 36 it covers: non-finite env output, the sweep index,
+Each test names the case it covers: non-finite env output, the sweep index,
 checkpoint contents, gin code, write failures, demonstrations, run settings, analysis input, and
 the guarantee that a console command never shows a traceback without --verbose.
 """

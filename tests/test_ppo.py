@@ -1,4 +1,5 @@
-"""PPO's pure pieces; its on-policy loop lands with C8='ppo' (issue 4)."""
+"""PPO's pure pieces: the GAE advantages, the clipped surrogate and the update (its on-policy
+loop runs in tests/test_train.py)."""
 import jax
 import jax.numpy as jnp
 import numpy as np

@@ -20,7 +20,8 @@ TINY = ['num_env_steps = 600', 'min_replay_size = 200', 'bc_steps = 10', 'eval_e
         'grad_updates_per_batch = 4', 'RunConfig.checkpoint_interval = 100',
         'RunConfig.log_interval = 100']
 FILES = ['launch/quickstart.gin']
-# What shows an AIL failure coming (issue 11), in every train row once training has started.
+# What shows an AIL failure coming (an agent paid for falling), in every train row once training
+# has started.
 FAILURE_SIGNS = {'mean_episode_length', 'mean_episode_return', 'reward_ordinary',
                  'reward_absorbing', 'disc_expert_logit', 'disc_policy_logit', 'rl_updates',
                  'discriminator_updates'}

@@ -29,10 +29,14 @@ from absl import app
 from absl import flags
 import numpy as np
 
-from ailgin import api, config
+from ailgin import config
 from ailgin.commands import cli
-from ailgin.run import checkpoints, evaluation, expert_policy, runio
+from ailgin.run import runio
 from ailgin.tasks import demos, envs
+
+# JAX and what needs it (ailgin.api, checkpoints, evaluation, expert_policy) are imported where
+# they are used, once the flags are parsed, so that --help answers at once.
+# pylint: disable=import-outside-toplevel
 
 flags.DEFINE_string('expert_workdir', None, 'Workdir of an ailgin-train run (imitation=False).')
 flags.DEFINE_string('policy_out', None, 'With --expert_workdir: also ship the expert\'s policy '
@@ -57,7 +61,7 @@ flags.DEFINE_integer('rollout_seed', 12345, 'Seed of the rollouts.')
 flags.DEFINE_boolean('update_scores', False, 'Write the scores into the score table of '
                      '--scores_file.')
 flags.DEFINE_string('scores_file', None, 'The score table --update_scores writes (default: '
-                    f'${evaluation.SCORES_ENV}, else ~/.config/ailgin/scores.json; runs read it '
+                    '$AILGIN_SCORES, else ~/.config/ailgin/scores.json; runs read it '
                     'over the shipped ailgin/data/scores.json, which only an explicit path here '
                     'changes).')
 FLAGS = flags.FLAGS
@@ -66,6 +70,7 @@ FLAGS = flags.FLAGS
 def load_expert(workdir: str, trust: bool = False) -> tuple:
   """(task, policy_fn(obs [E, d] raw) -> actions, env steps trained, params, stats) of a run's
   last checkpoint (ailgin.api.load_run: its folder read as data unless ``trust``)."""
+  from ailgin import api
   run = api.load_run(workdir, trust)
   return run.task, run.policy, run.step, run.params, run.stats
 
@@ -87,6 +92,7 @@ def rollout(env: Any, policy_fn: Callable, seed: int) -> dict:
 def score_episodes(task: str, policy_fn: Callable, stream: int) -> np.ndarray:
   """Returns of ``policy_fn`` over --score_episodes episodes of ``task``, their reset seeds from
   seed stream ``stream`` of --rollout_seed (evaluation.SCORE_STREAM, SELECTION_STREAM)."""
+  from ailgin.run import evaluation
   score_envs = [envs.make_env(task) for _ in range(FLAGS.score_episodes)]
   seeds = [evaluation.episode_seed(FLAGS.rollout_seed, stream, i)
            for i in range(FLAGS.score_episodes)]
@@ -94,6 +100,7 @@ def score_episodes(task: str, policy_fn: Callable, stream: int) -> np.ndarray:
 
 
 def record_scores(key: str, entry: dict) -> None:
+  from ailgin.run import evaluation
   print(json.dumps({key: entry}, indent=2))
   if FLAGS.update_scores:
     path = evaluation.update_scores(key, entry, FLAGS.scores_file)
@@ -103,6 +110,7 @@ def record_scores(key: str, entry: dict) -> None:
 def score_dataset(path: str, task: str) -> None:
   """The row of a dataset: its mean return as the expert's; without ``path``, the random score
   alone (the expert score stays what it was, or null until the dataset is scored)."""
+  from ailgin.run import evaluation
   rand = evaluation.random_returns(task, FLAGS.score_episodes, FLAGS.rollout_seed)
   entry = {'random': float(rand.mean()), 'random_std': float(rand.std()),
            'episodes': FLAGS.score_episodes}
@@ -134,6 +142,7 @@ def steadiest(rows: List[dict]) -> dict:
 def pick_snapshot(workdir: str) -> str:
   """The prefix of the expert run's snapshot to roll out (see --pick_snapshot); writes the
   evaluation of every candidate to <workdir>/policies/selection.json."""
+  from ailgin.run import evaluation, expert_policy
   prefixes = expert_policy.snapshots(workdir)
   if not prefixes:
     raise demos.DemonstrationError(
@@ -158,6 +167,7 @@ def pick_snapshot(workdir: str) -> str:
 
 
 def main(argv: Sequence[str]) -> None:
+  from ailgin.run import checkpoints
   del argv
   try:
     make()
@@ -181,6 +191,7 @@ def user_policy(spec: str, task: str) -> Callable:
 
 def make() -> None:
   """The command: demonstrations and scores from the source the flags name."""
+  from ailgin.run import checkpoints, evaluation, expert_policy
   sources = [bool(FLAGS.expert_workdir), bool(FLAGS.expert), bool(FLAGS.policy),
              bool(FLAGS.dataset or FLAGS.score_key) and not FLAGS.policy]
   if sum(sources) != 1 or (FLAGS.policy or sources[3]) and not FLAGS.task:

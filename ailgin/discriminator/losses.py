@@ -3,25 +3,32 @@
 Labels: expert = 1, policy = 0; ``D = sigmoid(logit)`` is the probability of *expert*.
 """
 from typing import Any, Callable, Tuple
+
 import jax
 import jax.numpy as jnp
 from jax.nn import softplus
+
 from ailgin.types import Array
+
 
 def _neg_log_d(logits):  # -ln D
   return softplus(-logits)
 
+
 def _neg_log_one_minus_d(logits):  # -ln(1 - D)
   return softplus(logits)
+
 
 def cross_entropy(expert_logits: Array, policy_logits: Array) -> Array:
   """Standard discriminator loss: mean of -ln D(expert) and -ln(1 - D(policy)) over both batches."""
   losses = jnp.concatenate([_neg_log_d(expert_logits), _neg_log_one_minus_d(policy_logits)])
   return jnp.mean(losses)
 
+
 def soft_cross_entropy(logits: Array, labels: Array) -> Array:
   """Mean of -y ln D - (1 - y) ln(1 - D) for soft labels ``y`` (used by mixup)."""
   return jnp.mean(labels * _neg_log_d(logits) + (1.0 - labels) * _neg_log_one_minus_d(logits))
+
 
 def pugail(expert_logits: Array, policy_logits: Array, positive_class_prior: float,
            beta: float) -> Array:
@@ -39,6 +46,7 @@ def pugail(expert_logits: Array, policy_logits: Array, positive_class_prior: flo
     negative_risk = jnp.maximum(-beta, negative_risk)
   return positive_risk + negative_risk
 
+
 def entropy_bonus(logits: Array, coef: float) -> Array:
   """coef * mean(D ln D + (1 - D) ln(1 - D)): the negative Bernoulli entropy, added to the loss."""
   log_d = -softplus(-logits)
@@ -46,11 +54,13 @@ def entropy_bonus(logits: Array, coef: float) -> Array:
   d = jax.nn.sigmoid(logits)
   return coef * jnp.mean(d * log_d + (1.0 - d) * log_one_minus_d)
 
+
 def _mix(eps, expert_inputs, policy_inputs):
   def mix_leaf(x_e, x_p):
     e = eps.reshape((-1,) + (1,) * (x_e.ndim - 1))
     return e * x_e + (1.0 - e) * x_p
   return jax.tree.map(mix_leaf, expert_inputs, policy_inputs)
+
 
 def gradient_penalty(logit_fn: Callable, expert_inputs: Any, policy_inputs: Any, key: Array,
                      target: float, coef: float) -> Array:
@@ -69,6 +79,7 @@ def gradient_penalty(logit_fn: Callable, expert_inputs: Any, policy_inputs: Any,
                 for g in jax.tree.leaves(grads))
   norm = jnp.sqrt(sq_norm + 1e-12)
   return coef * jnp.mean((norm - target) ** 2)
+
 
 def mixup(expert_inputs: Any, policy_inputs: Any, key: Array, alpha: float) -> Tuple[Any, Array]:
   """Mixup (C48): each expert sample mixed with the policy sample of the same index.

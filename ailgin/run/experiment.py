@@ -330,7 +330,7 @@ class Experiment:
       raise checkpoints.CheckpointError(
           f'{self.workdir} has no policy snapshot up to env step {state.step} to refill its '
           f'replay from ({expert_policy.SNAPSHOT_DIR}/, written at the evaluations of a run with '
-          'Experiment.policy_snapshots = True, as ailgin-expert binds it).')
+          'RunConfig.policy_snapshots = True, as ailgin-expert binds it).')
     if self.progress:
       print(f'refilling the replay: {steps_per_snapshot} env steps of each of {len(prefixes)} '
             'policy snapshots', file=sys.stderr)
