@@ -557,3 +557,17 @@ def test_rewards_script_keeps_an_empty_value_empty(tmp_path):
   assert out.splitlines() == [
       'run,step,mean_episode_length,reward_absorbing,reward_ordinary,disc_accuracy',
       f'{run},10000,1000.0,,,', f'{run},20000,31.5,2.5,-0.123,0.75']
+
+
+def test_the_analysis_command_prints_no_log_lines_of_matplotlib(tmp_path):
+  """A fresh matplotlib cache (MPLCONFIGDIR) makes its font manager log 'generated new
+  fontManager' at INFO, which absl would print: the command's output is its own lines only."""
+  results = os.path.join(config.REPO_ROOT, 'bench', 'results', 'study', 'regularizer_lr_hopper',
+                         'results.csv')
+  out = subprocess.run([sys.executable, '-m', 'ailgin.commands.analyze', f'--results={results}',
+                        f'--out={tmp_path / "analysis"}', '--num_halves=2',
+                        '--bootstrap_reps=10'], capture_output=True, text=True,
+                       env={**os.environ, 'MPLCONFIGDIR': str(tmp_path / 'mpl')})
+  assert out.returncode == 0, out.stderr
+  assert (tmp_path / 'mpl').exists()  # Matplotlib built its cache in this run.
+  assert not [line for line in out.stderr.splitlines() if 'font_manager' in line], out.stderr

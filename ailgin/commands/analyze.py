@@ -38,6 +38,7 @@ the paper's measure) or final, or raw_avg / raw_final of the raw returns (a task
 expert score). Cells where a task has fewer than --min_runs runs are flagged
 (few_runs) and hatched in the figures.
 """
+import logging
 import math
 import os
 import sys
@@ -223,6 +224,8 @@ def main(argv: Sequence[str]) -> None:
   if not FLAGS.results:
     raise app.UsageError('--results is required.')
   out = cli.require_out()
+  # Before pyplot is imported: its font manager's INFO lines would reach absl's stderr.
+  logging.getLogger('matplotlib').setLevel(logging.WARNING)
   try:
     claims = claims_lib.load(FLAGS.claims) if FLAGS.claims else None
     _, summary = analyze(FLAGS.results, out, FLAGS.score, FLAGS.failed, FLAGS.choices,

@@ -1,6 +1,5 @@
 """Figures (PNG, the paper's style) and the report page (Markdown and HTML) of an analysis."""
 import html
-import logging
 import math
 import os
 import re
@@ -15,9 +14,6 @@ import pandas as pd
 
 from ailgin.run import runio  # pylint: disable=wrong-import-position
 from ailgin.study import analysis  # pylint: disable=wrong-import-position
-
-# The font manager's INFO lines ('generated new fontManager') would reach absl's stderr.
-logging.getLogger('matplotlib').setLevel(logging.WARNING)
 
 PANEL_W, PANEL_H = 2.4, 2.2
 COLORS = plt.get_cmap('tab10').colors  # type: ignore[attr-defined]
