@@ -150,15 +150,9 @@ def rollout(policy: Callable[[np.ndarray], np.ndarray], task: str, episodes: int
             seed: int = 0) -> pd.DataFrame:
   """``episodes`` episodes of ``policy`` (one observation -> one action) on ``task``, episode i
   reset with seed (``seed``, evaluation.SCORE_STREAM, i): one row each, its return and length."""
-  env = envs.make_env(task)
-  rows = []
-  for i in range(episodes):
-    obs, _ = env.reset(seed=evaluation.episode_seed(seed, evaluation.SCORE_STREAM, i))
-    total, length, done = 0.0, 0, False
-    while not done:
-      obs, reward, terminated, truncated, _ = env.step(np.asarray(policy(obs)))
-      total, length, done = total + float(reward), length + 1, terminated or truncated
-    rows.append({'episode': i, 'return': total, 'length': length})
+  rows: list = []
+  for _ in evaluation.play(envs.make_env(task), policy, episodes, seed, rows):
+    pass
   return pd.DataFrame(rows)
 
 

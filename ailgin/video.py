@@ -118,21 +118,14 @@ def policy_video(path: str, policy: Callable[[np.ndarray], np.ndarray], task: st
   episode i reset as ailgin.rollout resets it, into ``path``; returns (frames written, one
   {episode, return, length} per episode filmed whole)."""
   env = _render_env(task, size, camera)
-  film, stats = _Film(env, path, max_frames), []
+  film = _Film(env, path, max_frames)
+  stats: List[dict] = []
 
   def frames():
-    for i in range(episodes):
+    for _ in evaluation.play(env, policy, episodes, seed, stats):
       if film.full():
-        break
-      obs, _ = env.reset(seed=evaluation.episode_seed(seed, evaluation.SCORE_STREAM, i))
+        return
       yield from film()
-      total, length, done = 0.0, 0, False
-      while not done and not film.full():
-        obs, reward, terminated, truncated, _ = env.step(np.asarray(policy(obs)))
-        total, length, done = total + float(reward), length + 1, terminated or truncated
-        yield from film()
-      if done:
-        stats.append({'episode': i, 'return': total, 'length': length})
   return write(path, frames(), film.fps), stats
 
 

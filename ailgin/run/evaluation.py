@@ -2,7 +2,7 @@
 import fcntl
 import json
 import os
-from typing import Any, Callable, Optional, Sequence
+from typing import Any, Callable, Iterator, List, Optional, Sequence
 
 import jax
 import numpy as np
@@ -103,6 +103,23 @@ REFILL_STREAM = 4  # A run's refill of a portable copy's replay (offpolicy.refil
 def episode_seed(*parts: int) -> int:
   """A reset seed determined by the run seed and the episode's position, nothing else."""
   return int(np.random.SeedSequence([int(p) for p in parts]).generate_state(1)[0])
+
+
+def play(env: Any, policy: Callable[[np.ndarray], np.ndarray], episodes: int, seed: int,
+         stats: List[dict]) -> Iterator[None]:
+  """Plays ``episodes`` episodes of ``policy`` (one observation -> one action) on ``env``,
+  episode i reset with seed (``seed``, SCORE_STREAM, i), yielding after each reset and each step
+  (where a caller films the env, or stops); appends one {episode, return, length} to ``stats``
+  per episode played whole (ailgin.rollout, ailgin.video)."""
+  for i in range(episodes):
+    obs, _ = env.reset(seed=episode_seed(seed, SCORE_STREAM, i))
+    yield
+    total, length, done = 0.0, 0, False
+    while not done:
+      obs, reward, terminated, truncated, _ = env.step(np.asarray(policy(obs)))
+      total, length, done = total + float(reward), length + 1, terminated or truncated
+      yield
+    stats.append({'episode': i, 'return': total, 'length': length})
 
 
 def run_episodes(envs: Sequence[Any], policy_fn: Callable, seeds: Sequence[int]) -> np.ndarray:
