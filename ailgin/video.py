@@ -5,7 +5,6 @@ it is unset: Debian/Ubuntu's libegl1 and libgl1-mesa-dri) or OSMesa (``MUJOCO_GL
 libosmesa6). A video is an MP4 (imageio-ffmpeg, the ``video`` extra) or a GIF (Pillow), by
 the output's suffix, written atomically, in real time (MAX_FPS).
 """
-import logging
 import math
 import os
 import warnings
@@ -47,7 +46,6 @@ def _render_env(task: str, size: Size, camera: Optional[str] = None) -> Any:
   tasks' camera that follows the body), else the env's own view."""
   if 'MUJOCO_GL' not in os.environ and not os.environ.get('DISPLAY'):
     os.environ['MUJOCO_GL'] = 'egl'
-  logging.getLogger('OpenGL').setLevel(logging.WARNING)  # PyOpenGL's "no OpenGL_accelerate".
   kwargs: dict = {} if size is None else {'width': size[0], 'height': size[1]}
   env = envs.make_env(task, render_mode='rgb_array', **kwargs)
   cameras = _cameras(env)

@@ -51,9 +51,12 @@ gym.register('faults/NanAt-v0', entry_point=NanAt, max_episode_steps=1000)
 '''
 
 
-def _command(args, cwd=None, **kwargs):
+def _command(args, cwd=None, env=None, **kwargs):
+  """``python -m args`` as on a headless server that renders through EGL: with MUJOCO_GL=egl,
+  MuJoCo imports PyOpenGL, whose INFO line must not reach the user either."""
+  env = {**os.environ, 'MUJOCO_GL': 'egl', **(env or {})}
   return subprocess.run([sys.executable, '-m', *args], cwd=cwd or config.REPO_ROOT,
-                        capture_output=True, text=True, **kwargs)
+                        capture_output=True, text=True, env=env, **kwargs)
 
 
 def _one_line_error(proc):

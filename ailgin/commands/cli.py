@@ -1,4 +1,5 @@
 """What the command-line entry points share: flags and --help."""
+import logging
 import os
 import sys
 from typing import Callable, Optional, Sequence, Tuple
@@ -40,6 +41,8 @@ VERBOSE = flags.DEFINE_boolean(
 VERSION = flags.DEFINE_boolean('version', False, "Print ailgin's version and exit.")
 GIN_FLAGS = ('gin_files', 'gin_bindings', 'workdir')
 HELP_FLAGS = {'--help', '-h', '-?', '--helpshort', '--helpfull'}
+
+
 def require_workdir() -> str:
   if not WORKDIR.value:
     raise app.UsageError('--workdir is required.')
@@ -61,6 +64,9 @@ def run(main: Callable, doc: Optional[str], module: str,
   # the working directory, as with `python -m`; after the installed packages, never before.
   if os.getcwd() not in sys.path:
     sys.path.append(os.getcwd())
+  # With MUJOCO_GL=egl or osmesa (a headless server's setting), importing MuJoCo imports
+  # PyOpenGL, which logs "No OpenGL_accelerate module loaded" at INFO through absl's handler.
+  logging.getLogger('OpenGL').setLevel(logging.WARNING)
   sys.modules['__main__'].__doc__ = doc
   own = flags.FLAGS.get_flags_for_module(module)
   common = [f for f in flags.FLAGS.get_flags_for_module(__name__)
