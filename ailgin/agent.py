@@ -5,14 +5,18 @@ C44 discriminator steps (each on C7 expert + C7 policy transitions), then one RL
 rewards are recomputed from the current discriminator. Observations are normalized (C55) inside
 the update with the statistics passed in, so the same compiled function serves every step.
 """
-from typing import Any, Callable, Optional, Tuple
+from typing import TYPE_CHECKING, Any, Callable, Optional, Tuple
+
 import jax
 import jax.numpy as jnp
-import optax
 import numpy as np
+import optax
 
 from ailgin import absorbing, gradient, normalization, types
 from ailgin.types import Array, Info, Params, Stats, Transition
+
+if TYPE_CHECKING:
+  from ailgin.discriminator.learner import DiscriminatorLearner, DiscriminatorState
 
 BC_LEARNING_RATE = 1e-4
 BC_BATCH_SIZE = 256
@@ -29,9 +33,9 @@ def _mean_info(infos):
   return jax.tree.map(jnp.mean, infos)
 
 
-def discriminator_steps(discriminator: Any, disc_state: Any, expert: Transition, policy: Transition,
-                        stats: Stats, key: Array,
-                        logp_fn: Optional[Callable] = None) -> Tuple[Any, Info]:
+def discriminator_steps(discriminator: 'DiscriminatorLearner', disc_state: 'DiscriminatorState',
+                        expert: Transition, policy: Transition, stats: Stats, key: Array,
+                        logp_fn: Optional[Callable] = None) -> Tuple['DiscriminatorState', Info]:
   """The discriminator steps before one RL update (C44, both loops): a scan over [k, B, ...]
   expert and policy batches, normalized with ``stats``; returns the state and mean info."""
   def step(state, x):
@@ -53,10 +57,11 @@ class Agent:
     reward_fn: logits -> rewards (C30, C31).
   """
 
-  def __init__(self, rl: Any, discriminator: Any, reward_fn: Optional[Callable]):
+  def __init__(self, rl: Any, discriminator: Optional['DiscriminatorLearner'],
+               reward_fn: Optional[Callable]):
     self.rl = rl
     self.discriminator = discriminator
-    self.reward_fn: Any = reward_fn  # None without a discriminator.
+    self.reward_fn = reward_fn  # None without a discriminator.
     self.trace_count = 0  # Incremented when the update is traced; tests check it stays 1.
     self.update = jax.jit(self._update)
     self.act = jax.jit(self._act, static_argnums=(4,))
@@ -72,28 +77,37 @@ class Agent:
     obs = jnp.concatenate([obs, jnp.zeros(1, obs.dtype)])[None]  # Ordinary state: flag 0.
     return self._act(policy_params, stats, obs, sub, 'stochastic')[0], key
 
-  def rewards(self, disc_state: Any, batch: Any, logp_fn: Optional[Callable] = None) -> Array:
+  def imitation(self) -> Tuple['DiscriminatorLearner', Callable]:
+    """The discriminator and the reward function, which an imitation agent has."""
+    if self.discriminator is None or self.reward_fn is None:
+      raise ValueError('this agent trains on the environment reward: it has no discriminator')
+    return self.discriminator, self.reward_fn
+
+  def rewards(self, disc_state: 'DiscriminatorState', batch: Any,
+              logp_fn: Optional[Callable] = None) -> Array:
     """The imitation reward of every transition of ``batch`` from the current discriminator.
 
     D4PG's batches hold n-step windows [B, n, ...]: each step of a window gets its own reward.
     """
+    discriminator, reward_fn = self.imitation()
     flat = lambda x: x.reshape(-1, x.shape[-1])
     pairs = batch._replace(obs=flat(batch.obs), action=flat(batch.action),
                            next_obs=flat(batch.next_obs))
-    logits = self.discriminator.logits(disc_state, pairs, logp_fn)
-    return self.reward_fn(logits).reshape(batch.reward.shape)
+    logits = discriminator.logits(disc_state, pairs, logp_fn)
+    return reward_fn(logits).reshape(batch.reward.shape)
 
-  def absorbing_reward(self, disc_state: Any, stats: Stats,
+  def absorbing_reward(self, disc_state: 'DiscriminatorState', stats: Stats,
                        logp_fn: Optional[Callable] = None) -> Array:
     """r(absorbing, 0, absorbing) under ``disc_state``, its input normalized with ``stats``."""
-    flag_dim = self.discriminator.obs_dim
+    discriminator, _ = self.imitation()
+    flag_dim = discriminator.obs_dim
     state = normalization.normalize(stats, jnp.asarray(absorbing.absorbing_obs(flag_dim - 1))[None])
     zero = jnp.zeros(1)
-    loop = types.Transition(action=jnp.zeros((1, self.discriminator.action_dim)), end=zero,
+    loop = types.Transition(action=jnp.zeros((1, discriminator.action_dim)), end=zero,
                             mask=None, next_obs=state, obs=state, reward=zero, terminal=zero)
     return self.rewards(disc_state, loop, logp_fn)[0]
 
-  def reward_info(self, disc_state: Any, batch: Any, stats: Stats,
+  def reward_info(self, disc_state: 'DiscriminatorState', batch: Any, stats: Stats,
                   logp_fn: Optional[Callable] = None) -> Info:
     """What shows an absorbing-state failure coming: mean reward of the ordinary transitions
     of ``batch`` (normalized, rewards filled in) beside that of the absorbing self-loop."""

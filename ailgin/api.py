@@ -49,9 +49,9 @@ def train(gin_files: Sequence[str] = (), bindings: Optional[Bindings] = None, *,
   """
   from ailgin.commands import train as command  # pylint: disable=import-outside-toplevel
   try:
-    return command.run(workdir, seed, list(gin_files), _binding_lines(bindings),
-                       progress=progress, overwrite=overwrite,
-                       wandb=dict(wandb) if wandb else None)
+    options = command.RunOptions(overwrite=overwrite, wandb=dict(wandb) if wandb else None)
+    return command.run(workdir, seed, list(gin_files), _binding_lines(bindings), progress,
+                       options)
   finally:
     gin.clear_config()
 

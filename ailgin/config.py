@@ -18,7 +18,7 @@ import gin
 from gin import config as gin_config
 from gin import config_parser
 
-from ailgin import registry
+from ailgin import registry, rl
 
 # The checkout (or, installed, the site-packages directory) that holds the package.
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -71,8 +71,9 @@ def check_run_settings() -> None:
                       f'({values["num_env_steps"]}).')
 
 
-# The modules whose gin configurables the wiring binds (ailgin.rl imports every learner).
-CONFIGURABLE_MODULES = ('ailgin.rl', 'ailgin.discriminator.learner', 'ailgin.discriminator.rewards',
+# The modules whose gin configurables the wiring binds.
+CONFIGURABLE_MODULES = tuple(entry.module for entry in rl.LEARNERS.values()) + (
+    'ailgin.discriminator.learner', 'ailgin.discriminator.rewards',
                         'ailgin.run.configs', 'ailgin.tasks.envs', 'ailgin.tasks.demos')
 
 
@@ -332,14 +333,6 @@ def resolve() -> dict:
   return out
 
 
-def is_active(choice: registry.Choice, values: dict) -> bool:
-  if choice.condition is None:
-    return True
-  parent, allowed = choice.condition
-  parent_choice = registry.BY_NAME[parent]
-  return is_active(parent_choice, values) and values.get(parent) in allowed
-
-
 def coerce(choice: registry.Choice, value: Any) -> Any:
   """Checks ``value`` against the choice's type and options; returns the canonical value."""
   where = f'C{choice.cnum} {choice.name}'
@@ -379,12 +372,10 @@ def validate(values: dict) -> None:
   """Checks every choice value and the incompatible combinations."""
   for c in registry.CHOICES:
     values[c.name] = coerce(c, values[c.name])
-  # Deferred: the learners bring in JAX, which listings do not need.
-  from ailgin import rl  # pylint: disable=import-outside-toplevel
   algo = values['direct_rl_algorithm']
-  if values['subtract_logp'] and not rl.get(algo)[1].stochastic:
-    stochastic = ' or '.join(n for n, (_, cls) in rl.LEARNERS.items() if cls.stochastic)
-    raise ConfigError(f"C40 subtract_logp=True needs a stochastic policy ({stochastic}); "
+  if values['subtract_logp'] and not rl.entry(algo).stochastic:
+    raise ConfigError(f"C40 subtract_logp=True needs a stochastic policy "
+                      f"({' or '.join(registry.STOCHASTIC)}); "
                       f"direct_rl_algorithm={algo!r} has a deterministic one.")
   for c in registry.CHOICES:
     if values[c.name] is None and c.default_by is not None:
@@ -403,9 +394,3 @@ def check_runnable(values: dict) -> None:
     raise ConfigError('C55 obs_normalization is task dependent and no gin file set it: include '
                       "a gin/env/<task>.gin fragment or bind obs_normalization='none'|'fixed'|"
                       "'online'.")
-
-
-def record(values: dict) -> dict:
-  """The run record of every choice: C-number -> {name, value, active}."""
-  return {f'C{c.cnum}': {'name': c.name, 'value': values[c.name],
-                         'active': is_active(c, values)} for c in registry.CHOICES}

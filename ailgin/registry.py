@@ -4,14 +4,22 @@ Each row names the gin parameter(s) that consume the choice, its type, default (
 best value, App. D), the condition under which it applies and the value sets of the paper's
 three sweeps (App. F-H). A value set is a list, or a dict ``parent value -> list`` where the
 appendix samples the choice separately under each value of its parent (the condition's
-choice). Gin defaults, listings and sweeps all derive from this table.
+choice). Gin defaults, listings and sweeps all derive from this table; what the parts say of
+themselves it reads from them: C8's options and which learners C27, C28, C33, C40 and C56 apply
+to from the learner catalog (ailgin.rl.LEARNERS), C45's options and C42's default under each
+regularizer from the regularizer table (ailgin.discriminator.REGULARIZERS), the C-numbers'
+range from the rows.
 """
 import dataclasses
 from typing import Any, Optional
 
+from ailgin import rl
+from ailgin.discriminator import REGULARIZERS
+
 INF = float('inf')
 EXPERIMENTS = ('wide', 'main', 'tradeoffs')
-OFF_POLICY = ('sac', 'td3', 'd4pg')
+OFF_POLICY = tuple(name for name, learner in rl.LEARNERS.items() if not learner.on_policy)
+STOCHASTIC = tuple(name for name, learner in rl.LEARNERS.items() if learner.stochastic)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -136,7 +144,7 @@ CHOICES = (
                        main=[256], tradeoffs=[64, 128, 256, 512, 1024]),
            values_parent='direct_rl_algorithm'),
     Choice(8, 'direct_rl_algorithm', ('RunConfig.direct_rl_algorithm',), str, 'sac',
-           'RL algorithm training the policy.', options=('sac', 'td3', 'd4pg', 'ppo'),
+           'RL algorithm training the policy.', options=tuple(rl.LEARNERS),
            values=dict(wide=['d4pg', 'ppo', 'sac', 'td3'], main=['d4pg', 'sac', 'td3'],
                        tradeoffs=['d4pg', 'sac', 'td3'])),
     Choice(9, 'ppo_unroll_length', ('PPO.unroll_length',), int, 16,
@@ -238,7 +246,7 @@ CHOICES = (
            'AIRL shaping: f = g + discount * h(s\') - h(s).', values=_same([False, True])),
     Choice(40, 'subtract_logp', ('Discriminator.subtract_logp',), bool, False,
            'Shift the discriminator logit by -log pi(a|s) of the current policy.',
-           condition=_cond(_ALGO, 'sac', 'ppo'),
+           condition=_cond(_ALGO, *STOCHASTIC),
            values=dict(wide=_per(('sac', 'ppo'), [False, True]))),
     Choice(41, 'gail_mlp_last_layer_init_scale', ('Discriminator.last_layer_init_scale',), float,
            1.0, 'Scale of the last discriminator layer\'s lecun_uniform init.',
@@ -247,9 +255,7 @@ CHOICES = (
            'Discriminator Adam learning rate.',
            values=_same([1e-06, 3e-06, 1e-05, 3e-05, 0.0001, 0.0003]),
            note='App. D',
-           default_by=(_REG, {'none': 1e-6, 'gp': 3e-5, 'spectral_norm': 3e-5, 'mixup': 3e-5,
-                              'pugail': 1e-6, 'dropout': 3e-5, 'weight_decay': 3e-5,
-                              'entropy': 1e-6})),
+           default_by=(_REG, {name: r.learning_rate for name, r in REGULARIZERS.items()})),
     Choice(43, 'gail_max_replay_size', ('ImitationConfig.gail_max_replay_size',), int, 3000000,
            'FIFO replay of policy transitions for the discriminator.', values=_same(_REPLAY)),
     Choice(44, 'discriminator_to_rl_updates_ratio',
@@ -257,9 +263,7 @@ CHOICES = (
            int, 1, 'Discriminator steps before each RL step.',
            values=dict(wide=[1], main=[1], tradeoffs=[1, 2])),
     Choice(45, 'regularizer', ('Discriminator.regularizer',), str, 'spectral_norm',
-           'Discriminator regularizer.', options=tuple(
-               ['none', 'gp', 'spectral_norm', 'mixup', 'pugail', 'dropout', 'weight_decay',
-                'entropy']), values=_same(_REGS)),
+           'Discriminator regularizer.', options=tuple(REGULARIZERS), values=_same(_REGS)),
     Choice(46, 'gp_target', ('Discriminator.gp_target',), float, 0.0,
            'Gradient-penalty target norm k.', condition=_cond(_REG, 'gp'),
            values=_same([0.0, 1.0])),
@@ -301,4 +305,20 @@ CHOICES = (
 
 BY_NAME = {c.name: c for c in CHOICES}
 BY_CNUM = {c.cnum: c for c in CHOICES}
-assert [c.cnum for c in CHOICES] == list(range(1, 57))
+assert [c.cnum for c in CHOICES] == list(range(1, len(CHOICES) + 1)), 'C-numbers run 1, 2, ...'
+
+
+def is_active(choice: Choice, values: dict) -> bool:
+  """Whether ``choice`` applies given the other choices' ``values`` (its condition, and its
+  parent's, hold)."""
+  if choice.condition is None:
+    return True
+  parent, allowed = choice.condition
+  parent_choice = BY_NAME[parent]
+  return is_active(parent_choice, values) and values.get(parent) in allowed
+
+
+def record(values: dict) -> dict:
+  """The run record of every choice: C-number -> {name, value, active}."""
+  return {f'C{c.cnum}': {'name': c.name, 'value': values[c.name],
+                         'active': is_active(c, values)} for c in CHOICES}

@@ -21,7 +21,7 @@ _REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path[:0] = [_REPO, os.path.join(_REPO, 'tests')]
 # ailgin.commands.analyze also defines --figures (time the figures and the report too).
 from ailgin.commands import analyze  # pylint: disable=wrong-import-position
-from ailgin.study import sweeps
+from ailgin.study import pipeline, sweeps
 from synthetic import synthetic_results  # tests/synthetic.py: a test fixture.
 
 flags.DEFINE_string('sweep', 'launch/sweeps/main.toml', 'Sweep whose design the table follows.')
@@ -38,9 +38,9 @@ def main(argv):
   generation = time.time() - t0
   with tempfile.TemporaryDirectory() as out:
     start = time.time()
-    _, summary = analyze.analyze(df, out,
-                                 pairs=[('regularizer', 'gail_discriminator_learning_rate')],
-                                 figures=FLAGS.figures, progress=analyze.Progress())
+    options = pipeline.Options(pairs=[('regularizer', 'gail_discriminator_learning_rate')],
+                               figures=FLAGS.figures)
+    _, summary = pipeline.run(df, out, options, analyze.Progress())
     total = time.time() - start
   print(json.dumps({'sweep': FLAGS.sweep, 'configs': FLAGS.num_configs, 'runs': len(df),
                     'choices': len(summary['choices']), 'tasks': len(summary['tasks']),

@@ -135,7 +135,7 @@ def measure(algorithm, demo_path, tmp):
   ppo_envs = None
   if exp.on_policy:
     from ailgin.run import onpolicy  # pylint: disable=import-outside-toplevel
-    ppo_envs = exp.make_loop(recorder=None).envs
+    ppo_envs = exp.make_train_envs()
     onpolicy.restore_envs(ppo_envs, state, exp.seed, exp.normalizer)
   seconds, flops, steps_per_call = update_cost(exp, state, ppo_envs)
 

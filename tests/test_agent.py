@@ -79,7 +79,7 @@ def test_update_calls_replay_c27_over_c7_batches_per_step_in_groups_of_c56():
         state, updates = RunState(rl=None, disc=None, key=None), 0
         for t in range(1, 301):
           state.credit += offpolicy.updates_per_env_step(spi, b)
-          updates += n * offpolicy.update_calls_due(state, n)
+          updates += n * offpolicy.spend_credit(state, n)
           assert updates == (t * spi // b) // n * n, (spi, b, n, t)
 
 

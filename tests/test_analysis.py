@@ -1,4 +1,5 @@
 """The analysis library and ailgin-analyze: hand-computed statistics on small tables."""
+import dataclasses
 import math
 import os
 import subprocess
@@ -10,9 +11,9 @@ import pandas as pd
 import pytest
 import scipy.stats
 
-from ailgin.commands import analyze
 from ailgin import config
-from ailgin.study import analysis, claims, report, results, sweeps
+from ailgin.study import (aggregates, analysis, claims, curves, figures, interactions, pipeline,
+                          results, stages, sweeps)
 
 import synthetic  # tests/synthetic.py: results tables with planted effects (bench/ uses them too).
 
@@ -65,7 +66,7 @@ def test_halves_are_half_of_each_task_and_match_a_brute_force():
           for _ in range(11)]
   prep = prepared(rows, ['c'])
   p = analysis.conditional_percentile(prep, num_halves=5, seed=7).set_index(['value', 'group'])
-  masks = analysis._halves(prep, 5, 7)  # pylint: disable=protected-access
+  masks = analysis.halves(prep, 5, 7)
   for t in prep.tasks:
     assert all(m.sum() == 5 for m in masks[t])
     for v, label in enumerate(prep.values[0]):
@@ -138,49 +139,58 @@ def test_failed_runs_are_excluded_or_scored_zero():
 def test_weighted_trimmed_mean_is_scipy_trim_mean_of_the_repeated_sample():
   values = np.array([0.0, 1.0, 2.0, 5.0, 9.0])
   counts = np.array([[2, 1, 3, 1, 2], [1, 1, 1, 1, 1]])
-  got = analysis.weighted_trimmed_mean(values, counts)
+  got = aggregates.weighted_trimmed_mean(values, counts)
   for row, g in zip(counts, got):
     assert g == pytest.approx(scipy.stats.trim_mean(np.repeat(values, row), 0.25))
+
+
+def _iqm_of(strata, reps, seed=0, max_atoms=50):
+  """aggregates.iqm of one choice with one value over tasks holding ``strata``: (iqm, low, high)
+  of group all."""
+  rows = [(f'task{i}', float(x), {'c': 'v'}) for i, s in enumerate(strata) for x in s]
+  t = aggregates.iqm(prepared(rows, ['c']), reps=reps, seed=seed, max_atoms=max_atoms)
+  row = t[t['group'] == 'all'].iloc[0]
+  return row['iqm'], row['ci_low'], row['ci_high']
 
 
 def test_iqm_point_and_bootstrap_interval():
   rng = np.random.default_rng(0)
   strata = [rng.normal(0, 1, 40), rng.normal(3, 1, 25)]
-  point, low, high = analysis.stratified_bootstrap_iqm(strata, reps=500, seed=1)
+  point, low, high = _iqm_of(strata, reps=500, seed=1)
   assert point == pytest.approx(scipy.stats.trim_mean(np.concatenate(strata), 0.25))
   assert low < point < high
-  assert analysis.stratified_bootstrap_iqm(strata, reps=500, seed=1) == (point, low, high)
+  assert _iqm_of(strata, reps=500, seed=1) == (point, low, high)
   # Constant strata: every resample has the same IQM.
-  assert analysis.stratified_bootstrap_iqm([np.full(7, 0.5), np.full(200, 0.5)], 50) == (
+  assert _iqm_of([np.full(7, 0.5), np.full(200, 0.5)], 50) == (
       pytest.approx(0.5), pytest.approx(0.5), pytest.approx(0.5))
 
 
 def test_binned_bootstrap_keeps_the_interval_of_the_exact_one():
   scores = np.random.default_rng(2).normal(0, 1, 3000)
-  exact = analysis.stratified_bootstrap_iqm([scores], reps=2000, seed=0, max_atoms=5000)
-  binned = analysis.stratified_bootstrap_iqm([scores], reps=2000, seed=0, max_atoms=50)
+  exact = _iqm_of([scores], reps=2000, max_atoms=5000)
+  binned = _iqm_of([scores], reps=2000, max_atoms=50)
   assert exact[0] == binned[0]
   width = exact[2] - exact[1]
   assert abs((binned[2] - binned[1]) - width) < 0.15 * width
 
 
 def test_expected_max_of_k_draws():
-  assert analysis.expected_max(np.array([0.0, 1.0]), 2) == pytest.approx(0.75)
-  assert analysis.expected_max(np.array([0.0, 1.0, 2.0]), 1) == pytest.approx(1.0)
+  assert aggregates.expected_max(np.array([0.0, 1.0]), 2) == pytest.approx(0.75)
+  assert aggregates.expected_max(np.array([0.0, 1.0, 2.0]), 1) == pytest.approx(1.0)
   # P(max = 2) = 1 - (2/3)^2 = 5/9, P(max = 1) = (2/3)^2 - (1/3)^2 = 3/9.
-  assert analysis.expected_max(np.array([0.0, 1.0, 2.0]), 2) == pytest.approx(13 / 9)
+  assert aggregates.expected_max(np.array([0.0, 1.0, 2.0]), 2) == pytest.approx(13 / 9)
 
 
 def test_interaction_strength_is_the_departure_from_additivity():
-  assert analysis.interaction_strength([[0, 0], [0, 1]]) == pytest.approx(0.25)
-  assert analysis.interaction_strength([[0, 1], [2, 3]]) == pytest.approx(0.0)
-  assert math.isnan(analysis.interaction_strength([[0, np.nan], [1, 2]]))
+  assert interactions.interaction_strength([[0, 0], [0, 1]]) == pytest.approx(0.25)
+  assert interactions.interaction_strength([[0, 1], [2, 3]]) == pytest.approx(0.0)
+  assert math.isnan(interactions.interaction_strength([[0, np.nan], [1, 2]]))
 
 
 def test_interaction_table_crosses_two_choices():
   rows = [('hopper', float(a == 'x' and b == 'y'), {'a': a, 'b': b})
           for a in 'xz' for b in 'yw' for _ in range(3)]
-  t = analysis.interaction(prepared(rows, ['a', 'b']), 'a', 'b', num_halves=2)
+  t = interactions.interaction(prepared(rows, ['a', 'b']), 'a', 'b', num_halves=2)
   cell = t[t['group'] == 'hopper'].set_index(['value_a', 'value_b'])
   assert cell.loc[('x', 'y'), 'p95_all'] == 1.0 and cell.loc[('z', 'y'), 'p95_all'] == 0.0
   assert cell.loc[('x', 'w'), 'n_runs'] == 3
@@ -217,9 +227,9 @@ def test_the_exports_of_two_sweeps_are_analysed_as_one_table(tmp_path):
   assert list(results.read_results(paths[:1])['run_id']) == ['r0', 'r1']  # One file: as it is.
   assert list(both['run_id']) == ['reg/r0', 'reg/r1', 'reg_lr/r0']
   assert list(both['config_id']) == ['reg/0', 'reg/1', 'reg_lr/0']
-  best = analysis.best_variants(analysis.select_runs(both)[0], 'regularizer', ['lr'])
+  best = curves.best_variants(analysis.select_runs(both)[0], 'regularizer', ['lr'])
   assert best.set_index('regularizer').loc['none', 'lr'] == '3e-05'
-  assert analysis.top_configurations(both, num=3)['hopper'][1][0] == 'reg_lr/0'
+  assert curves.top_configurations(both, num=3)['hopper'][1][0] == 'reg_lr/0'
   os.makedirs(tmp_path / 'other' / 'reg')
   again = str(tmp_path / 'other' / 'reg' / 'results.csv')
   main.to_csv(again, index=False)
@@ -250,8 +260,8 @@ def test_a_rerun_of_part_of_a_sweep_replaces_its_runs_with_reruns(tmp_path):
   assert dict(zip(both['run_id'], both['avg'])) == {
       'reward_absorbing/r0': 0.1, 'reward_absorbing/r3': 0.4,
       'reward_absorbing_with_absorbing/r0': 0.9, 'reward_absorbing_with_absorbing/r1': 0.8}
-  _, summary = analyze.analyze(paths, str(tmp_path / 'out'), num_halves=2, bootstrap_reps=10,
-                               min_runs=1, reruns=True)
+  _, summary = pipeline.run(paths, str(tmp_path / 'out'), pipeline.Options(
+      num_halves=2, bootstrap_reps=10, min_runs=1, reruns=True))
   assert summary['replaced_by_reruns'] == 2 and summary['counts']['runs'] == 4
   assert (f'Results: `{paths[0]}`, `{paths[1]}`. With `--reruns`: 2 runs of a file replaced' in
           (tmp_path / 'out' / 'report.md').read_text())
@@ -273,17 +283,16 @@ def planted(tmp_path_factory):
 def test_analyze_recovers_planted_effects_and_writes_the_report(planted, tmp_path):
   out = str(tmp_path / 'analysis')
   choices = ['regularizer', 'gail_input', 'gail_reward', 'discount', 'batch_size']
-  tables, summary = analyze.analyze(planted, out, choices=choices, num_halves=4,
-                                    bootstrap_reps=50, num_interactions=1,
-                                    pairs=[('regularizer', 'discount')],
-                                    best_variant=('regularizer', ['discount']))
-  imp = tables['importance']
+  tables, summary = pipeline.run(planted, out, pipeline.Options(
+      choices=choices, num_halves=4, bootstrap_reps=50, num_interactions=1,
+      pairs=[('regularizer', 'discount')], best_variant=('regularizer', ['discount'])))
+  imp = tables.importance
   assert imp.iloc[0]['choice'] == 'regularizer' and imp.iloc[0]['best_value'] == 'gp'
   assert imp.iloc[0]['importance'] > 0.2 > imp.iloc[1]['importance']  # 0.4 x 0.55 (a ramp's avg).
   top = summary['strongest_interactions'][0]
   assert {top['choice_a'], top['choice_b']} == {'gail_input', 'gail_reward'}
   assert summary['counts']['not_done'] > 0 and summary['pairs'][0] == ['regularizer', 'discount']
-  assert len(tables['best_variants']) == 10 * 8  # Every task x regularizer.
+  assert len(tables.best_variants) == 10 * 8  # Every task x regularizer.
   for name in ('percentiles', 'top5', 'quantiles', 'importance', 'interactions', 'iqm',
                'budget', 'best_variants'):
     assert os.path.getsize(os.path.join(out, f'{name}.csv')) > 0
@@ -306,7 +315,7 @@ def test_best_variant_per_task_and_value():
           bonus = 2.0 if lr == best_lr else 0.0
           rows.append((task, seed_score + bonus + (reg == 'gp'), {'regularizer': reg, 'lr': lr}))
   runs = analysis.select_runs(table(rows, ['regularizer', 'lr']))[0]
-  best = analysis.best_variants(runs, 'regularizer', ['lr']).set_index(['task', 'regularizer'])
+  best = curves.best_variants(runs, 'regularizer', ['lr']).set_index(['task', 'regularizer'])
   assert best.loc[('hopper', 'gp'), 'lr'] == 'a' and best.loc[('ant', 'none'), 'lr'] == 'b'
   assert best.loc[('hopper', 'gp'), 'mean'] == 3.5 and best.loc[('ant', 'none'), 'mean'] == 2.5
   assert best.loc[('ant', 'gp'), 'n_runs'] == 2 and len(best) == 4
@@ -326,21 +335,21 @@ def test_a_choice_set_by_another_gets_no_interaction_and_is_named_in_the_importa
                 'step_0': 20000 + seed, 'step_1': 40000 + seed, 'avg': 0.3 + 0.1 * i,
                 'final': 0.5, 'status': 'done', 'obs_normalization': 'online' if i % 2 else ''})
   runs = analysis.select_runs(results.clean(pd.DataFrame(out)))[0]
-  assert analysis.sets(runs, 'regularizer', 'gail_discriminator_learning_rate')
-  assert not analysis.sets(runs, 'gail_discriminator_learning_rate', 'regularizer')
-  assert not analysis.sets(runs, 'regularizer', 'seed')  # Two seeds per regularizer.
+  assert interactions.sets(runs, 'regularizer', 'gail_discriminator_learning_rate')
+  assert not interactions.sets(runs, 'gail_discriminator_learning_rate', 'regularizer')
+  assert not interactions.sets(runs, 'regularizer', 'seed')  # Two seeds per regularizer.
   (tmp_path / 'figures').mkdir()
   stale = ['choice_obs_normalization.png',
            'interaction_regularizer__gail_discriminator_learning_rate.png']
   for name in stale + ['notes.txt']:  # A previous analysis's figures, and a user's file.
     (tmp_path / 'figures' / name).write_text('')
-  tables, summary = analyze.analyze(
-      pd.DataFrame(out), str(tmp_path), num_halves=2, bootstrap_reps=10, min_runs=1,
+  tables, summary = pipeline.run(pd.DataFrame(out), str(tmp_path), pipeline.Options(
+      num_halves=2, bootstrap_reps=10, min_runs=1,
       pairs=[('regularizer', 'gail_discriminator_learning_rate')],
-      best_variant=('regularizer', ['gail_discriminator_learning_rate']))
+      best_variant=('regularizer', ['gail_discriminator_learning_rate'])))
   assert summary['set_by'] == {'gail_discriminator_learning_rate': 'regularizer'}
-  assert summary['pairs'] == [] and len(tables['interactions']) == 0
-  imp = tables['importance'].set_index('choice')['set_by']
+  assert summary['pairs'] == [] and len(tables.interactions) == 0
+  imp = tables.importance.set_index('choice')['set_by']
   assert imp['gail_discriminator_learning_rate'] == 'regularizer' and imp['regularizer'] == ''
   text = (tmp_path / 'report.md').read_text()
   assert 'regularizer sets gail_discriminator_learning_rate' in text and '× ' not in text
@@ -349,25 +358,25 @@ def test_a_choice_set_by_another_gets_no_interaction_and_is_named_in_the_importa
   assert not any((tmp_path / 'figures' / name).exists() for name in stale)
   assert (tmp_path / 'figures' / 'choice_regularizer.png').exists()
   assert (tmp_path / 'figures' / 'notes.txt').exists()
-  gp = tables['best_variants'].set_index('regularizer').loc['gp']
+  gp = tables.best_variants.set_index('regularizer').loc['gp']
   assert gp['norm_eval_1'] == pytest.approx(0.75) and gp['step_1'] == 40000.5
 
 
 def test_best_variant_figure_plots_env_steps_with_readable_labels(tmp_path, monkeypatch):
   saved = []
-  monkeypatch.setattr(report, '_save', lambda fig, path: saved.append(fig))
+  monkeypatch.setattr(figures, '_save', lambda fig, path: saved.append(fig))
   best = pd.DataFrame([{'task': 'hopper', 'regularizer': r, 'norm_eval_0': 0.1, 'norm_eval_1': y,
                         'step_0': 20000.0, 'step_1': 40000.0} for r, y in (('gp', 0.9),
                                                                             ('none', 0.3))])
   best['gail_discriminator_learning_rate'] = [3e-5, 1e-6]
-  report.best_variant_figure(str(tmp_path / 'b.png'), best, 'regularizer',
+  figures.best_variant_figure(str(tmp_path / 'b.png'), best, 'regularizer',
                              ['gail_discriminator_learning_rate'])
   ax = saved[0].axes[0]
   assert ax.get_xlabel() == 'env steps (thousands)'
   assert [list(line.get_xdata()) for line in ax.get_lines()[:2]] == [[20.0, 40.0]] * 2
   # Each value is labelled with the variant it is shown at.
   assert [t.get_text() for t in ax.get_legend().get_texts()] == ['gp (3e-05)', 'none (1e-06)']
-  report.best_variant_figure(str(tmp_path / 'b.png'), best.drop(columns=['step_0', 'step_1']),
+  figures.best_variant_figure(str(tmp_path / 'b.png'), best.drop(columns=['step_0', 'step_1']),
                              'regularizer')
   assert saved[1].axes[0].get_xlabel() == 'evaluation'
   # The x tick labels and the axis label lie inside the figure (a one-row grid's bottom margin
@@ -391,7 +400,7 @@ def test_cell_curves_average_return_and_episode_length_per_cell(tmp_path):
                 'ep_len_0': 10.0 + seed, 'ep_len_1': (20.0 if short else 900.0) + seed,
                 'step_0': 5000, 'step_1': 10000, 'avg': 0.3, 'final': 0.5, 'status': 'done'})
   runs = analysis.select_runs(results.clean(pd.DataFrame(out)))[0]
-  cells = analysis.cell_curves(runs, ['gail_reward', 'explicit_absorbing_state'])
+  cells = curves.cell_curves(runs, ['gail_reward', 'explicit_absorbing_state'])
   assert len(cells) == 4 * 2 and set(cells['n_runs']) == {2}
   cell = cells.set_index(['gail_reward', 'explicit_absorbing_state', 'eval_index'])
   assert cell.loc[('log_d', 'False', 1), 'episode_length'] == 20.5
@@ -399,10 +408,11 @@ def test_cell_curves_average_return_and_episode_length_per_cell(tmp_path):
   assert cell.loc[('airl', 'True', 1), 'normalized_return'] == pytest.approx(0.55)
   assert cell.loc[('airl', 'True', 1), 'env_steps'] == 10000
   with pytest.raises(results.ResultsError, match='No column'):
-    analysis.cell_curves(runs, ['regularizer'])
-  tables, _ = analyze.analyze(pd.DataFrame(out), str(tmp_path), num_halves=2, bootstrap_reps=10,
-                              min_runs=1, cells=['gail_reward', 'explicit_absorbing_state'])
-  assert len(tables['cells']) == 8 and (tmp_path / 'cells.csv').exists()
+    curves.cell_curves(runs, ['regularizer'])
+  tables, _ = pipeline.run(pd.DataFrame(out), str(tmp_path), pipeline.Options(
+      num_halves=2, bootstrap_reps=10, min_runs=1,
+      cells=['gail_reward', 'explicit_absorbing_state']))
+  assert len(tables.cells) == 8 and (tmp_path / 'cells.csv').exists()
   assert (tmp_path / 'figures' / 'cells.png').exists()
   # The cells are the choices alone (env_steps, a column beside them, once made every point a
   # cell of its own and the figure empty).
@@ -413,8 +423,8 @@ def test_cell_curves_average_return_and_episode_length_per_cell(tmp_path):
 def test_cell_figure_tells_the_values_of_a_single_choice_apart_by_colour(tmp_path, monkeypatch):
   """With one --cells choice every value gets a colour of its own (they once shared one and were
   told apart by line style alone); with two, the first choice's values get the colours."""
-  figures = []
-  monkeypatch.setattr(report, '_save', lambda fig, path: figures.append(fig))
+  drawn = []
+  monkeypatch.setattr(figures, '_save', lambda fig, path: drawn.append(fig))
   rows = [{'task': 'hopper', 'obs_normalization': v, 'gail_reward': r, 'eval_index': i,
            'env_steps': 1000 * (i + 1), 'normalized_return': 0.5, 'episode_length': 100.0}
           for v in ('none', 'fixed', 'online') for r in ('airl', 'log_d') for i in range(2)]
@@ -422,10 +432,10 @@ def test_cell_figure_tells_the_values_of_a_single_choice_apart_by_colour(tmp_pat
   colours = lambda fig: {line.get_label(): line.get_color() for line in fig.axes[0].get_lines()
                          if not line.get_label().startswith('_')}
   one = cells[cells['gail_reward'] == 'airl']
-  report.cells_figure(str(tmp_path / 'one.png'), one, ['obs_normalization'])
-  assert len(set(colours(figures[-1]).values())) == 3
-  report.cells_figure(str(tmp_path / 'two.png'), cells, ['obs_normalization', 'gail_reward'])
-  two = colours(figures[-1])
+  figures.cells_figure(str(tmp_path / 'one.png'), one, ['obs_normalization'])
+  assert len(set(colours(drawn[-1]).values())) == 3
+  figures.cells_figure(str(tmp_path / 'two.png'), cells, ['obs_normalization', 'gail_reward'])
+  two = colours(drawn[-1])
   assert len(two) == 6 and len(set(two.values())) == 3
   assert two['none, airl'] == two['none, log_d'] != two['fixed, airl']
 
@@ -447,9 +457,9 @@ def test_raw_scores_analyse_runs_of_a_task_without_an_expert_score(tmp_path):
     analysis.select_runs(results.clean(df), 'raw_final', 'zero')
   assert analysis.select_runs(results.clean(df), 'avg')[1]['unscored'] == 2
   with pytest.raises(results.ResultsError, match=r'--score=raw_avg analyses raw returns'):
-    analyze.analyze(str(tmp_path / 'r.csv'), str(tmp_path / 'out'), figures=False)
-  _, summary = analyze.analyze(str(tmp_path / 'r.csv'), str(tmp_path / 'out'), 'raw_avg',
-                               figures=False, min_runs=1)
+    pipeline.run(str(tmp_path / 'r.csv'), str(tmp_path / 'out'), pipeline.Options(figures=False))
+  _, summary = pipeline.run(str(tmp_path / 'r.csv'), str(tmp_path / 'out'),
+                            pipeline.Options(score='raw_avg', figures=False, min_runs=1))
   assert summary['counts']['analysed'] == 2 and summary['score'] == 'raw_avg'
 
 
@@ -488,16 +498,15 @@ statement = "Humanoid"
 why = "not in these runs"
 ''')
   out = str(tmp_path / 'analysis')
-  tables, summary = analyze.analyze(planted, out, choices=['regularizer', 'gail_input',
-                                                          'gail_reward'],
-                                    num_halves=4, bootstrap_reps=10, num_interactions=0,
-                                    min_runs=5, claims=claims.load(str(path)))
-  verdicts = dict(zip(tables['claims']['id'], tables['claims']['verdict']))
+  tables, summary = pipeline.run(planted, out, pipeline.Options(
+      choices=['regularizer', 'gail_input', 'gail_reward'], num_halves=4, bootstrap_reps=10,
+      num_interactions=0, min_runs=5, claims=claims.load(str(path))))
+  verdicts = dict(zip(tables.claims['id'], tables.claims['verdict']))
   # The interaction's 27 configurations of log_d with s, a handful of them with gp (+0.4 on top),
   # make a two-peaked cell whose 95th percentile hangs on those few: the percentile's test cannot
   # resolve it, and the rank test, which sees every run, says so as a second opinion.
   assert verdicts == {'gp': 'agrees', 'log_d-with-s': 'not resolved'}
-  s_row = tables['claims'].set_index('id').loc['log_d-with-s']
+  s_row = tables.claims.set_index('id').loc['log_d-with-s']
   assert s_row['rank_p'] < 0.01 and s_row['second_opinion_differs']
   assert ['gail_input', 'gail_reward'] in summary['pairs']
   assert pd.read_csv(os.path.join(out, 'claims.csv'))['verdict'].tolist() == [
@@ -509,7 +518,7 @@ why = "not in these runs"
 def test_spread_at_all_runs_is_the_median_std_of_the_percentiles_and_larger_on_fewer(planted):
   runs = analysis.select_runs(results.read_results([planted]))[0]
   choices = ['regularizer', 'gail_input']
-  spread = analysis.spread_by_runs(runs, 'avg', (0.25, 1.0), draws=3, num_halves=4,
+  spread = aggregates.spread_by_runs(runs, 'avg', (0.25, 1.0), draws=3, num_halves=4,
                                    choices=choices).set_index('fraction')
   p = analysis.conditional_percentile(analysis.Prepared(runs, 'avg', choices), num_halves=4)
   full = p[p['group'] == 'all']['p95_std']
@@ -523,16 +532,16 @@ def test_spread_at_all_runs_is_the_median_std_of_the_percentiles_and_larger_on_f
 def test_spread_exponent_fits_a_power_of_the_runs():
   # std = 0.2 (n / 10)^-0.5 at 10, 40 and 90 runs: b = -0.5.
   spread = pd.DataFrame({'runs_per_task': [10.0, 40.0, 90.0], 'p95_std': [0.2, 0.1, 0.2 / 3]})
-  assert analysis.spread_exponent(spread) == pytest.approx(-0.5)
-  assert analysis.spread_exponent(spread.assign(p95_std=0.1)) == pytest.approx(0.0)
-  assert math.isnan(analysis.spread_exponent(spread.iloc[:1]))
+  assert aggregates.spread_exponent(spread) == pytest.approx(-0.5)
+  assert aggregates.spread_exponent(spread.assign(p95_std=0.1)) == pytest.approx(0.0)
+  assert math.isnan(aggregates.spread_exponent(spread.iloc[:1]))
 
 
 def test_project_runs_adds_the_spread(planted, tmp_path):
   out = str(tmp_path / 'analysis')
-  _, summary = analyze.analyze(planted, out, choices=['regularizer'], num_halves=4,
-                               bootstrap_reps=10, num_interactions=0, min_runs=5,
-                               project_runs=1600)
+  _, summary = pipeline.run(planted, out, pipeline.Options(
+      choices=['regularizer'], num_halves=4, bootstrap_reps=10, num_interactions=0, min_runs=5,
+      project_runs=1600))
   spread = summary['spread']
   n = analysis.select_runs(results.read_results([planted]))[0].groupby(
       'task').size().mean()
@@ -571,3 +580,22 @@ def test_the_analysis_command_prints_no_log_lines_of_matplotlib(tmp_path):
   assert out.returncode == 0, out.stderr
   assert (tmp_path / 'mpl').exists()  # Matplotlib built its cache in this run.
   assert not [line for line in out.stderr.splitlines() if 'font_manager' in line], out.stderr
+
+
+def test_a_new_statistic_is_its_stage(tmp_path, monkeypatch):
+  """A stage added to STAGES has its table written as NAME.csv and its section in the report,
+  with nothing else to edit; every stage of ailgin's own is a typed field of Tables."""
+  assert [s.name for s in stages.STAGES] == [
+      f.name for f in dataclasses.fields(stages.Tables)]
+  def count(inputs, tables):
+    return inputs.runs.groupby('task').size().rename('n').reset_index()
+  def section(page, tables):
+    return ['## Runs per task', '', f'{len(tables.runs_per_task)} tasks.', '']
+  monkeypatch.setattr(stages, 'STAGES', (*stages.STAGES,
+                                         stages.Stage('runs_per_task', count, section)))
+  rows = [(task, 0.1 * i, {'c': 'ab'[i % 2]}) for task in ('ant', 'hopper') for i in range(6)]
+  tables, _ = pipeline.run(table(rows, ['c']), str(tmp_path),
+                           pipeline.Options(num_halves=2, bootstrap_reps=10, min_runs=1))
+  assert list(tables.runs_per_task['n']) == [6, 6]
+  assert pd.read_csv(tmp_path / 'runs_per_task.csv')['n'].tolist() == [6, 6]
+  assert '## Runs per task\n\n2 tasks.' in (tmp_path / 'report.md').read_text()

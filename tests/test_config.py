@@ -1,7 +1,6 @@
 import csv
 import dataclasses
 import glob
-import hashlib
 import importlib
 import io
 import json
@@ -51,18 +50,46 @@ def test_categorical_options_and_infinity():
 
 
 def test_the_registry_options_are_the_registered_parts():
-  """C8, C30 and C45 list exactly the learners, rewards and regularizers that exist, and C40's
-  condition names exactly the learners with a stochastic policy."""
+  """C8, C30 and C45 list exactly the learners, rewards and regularizers that exist, each
+  learner's entry names its classes, and each regularizer's row names functions that exist."""
   from ailgin import rl  # pylint: disable=import-outside-toplevel
-  from ailgin.discriminator import regularizers, rewards  # pylint: disable=import-outside-toplevel
+  from ailgin.discriminator import regularizers  # pylint: disable=import-outside-toplevel
   by = registry.BY_NAME
-  assert by['direct_rl_algorithm'].options == tuple(rl.LEARNERS)
+  assert by['direct_rl_algorithm'].options == ('sac', 'td3', 'd4pg', 'ppo') == tuple(rl.LEARNERS)
   assert by['gail_reward'].options == tuple(rewards.REWARDS)
   assert by['regularizer'].options == tuple(regularizers.REGULARIZERS)
-  default_by = by['gail_discriminator_learning_rate'].default_by
-  assert tuple(default_by[1]) == tuple(regularizers.REGULARIZERS)
-  stochastic = tuple(n for n, (_, cls) in rl.LEARNERS.items() if cls.stochastic)
-  assert by['subtract_logp'].condition == ('direct_rl_algorithm', stochastic)
+  for name in rl.LEARNERS:
+    config_cls, learner_cls = rl.get(name)
+    assert dataclasses.is_dataclass(config_cls) and callable(learner_cls.update), name
+  for name, row in regularizers.REGULARIZERS.items():
+    assert callable(getattr(regularizers, row.loss)), name
+    assert callable(getattr(regularizers, row.optimizer)), name
+
+
+def test_a_new_learner_or_regularizer_needs_no_second_edit(monkeypatch):
+  """One catalog entry of a learner (off-policy, deterministic) and one row of a regularizer are
+  all the registry needs: C8 and C45 offer them, C27/C28/C33/C56 apply to the learner and C40
+  does not, C42 has its default under the regularizer."""
+  from ailgin import discriminator as discriminator_pkg  # pylint: disable=import-outside-toplevel
+  from ailgin import rl  # pylint: disable=import-outside-toplevel
+  monkeypatch.setitem(rl.LEARNERS, 'mine', rl.Learner('my_rl', 'Mine', 'MineLearner',
+                                                      on_policy=False, stochastic=False))
+  monkeypatch.setitem(discriminator_pkg.REGULARIZERS, 'my_reg',
+                      discriminator_pkg.Regularizer(2e-5, spectral_norm=True, dropout=True))
+  try:
+    fresh = importlib.reload(registry)
+    by = fresh.BY_NAME
+    assert 'mine' in by['direct_rl_algorithm'].options and 'my_reg' in by['regularizer'].options
+    for name in ('samples_per_insert', 'max_replay_size', 'expert_replay',
+                 'grad_updates_per_batch'):
+      assert 'mine' in by[name].condition[1], name
+    assert 'mine' not in by['subtract_logp'].condition[1]
+    assert by['gail_discriminator_learning_rate'].conditional_default(
+        {'regularizer': 'my_reg'}) == 2e-5
+  finally:
+    monkeypatch.undo()
+    importlib.reload(registry)
+  assert 'mine' not in registry.BY_NAME['direct_rl_algorithm'].options
 
 
 def test_sweep_values_follow_the_appendix():
@@ -143,28 +170,6 @@ def test_reward_bindings_reach_make_reward_fn():
   np.testing.assert_allclose(fn(jnp.array([-1.0, 2.0])), [0.36787944, -1.0], rtol=1e-6)
 
 
-FIXTURE_9E36739 = os.path.join(os.path.dirname(__file__), 'data', 'config-9e36739-hopper.gin')
-# The bindings with which 9e36739's ailgin-train wrote that config text (its checkpoint hash).
-FIXTURE_BINDINGS = ['num_env_steps=3000', 'num_evaluations=1', 'eval_episodes=2',
-                    'min_replay_size=1000', 'bc_steps=10']
-
-
-def test_a_run_config_rewritten_as_9e36739_wrote_it_matches_that_codes_text():
-  """A checkpoint's config hash is of gin.config_str(); 9e36739 bound these fields as
-  Experiment.<x>. legacy_config_str must give that code's text exactly (the line wrapping
-  included: ImitationConfig.discriminator_to_rl_updates_ratio wraps, Experiment's does not), or
-  its checkpoints would be refused."""
-  from ailgin.run import configs  # pylint: disable=import-outside-toplevel
-  config.parse(['launch/hopper.gin'], FIXTURE_BINDINGS)
-  with open(FIXTURE_9E36739) as f:
-    old = f.read()
-  text = gin.config_str()
-  assert text != old and 'ImitationConfig.discriminator_to_rl_updates_ratio = \\\n' in text
-  assert configs.legacy_config_str(text) == old
-  assert configs.config_hashes()[1] == hashlib.sha256(old.encode()).hexdigest()
-  config.parse(['launch/hopper.gin'], FIXTURE_BINDINGS[1:] + ['num_env_steps=3001'])
-  assert configs.config_hashes()[1] != hashlib.sha256(old.encode()).hexdigest()
-
 
 @pytest.mark.parametrize('binding,new', [('Experiment.num_env_steps = 10', 'RunConfig'),
                                          ('Experiment.batch_size = 64', 'ReplayConfig'),
@@ -233,7 +238,7 @@ def test_missing_gin_file():
 
 def test_inactive_sub_choice_is_allowed_and_recorded():
   resolved = config.parse([], ["regularizer = 'none'", 'gp_coef = 10.0'], finalize=False)
-  rec = config.record(resolved)
+  rec = registry.record(resolved)
   assert rec['C47'] == {'name': 'gp_coef', 'value': 10.0, 'active': False}
   assert rec['C45']['active'] and rec['C42']['value'] == 1e-6
 

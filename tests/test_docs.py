@@ -11,6 +11,10 @@ spec = importlib.util.spec_from_file_location(
     'generate', os.path.join(config.REPO_ROOT, 'docs', 'generate.py'))
 generate = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(generate)
+spec = importlib.util.spec_from_file_location(
+    'extension_points', os.path.join(config.REPO_ROOT, 'bench', 'extension_points.py'))
+extension_points = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(extension_points)
 LINK = re.compile(r'\[[^\]]*\]\(([^)\s]+)\)')
 
 
@@ -90,3 +94,16 @@ def test_the_readme_is_short_and_its_test_command_is_ci_s():
   assert 'python3 -m pytest -q tests' in ci
   for check in ('ruff check .', 'mypy ailgin'):
     assert f'python -m {check}' in readme and f'python3 -m {check}' in ci, check
+
+
+def test_the_architecture_guide_names_files_that_exist():
+  """Each extension point of docs/architecture.md names its files and its test, and each of them
+  exists (a renamed or moved module fails here)."""
+  points = extension_points.extension_points(_read('docs/architecture.md'))
+  assert set(points) >= {'A reward function', 'A regularizer', 'An RL algorithm',
+                         'A choice (C57)', 'An analysis statistic', 'A task'}
+  missing = [(title, path) for title, (files, tests) in points.items()
+             for path in files + tests if not os.path.exists(os.path.join(config.REPO_ROOT, path))]
+  assert not missing
+  assert all(tests for _, tests in points.values())
+  assert points['An analysis statistic'][0] == ['ailgin/study/stages.py']

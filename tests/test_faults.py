@@ -104,11 +104,11 @@ def _sweep_file(path, **fields):
 
 def test_a_dry_run_writes_nothing(tmp_path, capsys):
   sweep = _sweep_file(tmp_path / 's.toml')
-  runner.run_sweep(sweep, str(tmp_path / 'dir'), dry_run=True)
+  runner.print_commands(sweep, str(tmp_path / 'dir'))
   assert len(capsys.readouterr().out.splitlines()) == 2 and not (tmp_path / 'dir').exists()
   runner.record(sweep, str(tmp_path / 'dir'))
   before = (tmp_path / 'dir' / store.INDEX).read_bytes()
-  runner.run_sweep(sweep, str(tmp_path / 'dir'), dry_run=True)
+  runner.print_commands(sweep, str(tmp_path / 'dir'))
   assert (tmp_path / 'dir' / store.INDEX).read_bytes() == before
 
 
@@ -301,6 +301,23 @@ CHECKPOINT_EDITS = {
                                np.zeros((3, 2), np.float32)}),
         "the replay holds 3 transitions|the replay's obs is float32 of shape"),
 }
+
+
+def test_a_run_folder_of_older_ailgin_is_refused_in_one_line(finished_run, tmp_path):
+  """A folder whose config.gin binds Experiment.<setting> (older ailgin's layout; its checkpoint
+  hashes that text) is not resumed: one line says why and what to do, and nothing is written."""
+  shutil.copytree(finished_run, tmp_path / 'run')
+  os.remove(tmp_path / 'run' / train.RESULT)
+  shutil.copy(os.path.join(os.path.dirname(__file__), 'data', 'config-experiment-layout.gin'),
+              tmp_path / 'run' / 'config.gin')
+  before = (tmp_path / 'run' / checkpoints.CHECKPOINT).read_bytes()
+  proc = _command(['ailgin.commands.train', f'--workdir={tmp_path / "run"}', '--noprogress',
+                   *[f'--gin_files={f}' for f in FILES],
+                   *[f'--gin_bindings={b}' for b in TINY + ['eval_episodes = 3']]])
+  line = _one_line_error(proc)
+  assert 'holds a checkpoint of an older ailgin, whose config.gin binds Experiment.' in line
+  assert 'train again in a new --workdir' in line
+  assert (tmp_path / 'run' / checkpoints.CHECKPOINT).read_bytes() == before
 
 
 @pytest.mark.parametrize('case', sorted(CHECKPOINT_EDITS))

@@ -81,16 +81,17 @@ def test_soft_cross_entropy_matches_the_paper_mixup_loss():
 
 
 def test_a_loss_sees_logit_functions_and_batches_never_the_learner():
-  """The C45 loss contract: a loss gets the config, the logit functions, an opaque state, the
-  batches and a key. Here the "discriminator" is h(x) = sum(obs), its state a step count."""
+  """The C45 loss contract: a loss, built from the config, gets the logit functions, an opaque
+  state, the batches and a key. Here the "discriminator" is h(x) = sum(obs), its state a step
+  count."""
   h = lambda batch: batch.obs.sum(-1)
   logits_fn = regularizers.Logits(train=lambda state, batch, key: (h(batch), state + 1),
                                   eval=lambda state, batch: h(batch))
   expert = transition(jnp.array([[1.0], [2.0]]), jnp.zeros((2, 1)))
   policy = transition(jnp.array([[-1.0], [0.0]]), jnp.zeros((2, 1)))
   cfg = types.SimpleNamespace(entropy_coef=0.5)  # The one field this loss reads.
-  loss, (state, metrics) = regularizers.entropy_loss(cfg, logits_fn, 0, expert, policy,
-                                                     jax.random.PRNGKey(0))
+  loss, (state, metrics) = regularizers.entropy_loss(cfg)(logits_fn, 0, expert, policy,
+                                                       jax.random.PRNGKey(0))
   d = 1 / (1 + np.exp(-np.array([1.0, 2.0, -1.0, 0.0])))  # D on expert then policy inputs.
   cross_entropy = np.mean(np.concatenate([-np.log(d[:2]), -np.log(1 - d[2:])]))
   neg_entropy = np.mean(d * np.log(d) + (1 - d) * np.log(1 - d))

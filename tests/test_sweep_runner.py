@@ -17,9 +17,8 @@ import pandas as pd
 import pytest
 
 from ailgin import config
-from ailgin.commands import analyze
 from ailgin.run import checkpoints, metrics, runio
-from ailgin.study import (executors, exports, monitor, processes, results,
+from ailgin.study import (executors, exports, monitor, pipeline, processes, results,
                           runner as sweep_runner,
                           store, sweeps)
 
@@ -69,10 +68,10 @@ def test_interrupted_sweep_finishes_every_run_exactly_once_and_exports(tmp_path)
   parquet = results.read_results(str(tmp_path / 'results.parquet'))
   pd.testing.assert_frame_equal(parquet, results.read_results(str(out)))
   # The export is the analysis input: the tables come out of it without figures.
-  tables, summary = analyze.analyze(str(out), str(tmp_path / 'analysis'), num_halves=2,
-                                    bootstrap_reps=10, figures=False)
+  tables, summary = pipeline.run(str(out), str(tmp_path / 'analysis'),
+                                 pipeline.Options(num_halves=2, bootstrap_reps=10, figures=False))
   assert summary['counts']['analysed'] == 3 and summary['tasks'] == ['quickstart']
-  assert set(tables['percentiles']['choice']) == set(results.choice_columns(parquet))
+  assert set(tables.percentiles['choice']) == set(results.choice_columns(parquet))
 
 
 def _runs_started_by(pid):
@@ -240,7 +239,7 @@ def test_started_runs_go_first_then_every_configuration_s_first_seed(tmp_path, c
   started = sweep_runner.run_id(1, 'quickstart', 1)
   os.makedirs(os.path.join(workdir, 'runs', started))
   open(os.path.join(workdir, 'runs', started, checkpoints.CHECKPOINT), 'w').close()
-  sweep_runner.run_sweep(sweep, workdir, dry_run=True)
+  sweep_runner.print_commands(sweep, workdir)
   order = _queued(capsys)
   assert order == [started, sweep_runner.run_id(0, 'quickstart', 0),
                    sweep_runner.run_id(1, 'quickstart', 0), sweep_runner.run_id(0, 'quickstart', 1)]
@@ -323,7 +322,7 @@ def test_a_run_whose_result_is_in_its_directory_is_done(tmp_path, capsys):
             'normalized_avg': 0.15, 'normalized_final': 0.2}
   with open(os.path.join(workdir, 'runs', copied, 'result.json'), 'w') as f:
     json.dump(result, f)
-  sweep_runner.run_sweep(sweep, workdir, dry_run=True)
+  sweep_runner.print_commands(sweep, workdir)
   queued = _queued(capsys)
   assert queued == [sweep_runner.run_id(k, 'quickstart', 0) for k in (0, 2)]
   rows = sweep_runner.record(sweep, workdir).rows()  # As the sweep's command records it.
@@ -360,7 +359,7 @@ def test_a_portable_copy_of_a_sweep_goes_on_where_it_stopped(tmp_path, capsys):
   assert not os.path.exists(os.path.join(copy, store.INDEX))  # Read, not written.
   rows = sweep_runner.record(sweep, copy).rows()
   assert monitor.unrecorded_finished(copy, rows) == []
-  sweep_runner.run_sweep(sweep, copy, dry_run=True)
+  sweep_runner.print_commands(sweep, copy)
   queued = _queued(capsys)
   assert queued == [started, sweep_runner.run_id(2, 'quickstart', 0)]
   assert {r['run_id']: r['status'] for r in rows}[done] == 'done'

@@ -9,7 +9,7 @@ import jax
 import numpy as np
 import pytest
 
-from ailgin import config
+from ailgin import config, registry
 from ailgin.commands import train
 from ailgin.run import checkpoints, experiment, expert_policy, metrics, offpolicy, runio
 from helpers import undocumented_metrics
@@ -58,7 +58,7 @@ def test_entry_point_writes_the_run_record(tmp_path):
   assert not undocumented_metrics(workdir)  # docs/metrics.md defines every name logged.
   # Re-launching from the saved operative config alone reproduces every choice.
   resolved = config.parse([str(workdir / 'operative_config.gin')], [], finalize=False)
-  assert runio.jsonable(config.record(resolved)) == choices
+  assert runio.jsonable(registry.record(resolved)) == choices
 
 
 def test_bad_configuration_fails_before_training(tmp_path):
@@ -440,13 +440,15 @@ def test_a_portable_copy_refilled_from_its_policy_snapshots_updates_at_once(tmp_
     raise _Killed()
   monkeypatch.setattr(offpolicy, 'train', killed)
   with pytest.raises(_Killed):
-    train.run(str(copy), 0, FILES, tiny, progress=False, refill_per_snapshot=250)
+    train.run(str(copy), 0, FILES, tiny, progress=False,
+              options=train.RunOptions(refill_per_snapshot=250))
   refilled = checkpoints.load_checkpoint(str(copy))
   # 250 env steps of the one snapshot, plus an absorbing transition for each fall.
   assert refills == [1] and 250 <= refilled['replay']['next_index'] < 300
   assert refilled['state']['step'] == before['step']
   monkeypatch.setattr(offpolicy, 'train', loop)
-  train.run(str(copy), 0, FILES, tiny, progress=False, refill_per_snapshot=250)
+  train.run(str(copy), 0, FILES, tiny, progress=False,
+            options=train.RunOptions(refill_per_snapshot=250))
   assert refills == [1]
   last = metrics.MetricsWriter(str(copy)).read('train')[-1]
   updates = last['rl_updates'] - before['rl_updates']
@@ -455,10 +457,11 @@ def test_a_portable_copy_refilled_from_its_policy_snapshots_updates_at_once(tmp_
   checkpoints.portable_copy(str(run), str(bare))
   shutil.rmtree(bare / expert_policy.SNAPSHOT_DIR)
   with pytest.raises(checkpoints.CheckpointError, match='no policy snapshot up to env step'):
-    train.run(str(bare), 0, FILES, tiny, progress=False, refill_per_snapshot=250)
+    train.run(str(bare), 0, FILES, tiny, progress=False,
+              options=train.RunOptions(refill_per_snapshot=250))
   with pytest.raises(config.ConfigError, match='off-policy learners'):
     train.run(str(tmp_path / 'ppo'), 0, FILES, TINY + PPO_BINDINGS, progress=False,
-              refill_per_snapshot=250)
+              options=train.RunOptions(refill_per_snapshot=250))
 
 
 @pytest.mark.parametrize('algo', ['ppo', 'sac'])

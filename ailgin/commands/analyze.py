@@ -39,19 +39,15 @@ expert score). Cells where a task has fewer than --min_runs runs are flagged
 (few_runs) and hatched in the figures.
 """
 import logging
-import math
-import os
 import sys
 import time
 from typing import Any, List, Optional, Sequence, Tuple
 
 from absl import app
 from absl import flags
-import pandas as pd
 
 from ailgin.commands import cli
-from ailgin.run import runio
-from ailgin.study import analysis, claims as claims_lib, results
+from ailgin.study import analysis, claims as claims_lib, pipeline, results
 
 flags.DEFINE_list('results', None, 'The results table of ailgin-sweep --export (.csv or .parquet); '
                   'several, comma-separated, are analysed as one (run ids prefixed with their '
@@ -106,10 +102,6 @@ class Progress:
       self.last = now
 
 
-def _write_csv(df, path):
-  runio.atomic_write(path, df.to_csv(index=False))
-
-
 def _split(text, flag, form):
   head, sep, tail = (text or '').partition(':')
   if not sep or not head or not tail:
@@ -126,96 +118,16 @@ def parse_best_variant(text: Optional[str]) -> Optional[Tuple[str, List[str]]]:
   return choice, variants.split(',')
 
 
-def analyze(source: Any, out: str, score: str = 'avg', failed: str = 'exclude',
-            choices: Optional[Sequence[str]] = None, pairs: Sequence[Tuple[str, str]] = (),
-            num_interactions: int = 3, num_halves: int = 20, bootstrap_reps: int = 1000,
-            min_runs: int = 20, num_curves: int = 5, seed: int = 0, figures: bool = True,
-            progress: Any = None, best_variant: Optional[Tuple[str, List[str]]] = None,
-            cells: Optional[Sequence[str]] = (), reruns: bool = False,
-            claims: Optional[claims_lib.Claims] = None,
-            project_runs: int = 0, claims_resamples: int = 3000) -> Tuple[dict, dict]:
-  """Runs every analysis of ``source`` (a path, a list of paths analysed as one, or a DataFrame)
-  into directory ``out``, and reads ``claims`` against it; returns the tables and the summary
-  (with each stage's seconds)."""
-  seconds = {}
-
-  def stage(name, fn, *args):
-    start = time.time()
-    out_ = fn(*args)
-    seconds[name] = round(time.time() - start, 2)
-    return out_
-
-  is_table = isinstance(source, pd.DataFrame)
-  df = results.clean(source) if is_table else results.read_results(source, reruns)
-  runs, counts = stage('select', analysis.select_runs, df, score, failed)
-  if not len(runs):
-    hint = (' (their tasks have no expert score: --score=raw_avg analyses raw returns)'
-            if counts['unscored'] and score in results.NORMALIZED_SCORES else '')
-    raise results.ResultsError(f'No run to analyse: {counts}{hint}')
-  prep = stage('prepare', analysis.Prepared, runs, score, choices or None)
-  os.makedirs(out, exist_ok=True)
-  say = progress or (lambda *a: None)
-  tables = {'percentiles': stage('conditional_percentile', analysis.conditional_percentile, prep,
-                                 0.95, num_halves, seed, min_runs, say)}
-  tables['top5'] = stage('top_ratio', analysis.top_ratio, prep)
-  tables['quantiles'] = stage('quantile_table', analysis.quantile_table, runs)
-  present = lambda ps: [(a, b) for a, b in ps if a in prep.choices and b in prep.choices]
-  requested = present(list(pairs) + [p for p in (claims.pairs() if claims else [])
-                                      if p not in pairs])
-  set_by = analysis.set_by(runs, requested + present((best_variant[0], v)
-                                                      for v in best_variant[1])
-                           if best_variant else requested)
-  tables['importance'] = analysis.importance(tables['percentiles'])
-  tables['importance']['set_by'] = [set_by.get(c, '') for c in tables['importance']['choice']]
-  strongest = stage('strongest_interactions', analysis.strongest_interactions, prep,
-                    num_interactions, 0.95, 'all', None, say)
-  chosen = [(a, b) for a, b in requested if set_by.get(a) != b and set_by.get(b) != a]
-  chosen += [p for p in zip(strongest['choice_a'], strongest['choice_b']) if p not in chosen]
-  inter = stage('interaction', lambda: [analysis.interaction(prep, a, b, 0.95, num_halves, seed,
-                                                             min_runs) for a, b in chosen])
-  tables['interactions'] = (pd.concat(inter, ignore_index=True) if inter else
-                            pd.DataFrame(columns=analysis.INTERACTION_COLUMNS))
-  tables['iqm'] = stage('iqm', analysis.iqm, prep, bootstrap_reps, seed, 50, 0.95, say)
-  tables['budget'] = stage('expected_best', analysis.expected_best, prep)
-  if best_variant:
-    tables['best_variants'] = analysis.best_variants(runs, best_variant[0], best_variant[1], score)
-  if cells:
-    tables['cells'] = analysis.cell_curves(runs, list(cells))
-  spread = None
-  if project_runs:  # A sample quantile's std goes as n^-1/2; spread.csv shows these runs' own.
-    tables['spread'] = stage('spread', lambda: analysis.spread_by_runs(
-        runs, score, num_halves=num_halves, seed=seed, choices=prep.choices))
-    now = float(tables['spread']['runs_per_task'].max())
-    spread = {'runs_per_task': project_runs, 'runs_per_task_now': now,
-              'factor': math.sqrt(now / project_runs),
-              'measured_exponent': analysis.spread_exponent(tables['spread'])}
-  if claims:
-    per_task = runs.groupby('task')
-    configs = float((per_task['config_id'].nunique() if 'config_id' in runs else
-                     per_task.size()).mean())
-    tables['claims'] = stage('claims', claims_lib.evaluate, claims, prep, configs,
-                             claims_resamples, seed, min_runs)
-  for name, table in tables.items():
-    _write_csv(table, os.path.join(out, f'{name}.csv'))
-  summary = {'results': None if is_table else source, 'reruns': reruns,
-             'replaced_by_reruns': df.attrs.get('replaced', 0), 'score': score,
-             'counts': counts, 'tasks': prep.tasks, 'groups': {g: list(t) for g, t in
-                                                               prep.groups.items()},
-             'choices': prep.choices, 'pairs': [list(p) for p in chosen], 'set_by': set_by,
-             'strongest_interactions': strongest.to_dict('records'),
-             'num_halves': num_halves, 'bootstrap_reps': bootstrap_reps, 'min_runs': min_runs,
-             'seed': seed,
-             'best_variant': best_variant and [best_variant[0], list(best_variant[1])],
-             'claims': claims and {'file': claims.path, 'tolerance': claims.tolerance,
-                                   'alpha': claims.alpha, 'resamples': claims_resamples,
-                                   'unaddressed': [list(u) for u in claims.unaddressed]},
-             'spread': spread, 'stage_seconds': seconds}
-  if figures:
-    from ailgin.study import report  # pylint: disable=import-outside-toplevel
-    curves = analysis.top_configurations(runs, num_curves, score)
-    stage('figures_and_report', report.write, out, prep, tables, chosen, curves, summary, say)
-  runio.write_json(os.path.join(out, 'summary.json'), summary)
-  return tables, summary
+def options_from_flags() -> pipeline.Options:
+  return pipeline.Options(
+      score=FLAGS.score, failed=FLAGS.failed, choices=FLAGS.choices,
+      pairs=parse_pairs(FLAGS.pairs), num_interactions=FLAGS.num_interactions,
+      num_halves=FLAGS.num_halves, bootstrap_reps=FLAGS.bootstrap_reps, min_runs=FLAGS.min_runs,
+      num_curves=FLAGS.num_curves, seed=FLAGS.stats_seed, figures=FLAGS.figures,
+      best_variant=parse_best_variant(FLAGS.best_variant) if FLAGS.best_variant else None,
+      cells=FLAGS.cells, reruns=FLAGS.reruns,
+      claims=claims_lib.load(FLAGS.claims) if FLAGS.claims else None,
+      project_runs=FLAGS.project_runs, claims_resamples=FLAGS.claims_resamples)
 
 
 def main(argv: Sequence[str]) -> None:
@@ -227,14 +139,7 @@ def main(argv: Sequence[str]) -> None:
   # Before pyplot is imported: its font manager's INFO lines would reach absl's stderr.
   logging.getLogger('matplotlib').setLevel(logging.WARNING)
   try:
-    claims = claims_lib.load(FLAGS.claims) if FLAGS.claims else None
-    _, summary = analyze(FLAGS.results, out, FLAGS.score, FLAGS.failed, FLAGS.choices,
-                         parse_pairs(FLAGS.pairs), FLAGS.num_interactions, FLAGS.num_halves,
-                         FLAGS.bootstrap_reps, FLAGS.min_runs, FLAGS.num_curves, FLAGS.stats_seed,
-                         FLAGS.figures, Progress(),
-                         parse_best_variant(FLAGS.best_variant) if FLAGS.best_variant else None,
-                         FLAGS.cells, FLAGS.reruns, claims, FLAGS.project_runs,
-                         FLAGS.claims_resamples)
+    _, summary = pipeline.run(FLAGS.results, out, options_from_flags(), Progress())
   except (results.ResultsError, claims_lib.ClaimsError) as e:
     sys.exit(f'ailgin-analyze: {e}')
   c = summary['counts']

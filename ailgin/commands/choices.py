@@ -65,7 +65,7 @@ def rows(patterns: Sequence[str] = (), experiments: Sequence[str] = registry.EXP
       row['default_note'] = c.default_note
     if resolved is not None:
       row['resolved'] = runio.jsonable(resolved[c.name])
-      row['active'] = config.is_active(c, resolved)
+      row['active'] = registry.is_active(c, resolved)
     out.append(row)
   return out
 

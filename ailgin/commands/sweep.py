@@ -62,62 +62,66 @@ DRIVER_STOP = ('stopping: no new run starts, the running ones are passed the sig
                'their checkpoints')
 
 
-def main(argv: Sequence[str]) -> None:
-  if len(argv) > 1:
-    raise app.UsageError(f'Unexpected arguments: {argv[1:]}')
-  # Imported once the flags are parsed, so that --help and --version answer at once.
+def _unpack(workdir: str) -> None:
+  from ailgin.study.exports import unpack  # pylint: disable=import-outside-toplevel
+  try:
+    count = unpack(FLAGS.unpack, workdir)
+  except (OSError, ValueError) as e:
+    sys.exit(f'ailgin-sweep: {e}')
+  print(f'{workdir}: {count} runs from {FLAGS.unpack}; the sweep\'s command with this --workdir '
+        'records them and runs the rest')
+
+
+def _portable_copy(workdir: str, copy: str) -> None:
+  from ailgin.study.exports import portable_copy  # pylint: disable=import-outside-toplevel
+  try:
+    finished, left_out = portable_copy(workdir, copy)
+  except OSError as e:
+    sys.exit(f'ailgin-sweep: {e}')
+  print(f'{copy}: finished runs {finished}; started runs left out (they start again) '
+        f'{left_out}')
+
+
+def _status_or_export(workdir: str) -> None:
+  """--status: the index's summary, the running runs' progress, the failed runs' errors;
+  --export: the results table."""
+  # pylint: disable=import-outside-toplevel
+  from ailgin.study.exports import export
+  from ailgin.study.monitor import attempt_lines, run_lines, summary, unrecorded_finished
+  from ailgin.study.store import driver_running, read_index
+  try:
+    rows = read_index(workdir)
+  except RuntimeError as e:
+    sys.exit(f'ailgin-sweep: {e}')
+  unrecorded = unrecorded_finished(workdir, rows)
+  note = (f'{len(unrecorded)} finished runs in {workdir}/runs are not recorded in its index '
+          '(a portable copy has none): the sweep\'s command with this --workdir records them')
+  if FLAGS.export:
+    if unrecorded:
+      sys.exit(f'ailgin-sweep: not exported: {note}')
+    export(rows, FLAGS.export)
+    print(f'wrote {len(rows)} runs to {FLAGS.export}')
+    return
+  print(summary(rows, workdir))
+  for line in run_lines(workdir, rows) + attempt_lines(workdir):
+    print(line)
+  if unrecorded:
+    print(note)
+  if any(r['status'] == 'running' for r in rows) and not driver_running(workdir):
+    print('no driver is running: the runs marked running were interrupted; the sweep\'s '
+          'command resumes them')
+
+
+def _run(workdir: str) -> None:
+  """Runs the sweep's unfinished runs (or, with --dry_run, prints their commands)."""
   # pylint: disable=import-outside-toplevel
   from ailgin import config
   from ailgin.run import runio, stopping
   from ailgin.study import sweeps
   from ailgin.study.executors import RayExecutor
-  from ailgin.study.exports import export, portable_copy, unpack
-  from ailgin.study.monitor import attempt_lines, run_lines, summary, unrecorded_finished
+  from ailgin.study.monitor import summary
   from ailgin.study.processes import forward_import_paths
-  from ailgin.study.runner import run_sweep
-  from ailgin.study.store import driver_running, read_index
-  # Absolute once, here: runs start in other directories (and on other nodes).
-  workdir = os.path.abspath(cli.require_workdir())
-  if FLAGS.unpack:
-    try:
-      count = unpack(FLAGS.unpack, workdir)
-    except (OSError, ValueError) as e:
-      sys.exit(f'ailgin-sweep: {e}')
-    print(f'{workdir}: {count} runs from {FLAGS.unpack}; the sweep\'s command with this --workdir '
-          'records them and runs the rest')
-    return
-  if cli.PORTABLE_COPY.value:
-    try:
-      finished, left_out = portable_copy(workdir, cli.PORTABLE_COPY.value)
-    except OSError as e:
-      sys.exit(f'ailgin-sweep: {e}')
-    print(f'{cli.PORTABLE_COPY.value}: finished runs {finished}; started runs left out (they '
-          f'start again) {left_out}')
-    return
-  if FLAGS.status or FLAGS.export:
-    try:
-      rows = read_index(workdir)
-    except RuntimeError as e:
-      sys.exit(f'ailgin-sweep: {e}')
-    unrecorded = unrecorded_finished(workdir, rows)
-    if unrecorded:
-      note = (f'{len(unrecorded)} finished runs in {workdir}/runs are not recorded in its index '
-              '(a portable copy has none): the sweep\'s command with this --workdir records them')
-      if FLAGS.export:
-        sys.exit(f'ailgin-sweep: not exported: {note}')
-    if FLAGS.export:
-      export(rows, FLAGS.export)
-      print(f'wrote {len(rows)} runs to {FLAGS.export}')
-    else:
-      print(summary(rows, workdir))
-      for line in run_lines(workdir, rows) + attempt_lines(workdir):
-        print(line)
-      if unrecorded:
-        print(note)
-      if any(r['status'] == 'running' for r in rows) and not driver_running(workdir):
-        print('no driver is running: the runs marked running were interrupted; the sweep\'s '
-              'command resumes them')
-    return
+  from ailgin.study.runner import print_commands, run_sweep
   if not FLAGS.sweep:
     raise app.UsageError('--sweep is required (unless --status or --export).')
   try:
@@ -125,6 +129,12 @@ def main(argv: Sequence[str]) -> None:
   except (sweeps.SweepError, config.ConfigError) as e:
     sys.exit(f'ailgin-sweep: {e}')
   forward_import_paths(sweep.path)
+  if FLAGS.dry_run:
+    try:
+      print_commands(sweep, workdir, FLAGS.max_runs)
+    except RuntimeError as e:
+      sys.exit(f'ailgin-sweep: {e}')
+    return
   program = cli.program_name(__name__)
 
   def handle_signals():
@@ -139,11 +149,10 @@ def main(argv: Sequence[str]) -> None:
                         FLAGS.ray_max_retries, cores_per_run=FLAGS.cores_per_run)
       handle_signals()
       return ray
-  if not FLAGS.dry_run:
-    handle_signals()
+  handle_signals()
   try:
-    rows = run_sweep(sweep, workdir, FLAGS.workers, FLAGS.max_runs, FLAGS.dry_run,
-                     executor=executor, cores_per_run=FLAGS.cores_per_run)
+    rows = run_sweep(sweep, workdir, FLAGS.workers, FLAGS.max_runs, executor=executor,
+                     cores_per_run=FLAGS.cores_per_run)
   except RuntimeError as e:
     sys.exit(f'ailgin-sweep: {e}')
   except stopping.Stopped as e:
@@ -151,8 +160,23 @@ def main(argv: Sequence[str]) -> None:
           'wrote their checkpoints and are pending again; the same command resumes the sweep: '
           f'{runio.command_line(sys.argv)}', file=sys.stderr)
     sys.exit(stopping.EXIT_CODES[e.signum])
-  if not FLAGS.dry_run:
-    print(summary(rows))
+  print(summary(rows))
+
+
+def main(argv: Sequence[str]) -> None:
+  if len(argv) > 1:
+    raise app.UsageError(f'Unexpected arguments: {argv[1:]}')
+  # The stack is imported once the flags are parsed, so that --help and --version answer at once.
+  # Absolute once, here: runs start in other directories (and on other nodes).
+  workdir = os.path.abspath(cli.require_workdir())
+  if FLAGS.unpack:
+    _unpack(workdir)
+  elif cli.PORTABLE_COPY.value:
+    _portable_copy(workdir, cli.PORTABLE_COPY.value)
+  elif FLAGS.status or FLAGS.export:
+    _status_or_export(workdir)
+  else:
+    _run(workdir)
 
 
 def console_main() -> None:

@@ -15,6 +15,7 @@ long run to another machine (or into a commit), --portable_copy=DIR copies it wi
 min_replay_size transitions before the updates go on, or, with --refill_per_snapshot=N, first
 with N env steps of each of its policy snapshots (an expert run's).
 """
+import dataclasses
 import json
 import os
 import sys
@@ -64,13 +65,13 @@ RESULT = 'result.json'
 
 def write_run_record(workdir: str, choices: dict) -> None:
   import gin
-  from ailgin import config
+  from ailgin import config, registry
   from ailgin.run import runio
   from ailgin.tasks import envs
   os.makedirs(workdir, exist_ok=True)
   runio.atomic_write(os.path.join(workdir, 'command.txt'), runio.command_line(sys.argv) + '\n')
   runio.atomic_write(os.path.join(workdir, 'config.gin'), gin.config_str())
-  runio.write_json(os.path.join(workdir, 'choices.json'), config.record(choices))
+  runio.write_json(os.path.join(workdir, 'choices.json'), registry.record(choices))
   runio.write_json(os.path.join(workdir, envs.IMPORTS),
                    envs.import_record(config.query('%task'), config.GIN_IMPORTS))
 
@@ -84,28 +85,35 @@ def finished(workdir: str) -> Optional[dict]:
     return json.load(f)
 
 
+@dataclasses.dataclass(frozen=True)
+class RunOptions:
+  """What ``run`` does beyond training the configuration (each the flag of the same name)."""
+  refill_per_snapshot: int = 0  # A portable copy's replay refilled per policy snapshot.
+  overwrite: bool = False  # Train a finished run again from the start.
+  allow_dynamic_registration: bool = False  # The gin files may use dynamic registration.
+  trust_unchecked_checkpoint: bool = False  # See checkpoints.TRUST_FLAG.
+  # The keywords of a W&B tracker (run.tracking.WandbTracker: project, entity, group, mode).
+  wandb: Optional[dict] = None
+
+
 def run(workdir: str, seed: int, gin_files: Sequence[str] = (), gin_bindings: Sequence[str] = (),
-        progress: bool = True, refill_per_snapshot: int = 0,
-        allow_dynamic_registration: bool = False, overwrite: bool = False,
-        trust_unchecked_checkpoint: bool = False, wandb: Optional[dict] = None) -> dict:
+        progress: bool = True, options: RunOptions = RunOptions()) -> dict:
   """Parses the configuration, writes the run record, and trains; returns the result (the seed
-  and the scores, as result.json). A workdir
-  holding another run's checkpoint is refused before its record is overwritten; one holding this
-  run finished returns its recorded scores untouched, or with ``overwrite`` trains it again from
-  the start. ``trust_unchecked_checkpoint``: see checkpoints.TRUST_FLAG. ``wandb``: the
-  keywords of a W&B tracker (run.tracking.WandbTracker: project, entity, group, mode)."""
+  and the scores, as result.json). A workdir holding another run's checkpoint is refused before
+  its record is overwritten; one holding this run finished returns its recorded scores
+  untouched, or with ``options.overwrite`` trains it again from the start."""
   import gin
   from ailgin import config
   from ailgin.run import checkpoints, experiment, runio, tracking
   from ailgin.tasks import envs
   envs.add_recorded_paths(workdir)
   choices = config.parse(gin_files, gin_bindings,
-                         allow_dynamic_registration=allow_dynamic_registration)
+                         allow_dynamic_registration=options.allow_dynamic_registration)
   exp = experiment.Experiment(workdir=workdir, seed=seed, progress=progress,
-                              trust_unchecked_checkpoint=trust_unchecked_checkpoint)
+                              trust_unchecked_checkpoint=options.trust_unchecked_checkpoint)
   exp.check_checkpoint()
   done = finished(workdir)
-  if done is not None and not overwrite:
+  if done is not None and not options.overwrite:
     return done
   if done is not None:
     for name in (RESULT, checkpoints.CHECKPOINT):  # A stop between them leaves a run to resume.
@@ -116,9 +124,10 @@ def run(workdir: str, seed: int, gin_files: Sequence[str] = (), gin_bindings: Se
     print(f'removed {removed} temporary files interrupted writes left in {workdir}',
           file=sys.stderr)
   write_run_record(workdir, choices)
+  wandb = options.wandb
   tracker = tracking.WandbTracker(workdir, choices=choices, **wandb) if wandb else None
   try:
-    scores = exp.run(refill_per_snapshot, tracker)
+    scores = exp.run(options.refill_per_snapshot, tracker)
   except BaseException:
     if tracker is not None:
       tracker.finish()
@@ -166,10 +175,11 @@ def main(argv: Sequence[str], extra_files: Sequence[str] = ()) -> None:
   already, started = finished(workdir) is not None and not FLAGS.overwrite, time.time()
   stopping.install(cli.program_name(__name__))
   try:
+    options = RunOptions(FLAGS.refill_per_snapshot, FLAGS.overwrite,
+                         FLAGS.gin_dynamic_registration, FLAGS.trust_unchecked_checkpoint,
+                         wandb_options())
     scores = run(workdir, FLAGS.seed, cli.GIN_FILES.value + list(extra_files),
-                 cli.GIN_BINDINGS.value, FLAGS.progress, FLAGS.refill_per_snapshot,
-                 FLAGS.gin_dynamic_registration, FLAGS.overwrite,
-                 FLAGS.trust_unchecked_checkpoint, wandb_options())
+                 cli.GIN_BINDINGS.value, FLAGS.progress, options)
   except config.ConfigError as e:
     sys.exit(f'ailgin-train: configuration error: {cli.one_line(e)}')
   except demos.DemonstrationError as e:

@@ -60,7 +60,7 @@ class DiscriminatorLearner:
   def __init__(self, config: Discriminator, obs_dim: int, action_dim: int, discount: float):
     if config.input not in discriminator_net.INPUTS:
       raise ValueError(f'Unknown gail_input {config.input!r}; allowed: {discriminator_net.INPUTS}')
-    self.regularizer = reg = regularizers.get(config.regularizer)
+    self.regularizer = reg = regularizers.get(config.regularizer, config)
     self.config = config
     self.obs_dim, self.action_dim = obs_dim, action_dim
     dropout = reg.dropout
@@ -118,7 +118,7 @@ class DiscriminatorLearner:
     logits_fn = regularizers.Logits(
         train=lambda state, batch, k: self.train_logits(params, state, batch, k, logp_fn),
         eval=lambda state, batch: self.eval_logits(params, state, batch, logp_fn))
-    return self.regularizer.loss(self.config, logits_fn, spectral, expert, policy, key)
+    return self.regularizer.loss(logits_fn, spectral, expert, policy, key)
 
   def update(self, state: DiscriminatorState, expert: Transition, policy: Transition, key: Array,
              logp_fn: Optional[Callable] = None) -> Tuple[DiscriminatorState, Info]:

@@ -4,9 +4,11 @@
 comes from the *expert* (the paper's convention, App. C.2).
 """
 from typing import Callable
+
 import gin
 import jax.numpy as jnp
 from jax.nn import softplus
+
 from ailgin.types import Array
 
 
@@ -26,8 +28,14 @@ def log_d(logits: Array) -> Array:
 
 
 def fairl(logits: Array) -> Array:
-  """r = -h * exp(h): the FAIRL reward."""
-  return -logits * jnp.exp(logits)
+  """r = -h * exp(h): the FAIRL reward, exactly wherever float32 holds its value. For a logit
+  above about 84.3 the value passes float32's largest (and e^h overflows from h = 88.73): there
+  the product would be -inf, and it is held at float32's most negative finite value instead, so
+  that no reward is infinite (a discriminator this saturated gives rewards the critic cannot use
+  either way; a finite C31 bounds them). Acme clips the logit at 20 first, which changes the
+  formula from h = 20 on; ailgin does not."""
+  lowest = jnp.finfo(jnp.result_type(logits, jnp.float32)).min
+  return jnp.maximum(-logits * jnp.exp(logits), lowest)
 
 
 REWARDS = {

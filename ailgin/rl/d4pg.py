@@ -69,8 +69,6 @@ def n_step_return(rewards: Array, terminals: Array, mask: Array,
 
 
 class D4PGLearner:
-  on_policy = False  # Trained from the replay.
-  stochastic = False  # Deterministic: no log-probability, so no C40.
 
   def __init__(self, config: D4PG, spec: networks.NetworkSpec, obs_dim: int, action_dim: int,
                discount: float):

@@ -75,8 +75,6 @@ def clipped_surrogate(ratio: Array, advantages: Array, epsilon: float) -> Array:
 
 
 class PPOLearner(networks.TanhGaussianPolicy):
-  on_policy = True  # Trained on its own fresh rollouts (ailgin.run.onpolicy).
-  stochastic = True  # Has log-probabilities: C40 applies.
 
   def __init__(self, config: PPO, spec: networks.NetworkSpec, obs_dim: int, action_dim: int,
                discount: float):

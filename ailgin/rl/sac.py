@@ -42,8 +42,6 @@ class SAC:
 
 class SACLearner(networks.TanhGaussianPolicy):
   """Builds the networks of ``spec`` and exposes pure init / update / act functions."""
-  on_policy = False  # Trained from the replay.
-  stochastic = True  # Has log-probabilities: C40 applies.
 
   def __init__(self, config: SAC, spec: networks.NetworkSpec, obs_dim: int, action_dim: int,
                discount: float):

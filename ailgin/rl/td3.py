@@ -77,8 +77,6 @@ def smoothed_target(reward: Array, terminal: Array, discount: float, next_q1: Ar
 
 
 class TD3Learner:
-  on_policy = False  # Trained from the replay.
-  stochastic = False  # Deterministic: no log-probability, so no C40.
 
   def __init__(self, config: TD3, spec: networks.NetworkSpec, obs_dim: int, action_dim: int,
                discount: float):

@@ -7,14 +7,13 @@ absorbing state, expert replay, BC pretraining, the discriminator's replay and u
 The wiring of ailgin.config binds every field to its choice or run-setting macro, so a run binds
 ``discount = 0.99`` or ``RunConfig.discount = 0.99``.
 
-Until 9e36739 these fields were parameters of ``Experiment`` (``Experiment.discount``): such a
-binding is refused with its new name (``MOVED``), and ``legacy_config_str`` rewrites this run's
-gin config as that code wrote it, so that a checkpoint written then resumes (its config hash is
-of that text).
+A binding of such a field as a parameter of ``Experiment`` (``Experiment.discount``, the layout
+of older run folders) is refused with its name here (``MOVED``); a run folder of that layout does
+not resume (ailgin.run.experiment names it).
 """
 import dataclasses
 import hashlib
-from typing import List, Optional, Tuple
+from typing import Optional
 
 import gin
 
@@ -76,59 +75,10 @@ class Config:
 
 CLASSES = (RunConfig, ReplayConfig, ImitationConfig)
 
-# Experiment.<field> (the binding until 9e36739) -> its binding now.
+# Experiment.<field> (the binding of older run folders) -> its binding now.
 MOVED = {f.name: f'{c.__name__}.{f.name}' for c in CLASSES for f in dataclasses.fields(c)}
 
 
-def _statements(block: str) -> list:
-  """A gin config_str block's binding statements (a statement's continuation lines indented)."""
-  out: list = []
-  for line in block.split('\n'):
-    if line.startswith(' ') and out:
-      out[-1] += '\n' + line
-    elif line and not line.startswith('#'):
-      out.append(line)
-  return out
-
-
-def _rename(statement: str, configurable: str) -> str:
-  """A binding statement of config_str under another configurable's name, wrapped as gin wraps
-  it (the value on the key's line where key and value fit in 80 characters)."""
-  key, value = statement.split(' = ', 1)
-  key = configurable + '.' + key.split('.', 1)[1]
-  lines = ([line[4:] for line in value.split('\n')[1:]] if value.startswith('\\\n')
-           else value.split('\n'))
-  if len(lines) == 1 and len(key + lines[0]) <= 80:
-    return f'{key} = {lines[0]}'
-  return key + ' = \\\n' + '\n'.join('    ' + line for line in lines)
-
-
-def legacy_config_str(text: str) -> str:
-  """``text`` (gin.config_str()) as the code before these classes wrote it: their sections
-  merged into one ``Experiment`` section, sorted as gin sorts them."""
-  body = text.rstrip('\n')
-  blocks = body.split('\n\n')
-  names = {c.__name__ for c in CLASSES}
-  moved: List[str] = []
-  kept: List[Tuple[str, str]] = []  # (section name, or '' for imports and macros; text)
-  for block in blocks:
-    header = block.split('\n', 1)[0]
-    name = header[len('# Parameters for '):-1] if header.startswith('# Parameters for ') else ''
-    if name in names:
-      moved += [_rename(s, 'Experiment') for s in _statements(block)]
-    else:
-      kept.append((name, block))
-  if moved:
-    section = ('# Parameters for Experiment:\n# ' + '=' * 78 + '\n'
-               + '\n'.join(sorted(moved, key=lambda s: s.split(' =', 1)[0])))
-    sections = [(n, b) for n, b in kept if n] + [('Experiment', section)]
-    sections.sort(key=lambda nb: nb[0].lower())
-    kept = [(n, b) for n, b in kept if not n] + sections
-  return '\n\n'.join(b for _, b in kept) + text[len(body):]
-
-
-def config_hashes() -> tuple:
-  """(hash of this run's gin config, hash of its text as 9e36739 wrote it): a checkpoint of
-  either resumes."""
-  text = gin.config_str()
-  return tuple(hashlib.sha256(t.encode()).hexdigest() for t in (text, legacy_config_str(text)))
+def config_hash() -> str:
+  """The hash of this run's gin config, which its checkpoints record."""
+  return hashlib.sha256(gin.config_str().encode()).hexdigest()

@@ -177,3 +177,18 @@ class Evaluator:
       self.snapshot(state, stats, result)
     state.evals.append(result)
     return result
+
+
+def run_scores(task: str, score_key: str, evals: List[dict]) -> dict:
+  """A run's result (result.json): the area under the curve (mean of the evaluations) and the
+  final evaluation, raw and normalized."""
+  raw = [e['return'] for e in evals]
+  norm = [e['normalized_return'] for e in evals]
+  has_norm = bool(norm) and all(v is not None for v in norm)
+  return {'task': task, 'score_key': score_key, 'evals': raw,
+          'eval_steps': [e['step'] for e in evals],
+          'normalized_evals': norm if has_norm else None,
+          'avg': float(np.mean(raw)) if raw else None, 'final': raw[-1] if raw else None,
+          'normalized_avg': float(np.mean(norm)) if has_norm else None,
+          'normalized_final': norm[-1] if has_norm else None,
+          'train_episode_lengths': [e.get('train_episode_length') for e in evals]}

@@ -10,7 +10,7 @@ TD3, D4PG) or ailgin.run.onpolicy (PPO).
 import contextlib
 import os
 import sys
-from typing import Any, List, Optional, Tuple
+from typing import Any, Optional, Tuple
 
 import jax
 import numpy as np
@@ -29,21 +29,16 @@ from ailgin.types import Stats
 SCORE_EPISODES, SCORE_SEED = 50, 12345
 
 
-def scores(task: str, score_key: str, evals: List[dict]) -> dict:
-  """Area under the curve (mean of the evaluations) and final evaluation, raw and normalized."""
-  raw = [e['return'] for e in evals]
-  norm = [e['normalized_return'] for e in evals]
-  has_norm = bool(norm) and all(v is not None for v in norm)
-  return {'task': task, 'score_key': score_key, 'evals': raw,
-          'eval_steps': [e['step'] for e in evals],
-          'normalized_evals': norm if has_norm else None,
-          'avg': float(np.mean(raw)) if raw else None, 'final': raw[-1] if raw else None,
-          'normalized_avg': float(np.mean(norm)) if has_norm else None,
-          'normalized_final': norm[-1] if has_norm else None,
-          'train_episode_lengths': [e.get('train_episode_length') for e in evals]}
-
-
 FEW_UPDATES = 100  # Fewer RL updates than this draw a warning (check_updates).
+
+
+def _binds_experiment(path: str) -> bool:
+  """Whether the run record ``path`` has the layout of older ailgin: settings as parameters of
+  ``Experiment`` (ailgin.run.configs.MOVED)."""
+  if not os.path.exists(path):
+    return False
+  with open(path) as f:
+    return any(line.startswith('Experiment.') for line in f)
 
 
 class Experiment:
@@ -68,7 +63,7 @@ class Experiment:
       self.make_demonstrations()
       self._score_if_unscored(imitation.demonstrations)
     self.rl, self.disc, self.agent = self.make_learners()
-    self.on_policy = self.rl.on_policy
+    self.on_policy = rl_lib.entry(run.direct_rl_algorithm).on_policy
     self.replay = self.make_replay()
     if not self.on_policy:
       self.check_updates()
@@ -183,15 +178,18 @@ class Experiment:
 
   def make_checkpointer(self) -> checkpoints.Checkpointer:
     return checkpoints.Checkpointer(self.workdir, self.replay, self.normalizer.running,
-                                    self.rng, configs.config_hashes()[0], self.seed)
+                                    self.rng, configs.config_hash(), self.seed)
 
-  def make_loop(self, recorder: Optional[metrics.Recorder]) -> Loop:
-    """The bundle the loop of this run's learner works with (PPO: C7 environments)."""
-    train_envs = (self.env,)
-    if self.on_policy:
-      train_envs = tuple(envs.make_env(self.config.run.task, seed=self.seed + 1 + i)
-                         for i in range(self.config.replay.batch_size))
-    return Loop(config=self.config, seed=self.seed, envs=train_envs, agent=self.agent,
+  def make_train_envs(self) -> Tuple[Any, ...]:
+    """The training environments: the run's one, or PPO's C7 parallel ones."""
+    if not self.on_policy:
+      return (self.env,)
+    return tuple(envs.make_env(self.config.run.task, seed=self.seed + 1 + i)
+                 for i in range(self.config.replay.batch_size))
+
+  def make_loop(self, recorder: metrics.Recorder) -> Loop:
+    """The bundle the loop of this run's learner works with."""
+    return Loop(config=self.config, seed=self.seed, envs=self.make_train_envs(), agent=self.agent,
                 replay=self.replay, sampler=self.sampler, normalizer=self.normalizer,
                 evaluator=self.evaluator, recorder=recorder, checkpoint=self.checkpoint,
                 schedule=self.schedule)
@@ -271,7 +269,12 @@ class Experiment:
     if fields is None:
       return
     config_hash, seed = fields
-    if config_hash not in configs.config_hashes():
+    if config_hash != configs.config_hash():
+      if _binds_experiment(os.path.join(self.workdir, 'config.gin')):
+        raise config.ConfigError(
+            f'{self.workdir} holds a checkpoint of an older ailgin, whose config.gin binds '
+            'Experiment.<setting>; this version does not resume it: train again in a new '
+            '--workdir.')
       raise config.ConfigError(f'{self.workdir} holds a checkpoint of a run with another gin '
                                'config; use a new --workdir or the original configuration.')
     if seed is not None and seed != self.seed:
@@ -385,4 +388,4 @@ class Experiment:
       stopping.waiting(False)
     display.close()
     writer.close()
-    return scores(self.config.run.task, self.score_key, state.evals)
+    return evaluation.run_scores(self.config.run.task, self.score_key, state.evals)

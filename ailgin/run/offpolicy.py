@@ -7,12 +7,15 @@ its parts (a ``Loop``) from ailgin.run.experiment.
 """
 import math
 import time
-from typing import Any, Dict, Optional, Sequence, Tuple
+from typing import Dict, Optional, Sequence, Tuple
 
+import gymnasium as gym
 import jax
 import numpy as np
 
 from ailgin import absorbing, types
+from ailgin.agent import Agent
+from ailgin.normalization import Normalizer
 from ailgin.run import evaluation, metrics, stopping
 from ailgin.types import Params, Stats, Transition, UpdateBatches
 from ailgin.run.state import Loop, RunState
@@ -34,8 +37,9 @@ def planned_updates(num_env_steps: int, min_replay_size: int, samples_per_insert
   return max(0, int(steps * per_step // grad_updates_per_batch) * grad_updates_per_batch)
 
 
-def update_calls_due(state: RunState, grad_updates_per_batch: int) -> int:
-  """Update calls (each of C56 = N updates) that the accumulated credit pays for now.
+def spend_credit(state: RunState, grad_updates_per_batch: int) -> int:
+  """Spends the accumulated credit on whole update calls (each of C56 = N updates) and returns
+  how many it paid for; the rest stays in ``state.credit``.
 
   After every env step past the warm-up the credit grows by C27 / C7 (``updates_per_env_step``);
   each call spends N of it. With C27 / C7 > N that is several calls in one env step (C27 = 1024,
@@ -118,7 +122,7 @@ class BatchSampler:
     return types.UpdateBatches(expert=expert, policy=policy, rl=rl)
 
 
-def update(state: RunState, agent: Any, batches: UpdateBatches, stats: Stats, num_updates: int,
+def update(state: RunState, agent: Agent, batches: UpdateBatches, stats: Stats, num_updates: int,
            workdir: str) -> Dict[str, float]:
   """One update call (``num_updates`` fused updates); returns its logged values as floats."""
   state.key, key = jax.random.split(state.key)
@@ -143,7 +147,7 @@ def add_step(replay: FifoReplay, obs: np.ndarray, action: np.ndarray, next_obs: 
   replay.add(types.transitions(**t, reward=rewards, end=end))
 
 
-def refill(replay: FifoReplay, env: Any, agent: Any, policies: Sequence[Tuple[Params, Stats]],
+def refill(replay: FifoReplay, env: gym.Env, agent: Agent, policies: Sequence[Tuple[Params, Stats]],
            steps_per_policy: int, seed: int, explicit_absorbing_state: bool) -> None:
   """Adds ``steps_per_policy`` env steps of each policy's exploration behaviour to the replay.
 
@@ -161,7 +165,7 @@ def refill(replay: FifoReplay, env: Any, agent: Any, policies: Sequence[Tuple[Pa
       action, key = agent.explore(params, stats, obs.astype(np.float32), key)
       action = np.asarray(action)
       next_obs, reward, terminated, truncated, _ = env.step(action)
-      add_step(replay, obs, action, next_obs, reward, terminated, truncated,
+      add_step(replay, obs, action, next_obs, float(reward), terminated, truncated,
                explicit_absorbing_state)
       obs = next_obs
       if terminated or truncated:
@@ -169,7 +173,7 @@ def refill(replay: FifoReplay, env: Any, agent: Any, policies: Sequence[Tuple[Pa
         obs, _ = env.reset(seed=evaluation.episode_seed(seed, evaluation.REFILL_STREAM, i, episode))
 
 
-def reset(env: Any, seed: int, state: RunState, normalizer: Any) -> np.ndarray:
+def reset(env: gym.Env, seed: int, state: RunState, normalizer: Normalizer) -> np.ndarray:
   """Starts the next training episode; its first observation joins online statistics."""
   obs, _ = env.reset(seed=evaluation.episode_seed(seed, evaluation.TRAIN_STREAM, state.episode))
   normalizer.observe(obs[None])
@@ -199,7 +203,8 @@ def train(state: RunState, loop: Loop) -> None:
     action, state.key = agent.explore(state.rl.policy_params, stats, obs.astype(np.float32),
                                       state.key)
     action = np.asarray(action)
-    next_obs, reward, terminated, truncated, _ = env.step(action)
+    next_obs, raw_reward, terminated, truncated, _ = env.step(action)
+    reward = float(raw_reward)
     add_step(replay, obs, action, next_obs, reward, terminated, truncated,
              imitation.explicit_absorbing_state)
     normalizer.observe(next_obs[None])
@@ -209,7 +214,7 @@ def train(state: RunState, loop: Loop) -> None:
     state.step += 1
     if len(replay) >= replay_cfg.min_replay_size:
       state.credit += updates_per_step
-      for _ in range(update_calls_due(state, grad_updates_per_batch)):
+      for _ in range(spend_credit(state, grad_updates_per_batch)):
         batches = loop.sampler.update_batches(grad_updates_per_batch,
                                               imitation.discriminator_to_rl_updates_ratio)
         info = update(state, agent, batches, normalizer.stats(), grad_updates_per_batch, workdir)

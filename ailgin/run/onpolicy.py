@@ -12,8 +12,9 @@ absorbing -> absorbing transition under the current discriminator.
 """
 import sys
 import time
-from typing import Any, Callable, Dict, NamedTuple, Sequence, Tuple
+from typing import Callable, Dict, NamedTuple, Sequence, Tuple
 
+import gymnasium as gym
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -22,7 +23,7 @@ from ailgin import absorbing, agent as agent_lib, normalization, types
 from ailgin.rl import ppo
 from ailgin.run import evaluation, metrics, stopping
 from ailgin.tasks import envs as envs_lib
-from ailgin.run.state import Loop, RunState
+from ailgin.run.state import Loop, ParallelEnvs, RunState
 
 
 class Steps(NamedTuple):
@@ -50,7 +51,7 @@ class Rollout(NamedTuple):
   terminal: types.Array
 
 
-def make_update(agent: Any, discount: float) -> Tuple[Callable, Callable]:
+def make_update(agent: agent_lib.Agent, discount: float) -> Tuple[Callable, Callable]:
   """The jitted iteration update of ``agent`` (whose learner is PPO) and its jitted sampler."""
   learner, disc = agent.rl, agent.discriminator
   gamma, lam = discount, learner.config.gae_lambda
@@ -93,24 +94,32 @@ def disc_steps_per_iteration(discriminator_steps: int, ppo_config: ppo.PPO) -> i
   return discriminator_steps * ppo_config.num_epochs * ppo_config.num_minibatches
 
 
-def fresh_env_state(envs: Sequence[Any], seed: int, normalizer: Any) -> dict:
+def fresh_env_state(envs: Sequence[gym.Env], seed: int,
+                    normalizer: normalization.Normalizer) -> ParallelEnvs:
   """The parallel environments' first observations and episode counters."""
   n = len(envs)
   obs = np.stack([env.reset(seed=evaluation.episode_seed(seed, evaluation.TRAIN_STREAM, i))[0]
                   for i, env in enumerate(envs)])
   normalizer.observe(obs)
-  return {'obs': obs, 'next_episode': n, 'returns': np.zeros(n), 'lengths': np.zeros(n, int),
-          'sims': None}
+  return ParallelEnvs(obs=obs, next_episode=n, returns=np.zeros(n), lengths=np.zeros(n, int),
+                      sims=None)
 
 
-def collect(envs: Sequence[Any], state: RunState, sample: Callable, stats: types.Stats,
-            unroll_length: int, seed: int, normalizer: Any) -> Steps:
+def parallel_envs(state: RunState) -> ParallelEnvs:
+  """``state.envs``, which ``train`` sets before any iteration."""
+  if state.envs is None:
+    raise RuntimeError('the on-policy state has no parallel environments (train sets them)')
+  return state.envs
+
+
+def collect(envs: Sequence[gym.Env], state: RunState, sample: Callable, stats: types.Stats,
+            unroll_length: int, seed: int, normalizer: normalization.Normalizer) -> Steps:
   """C9 steps of every environment with the current policy; returns [T, B] arrays.
 
   Actions are sampled with the normalization ``stats`` the update will use too (online
   statistics keep accumulating meanwhile, for the next iteration).
   """
-  es = state.envs
+  es = parallel_envs(state)
   out = []
   for _ in range(unroll_length):
     state.key, k = jax.random.split(state.key)
@@ -157,30 +166,31 @@ def to_transitions(roll: Steps, explicit_absorbing_state: bool) -> Tuple[Rollout
   return rollout, replay
 
 
-def iteration(state: RunState, envs: Sequence[Any], seed: int, update: Callable, sample: Callable,
-              unroll_length: int, replay: Any, sampler: Any, disc_steps: int, normalizer: Any,
-              explicit_absorbing_state: bool) -> Dict[str, float]:
+def iteration(state: RunState, loop: Loop, update: Callable, sample: Callable,
+              disc_steps: int) -> Dict[str, float]:
   """One iteration: collect C7 x C9 steps, add them to the discriminator's replay, then the
   fused update (``disc_steps`` discriminator steps, then PPO); returns the logged values."""
-  stats = normalizer.stats()
-  roll = collect(envs, state, sample, stats, unroll_length, seed, normalizer)
-  rollout, transitions = to_transitions(roll, explicit_absorbing_state)
-  replay.add(transitions)
+  stats = loop.normalizer.stats()
+  roll = collect(loop.envs, state, sample, stats, loop.agent.rl.config.unroll_length, loop.seed,
+                 loop.normalizer)
+  rollout, transitions = to_transitions(roll, loop.config.imitation.explicit_absorbing_state)
+  loop.replay.add(transitions)
   state.key, key = jax.random.split(state.key)
   state.rl, state.disc, info = update(state.rl, state.disc, rollout,
-                                      sampler.discriminator((disc_steps,)), stats, key)
+                                      loop.sampler.discriminator((disc_steps,)), stats, key)
   return {k: float(v) for k, v in info.items()}
 
 
-def save_envs(envs: Sequence[Any], state: RunState) -> None:
-  state.envs['sims'] = [envs_lib.get_state(env) for env in envs]
+def save_envs(envs: Sequence[gym.Env], state: RunState) -> None:
+  parallel_envs(state)['sims'] = [envs_lib.get_state(env) for env in envs]
 
 
-def restore_envs(envs: Sequence[Any], state: RunState, seed: int, normalizer: Any) -> None:
+def restore_envs(envs: Sequence[gym.Env], state: RunState, seed: int,
+                 normalizer: normalization.Normalizer) -> None:
   """Continues each env's episode where it was saved; an env whose simulator state could not be
   read (envs.get_state: None) starts a new episode instead, its interrupted one dropped."""
-  es = state.envs
-  for i, (env, sim) in enumerate(zip(envs, es['sims'])):
+  es = parallel_envs(state)
+  for i, (env, sim) in enumerate(zip(envs, es['sims'] or [None] * len(envs))):
     if sim is not None:
       env.reset(seed=0)
       envs_lib.set_state(env, sim)
@@ -218,8 +228,7 @@ def train(state: RunState, loop: Loop) -> None:
     loop.checkpoint(state)
 
   while state.step < schedule.num_env_steps:
-    info = iteration(state, envs, seed, update, sample, cfg.unroll_length, loop.replay,
-                     loop.sampler, disc_steps, normalizer, imitation.explicit_absorbing_state)
+    info = iteration(state, loop, update, sample, disc_steps)
     metrics.check_finite(info, state.step, recorder.writer.workdir)
     recorder.update(state, info, cfg.num_epochs * cfg.num_minibatches)
     recorder.env_steps(state.step, training=True)

@@ -3,28 +3,46 @@
 ailgin.run.onpolicy) read and advance a ``RunState``; checkpoints hold it as the dict of
 ``to_dict`` (ailgin.run.checkpoints)."""
 import dataclasses
-from typing import Any, Optional
+from typing import TYPE_CHECKING, Any, Callable, Dict, List, Optional, Tuple, TypedDict
+
+import numpy as np
+
+if TYPE_CHECKING:  # The parts a Loop bundles; they import this module.
+  import gymnasium as gym
+  import jax
+  from ailgin import agent, normalization
+  from ailgin.run import configs, evaluation, metrics, offpolicy, replay
+
+
+class ParallelEnvs(TypedDict):
+  """PPO's C7 training environments between iterations, as checkpoints hold them."""
+  obs: np.ndarray  # [C7, obs_dim]: each env's current observation.
+  next_episode: int  # The index of the next training episode to start (its reset seed).
+  returns: np.ndarray  # [C7]: each env's running episode return.
+  lengths: np.ndarray  # [C7]: each env's running episode length.
+  sims: Optional[List[Any]]  # Each env's simulator state (ailgin.tasks.envs.get_state) at a save.
 
 
 @dataclasses.dataclass
 class RunState:
   """The learner states and the run's counters and records; everything a resume needs besides
   the replay, the normalization statistics and the numpy generator."""
-  rl: Any  # The RL learner's state.
-  disc: Any  # The discriminator's state (None without imitation).
-  key: Any  # The JAX PRNG key of acting and updating.
+  rl: Any  # The RL learner's state: its own pytree (SACState, ...; the learner's init).
+  disc: Any  # The discriminator's DiscriminatorState (None without imitation).
+  key: 'jax.Array'  # The JAX PRNG key of acting and updating.
   bc_loss: Optional[float] = None  # Final BC loss (C34), None without BC.
   step: int = 0  # Env steps so far.
   episode: int = 0  # Training episodes ended so far.
   credit: float = 0.0  # Minibatches owed by the replay ratio (ailgin.run.offpolicy).
-  evals: list = dataclasses.field(default_factory=list)  # One result per evaluation.
+  evals: List[dict] = dataclasses.field(default_factory=list)  # One result per evaluation.
   last_return: Optional[float] = None  # Return of the last ended training episode.
-  episodes: list = dataclasses.field(default_factory=list)  # (return, length) since the last log.
-  since_eval: list = dataclasses.field(default_factory=list)  # Lengths since the last evaluation.
+  # (return, length) of the episodes ended since the last train row.
+  episodes: List[Tuple[float, int]] = dataclasses.field(default_factory=list)
+  since_eval: List[int] = dataclasses.field(default_factory=list)  # Lengths since the last eval.
   rl_updates: int = 0  # RL gradient steps so far.
   discriminator_updates: int = 0  # Discriminator gradient steps so far.
-  last_info: dict = dataclasses.field(default_factory=dict)  # The last update's logged values.
-  envs: Any = None  # PPO's parallel environments, a dict (ailgin.run.onpolicy).
+  last_info: Dict[str, float] = dataclasses.field(default_factory=dict)  # The last update's.
+  envs: Optional[ParallelEnvs] = None  # PPO's parallel environments (ailgin.run.onpolicy).
 
   def end_episode(self, episode_return: float, length: int) -> None:
     """Records an ended training episode (logged with the next train row)."""
@@ -69,14 +87,14 @@ class Schedule:
 @dataclasses.dataclass(frozen=True)
 class Loop:
   """The parts a training loop works with, built by ailgin.run.experiment.Experiment."""
-  config: Any  # The run's ailgin.run.configs.Config.
+  config: 'configs.Config'  # The run's configuration.
   seed: int  # Training episode i resets with a seed of (seed, TRAIN_STREAM, i).
-  envs: tuple  # The training environments: one off-policy, C7 for PPO.
-  agent: Any  # The ailgin.agent.Agent.
-  replay: Any  # Its FifoReplay (PPO: the discriminator's replay of policy transitions, C43).
-  sampler: Any  # The ailgin.run.offpolicy.BatchSampler of the updates' minibatches.
-  normalizer: Any  # C55's ailgin.normalization.Normalizer.
-  evaluator: Any  # The ailgin.run.evaluation.Evaluator.
-  recorder: Any  # The ailgin.run.metrics.Recorder.
-  checkpoint: Any  # checkpoint(state) saves the run.
+  envs: Tuple['gym.Env', ...]  # The training environments: one off-policy, C7 for PPO.
+  agent: 'agent.Agent'
+  replay: 'replay.FifoReplay'  # PPO: the discriminator's replay of policy transitions (C43).
+  sampler: 'offpolicy.BatchSampler'  # The updates' minibatches.
+  normalizer: 'normalization.Normalizer'  # C55.
+  evaluator: 'evaluation.Evaluator'
+  recorder: 'metrics.Recorder'
+  checkpoint: Callable[[RunState], None]  # Saves the run.
   schedule: Schedule

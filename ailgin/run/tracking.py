@@ -12,7 +12,7 @@ import os
 import secrets
 from typing import Optional
 
-from ailgin import config
+from ailgin import config, registry
 from ailgin.run import runio
 
 ID_FILE = 'wandb.json'
@@ -41,7 +41,7 @@ class WandbTracker:
         project=project, entity=entity, group=group, mode=mode,  # type: ignore[arg-type]
         dir=workdir, id=run_id,
         resume='allow', name=os.path.basename(os.path.abspath(workdir)),
-        config={'choices': {c: r['value'] for c, r in config.record(choices).items()},
+        config={'choices': {c: r['value'] for c, r in registry.record(choices).items()},
                 'task': config.query('%task'), 'gin_config': gin.config_str()})
     self.run.define_metric('env_step')
     for name in ('train', 'eval'):

@@ -6,7 +6,7 @@ import json
 import os
 import shutil
 import tarfile
-from typing import List, Tuple
+from typing import List, Tuple, Union
 
 from ailgin.run import checkpoints, runio
 from ailgin.study import schema, sweeps
@@ -125,6 +125,7 @@ def export(rows: List[dict], path: str) -> None:
       list(schema.ID_COLUMNS) + choice_names + numeric + [schema.STATUS]))
   for c in numeric:
     df[c] = pd.to_numeric(df[c])
+  data: Union[str, bytes]
   if path.endswith('.csv'):
     data = df.to_csv(index=False)
   else:

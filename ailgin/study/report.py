@@ -1,238 +1,18 @@
-"""Figures (PNG, the paper's style) and the report page (Markdown and HTML) of an analysis."""
+"""The report page of an analysis (report.md and report.html): a header, then each stage's
+section (ailgin.study.stages), drawn through a ``Page``."""
 import html
 import math
 import os
 import re
-from typing import Any, Callable, List, Optional, Sequence, Tuple
+from typing import Any, Callable, List
 
-import matplotlib
-
-matplotlib.use('Agg')
-import matplotlib.pyplot as plt  # pylint: disable=wrong-import-position
-import numpy as np  # pylint: disable=wrong-import-position
 import pandas as pd
 
-from ailgin.run import runio  # pylint: disable=wrong-import-position
-from ailgin.study import analysis  # pylint: disable=wrong-import-position
-
-PANEL_W, PANEL_H = 2.4, 2.2
-COLORS = plt.get_cmap('tab10').colors  # type: ignore[attr-defined]
+from ailgin.run import runio
 
 
-def _color(i):
-  return COLORS[i % len(COLORS)]
-
-
-def _bars(ax, heights, errors, few, title, expert_line):
-  """Bars in the values' colors (the figure's legend names them), hatched where ``few``."""
-  x = np.arange(len(heights))
-  bars = ax.bar(x, np.nan_to_num(heights), yerr=None if errors is None else np.nan_to_num(errors),
-                color=[_color(i) for i in x], capsize=2)
-  for bar, flag in zip(bars, few):
-    if flag:
-      bar.set_hatch('//')
-  if expert_line:
-    ax.axhline(1.0, color='k', linestyle='--', linewidth=0.8)
-  ax.set_title(title, fontsize=8)
-  ax.set_xticks([])
-  ax.tick_params(axis='y', labelsize=7)
-
-
-def _legend(fig, labels, title):
-  handles = [matplotlib.patches.Patch(color=_color(i), label=str(v)) for i, v in enumerate(labels)]
-  fig.legend(handles=handles, title=title, loc='upper right', fontsize=7, title_fontsize=8)
-
-
-def _legend_beside(ax, title):
-  """The legend of ``ax``'s labelled lines, to the right of it (``_save`` keeps it in the file)."""
-  ax.legend(fontsize=6, title=title, title_fontsize=6, loc='upper left', bbox_to_anchor=(1.02, 1.0))
-
-
-def _grid(num_panels, cols=5, xlabels=False):
-  """A figure of ``num_panels`` panels wrapped in rows of ``cols`` (flat list of axes), with
-  room below for x tick labels and an axis label where ``xlabels``."""
-  cols = max(1, min(cols, num_panels))
-  rows = max(1, math.ceil(num_panels / cols))
-  width, below = PANEL_W * cols + 1.5, 0.5 if xlabels else 0.1
-  height = PANEL_H * rows + 0.5 + below
-  fig, axes = plt.subplots(rows, cols, figsize=(width, height), squeeze=False)
-  fig.subplots_adjust(left=0.5 / width, right=1 - 1.5 / width, top=1 - 0.5 / height,
-                      bottom=below / height, wspace=0.25, hspace=0.5 if xlabels else 0.35)
-  flat = list(axes.ravel())
-  for ax in flat[num_panels:]:
-    ax.axis('off')
-  return fig, flat[:num_panels]
-
-
-def _same_ylim(axes, tops, lows=()):
-  """One y range for ``axes``: from 0 (or the lowest bar: scores are not clipped) to above the
-  highest bar and the expert line."""
-  top = max([1.05] + [t for t in tops if np.isfinite(t)])
-  low = min([0.0] + [v for v in lows if np.isfinite(v)])
-  for ax in axes:
-    ax.set_ylim(low * 1.05, top * 1.05)
-
-
-def _save(fig, path):
-  tmp = path + '.tmp.png'
-  fig.savefig(tmp, dpi=90, bbox_inches='tight')  # Legends beside the axes included.
-  plt.close(fig)
-  os.replace(tmp, path)
-
-
-def _percentile_bars(ax, cell, title):
-  """p95_mean bars with p95_std error bars of ``cell`` (rows in value order); (top, bottom)."""
-  mean, std = cell['p95_mean'].to_numpy(float), cell['p95_std'].to_numpy(float)
-  _bars(ax, mean, std, cell['few_runs'].fillna(True).to_numpy(bool), title, True)
-  if not np.isfinite(mean).any():
-    return np.nan, np.nan
-  return np.nanmax(mean + np.nan_to_num(std)), np.nanmin(mean - np.nan_to_num(std))
-
-
-def choice_figure(path: str, choice: str, values: Sequence[Any], percentiles: pd.DataFrame,
-                  top5: pd.DataFrame, groups: Sequence[str], tasks: Sequence[str],
-                  cols: int = 5) -> None:
-  """Conditional 95th percentile (mean of the halves, std error bars) per group and task, then
-  the top-5% ratio per task (dashed line: 1 = expert, resp. no over-representation)."""
-  p_panels = list(groups) + list(tasks)
-  p_rows = math.ceil(len(p_panels) / cols)
-  fig, axes = _grid(p_rows * cols + len(tasks), cols)
-  p = percentiles[percentiles['choice'] == choice]
-  ranges = [_percentile_bars(ax, p[p['group'] == g].set_index('value').reindex(values), f'p95 {g}')
-            for ax, g in zip(axes, p_panels)]
-  for ax in axes[len(p_panels):p_rows * cols]:
-    ax.axis('off')
-  _same_ylim(axes[:len(p_panels)], *zip(*ranges))
-  t = top5[top5['choice'] == choice]
-  ratio_axes, tops = axes[p_rows * cols:], []
-  for ax, task in zip(ratio_axes, tasks):
-    ratio = t[t['task'] == task].set_index('value').reindex(values)['top5_ratio'].to_numpy(float)
-    _bars(ax, ratio, None, [False] * len(values), f'top 5% ratio {task}', True)
-    tops.append(np.nanmax(ratio) if np.isfinite(ratio).any() else np.nan)
-  _same_ylim(ratio_axes, tops)
-  _legend(fig, values, choice)
-  _save(fig, path)
-
-
-def interaction_figure(path: str, table: pd.DataFrame, choice_a: str, choice_b: str,
-                       values_a: Sequence[Any], values_b: Sequence[Any],
-                       groups: Sequence[str]) -> None:
-  """One panel per (group, value of A); bars: values of B."""
-  fig, axes = _grid(len(groups) * len(values_a), len(values_a))
-  ranges = []
-  for r, g in enumerate(groups):
-    sub = table[(table['choice_a'] == choice_a) & (table['choice_b'] == choice_b)
-                & (table['group'] == g)]
-    for c, va in enumerate(values_a):
-      cell = sub[sub['value_a'] == va].set_index('value_b').reindex(values_b)
-      ranges.append(_percentile_bars(axes[r * len(values_a) + c], cell, f'{g}: {choice_a}={va}'))
-  _same_ylim(axes, *zip(*ranges))
-  _legend(fig, values_b, choice_b)
-  _save(fig, path)
-
-
-def curves_figure(path: str, curves: pd.DataFrame) -> None:
-  tasks = sorted(curves)
-  fig, axes = _grid(len(tasks), xlabels=True)
-  for ax, task in zip(axes, tasks):
-    for cid, score, curve in curves[task]:
-      ax.plot(np.arange(1, len(curve) + 1), curve, marker='.', label=f'config {cid} ({score:.2f})')
-    ax.axhline(1.0, color='k', linestyle='--', linewidth=0.8)
-    ax.set_title(task, fontsize=8)
-    ax.set_xlabel('evaluation', fontsize=7)
-    ax.legend(fontsize=5)
-  axes[0].set_ylabel('normalized return', fontsize=8)
-  _save(fig, path)
-
-
-def best_variant_figure(path: str, best: pd.DataFrame, choice: str,
-                        variants: Sequence[str] = ()) -> None:
-  """Per task: the mean normalized curve of each value's best variant, against env steps where
-  the results have them (else the evaluation index), labelled with the variant's values."""
-  curve_cols = [c for c in best.columns if c.startswith('norm_eval_')]
-  step_cols = [f'step_{i}' for i in range(len(curve_cols))]
-  by_steps = all(c in best.columns for c in step_cols) and best[step_cols].notna().all().all()
-  tasks = sorted(best['task'].unique())
-  fig, axes = plt.subplots(1, len(tasks), figsize=(4.5 * len(tasks) + 2, 3.2), squeeze=False)
-  for ax, task in zip(axes[0], tasks):
-    for i, (_, row) in enumerate(best[best['task'] == task].iterrows()):
-      curve = row[curve_cols].to_numpy(float)
-      x = row[step_cols].to_numpy(float) / 1000 if by_steps else np.arange(1, len(curve) + 1)
-      at = ', '.join(str(row[v]) for v in variants)
-      ax.plot(x, curve, color=_color(i), marker='.',
-              label=f'{row[choice]} ({at})' if variants else str(row[choice]))
-    ax.axhline(1.0, color='k', linestyle='--', linewidth=0.8)
-    ax.set_title(task, fontsize=8)
-    ax.set_xlabel('env steps (thousands)' if by_steps else 'evaluation', fontsize=7)
-    ax.tick_params(labelsize=7)
-    _legend_beside(ax, f'{choice} ({", ".join(variants)})' if variants else choice)
-  axes[0][0].set_ylabel('normalized return', fontsize=8)
-  fig.tight_layout()
-  _save(fig, path)
-
-
-def cells_figure(path: str, cells: pd.DataFrame, choices: Sequence[str]) -> None:
-  """Per task: the mean normalized return (top) and training-episode length (bottom) of every
-  cell against env steps (the evaluation index where the results lack them), one line per cell:
-  a colour per value of the first choices, a line style per value of the last (of a single
-  choice, a colour and a line style per value)."""
-  tasks = sorted(cells['task'].unique())
-  fig, axes = plt.subplots(2, len(tasks), figsize=(4.5 * len(tasks) + 2, 6), squeeze=False)
-  by_steps = cells['env_steps'].notna().all()
-  x_name = 'env_steps' if by_steps else 'eval_index'
-  head = list(choices[:-1]) or list(choices)
-  last = choices[-1]
-  colours = {k: _color(i) for i, k in enumerate(sorted(
-      {tuple(r) for r in cells[head].itertuples(index=False)}))}
-  styles = {v: s for v, s in zip(sorted(cells[last].unique()), ('-', '--', ':', '-.') * 4)}
-  for j, task in enumerate(tasks):
-    sub = cells[cells['task'] == task]
-    for key, cell in sub.groupby(list(choices), sort=True):
-      key = key if isinstance(key, tuple) else (key,)
-      x = cell[x_name] / 1000 if by_steps else cell[x_name] + 1
-      for row, column in enumerate(('normalized_return', 'episode_length')):
-        axes[row][j].plot(x, cell[column], color=colours[tuple(key[:len(head)])],
-                          linestyle=styles[key[-1]], marker='.',
-                          label=', '.join(str(k) for k in key))
-    axes[0][j].axhline(1.0, color='k', linestyle='--', linewidth=0.8)
-    axes[0][j].set_title(task, fontsize=8)
-    axes[1][j].set_xlabel('env steps (thousands)' if by_steps else 'evaluation', fontsize=7)
-  axes[0][0].set_ylabel('normalized return', fontsize=8)
-  axes[1][0].set_ylabel('training-episode length', fontsize=8)
-  _legend_beside(axes[0][-1], ', '.join(choices))
-  fig.tight_layout()
-  _save(fig, path)
-
-
-def importance_figure(path: str, importance: pd.DataFrame) -> None:
-  labels = list(importance['choice'])
-  fig, ax = plt.subplots(figsize=(6, 0.18 * len(labels) + 1))
-  y = np.arange(len(labels))[::-1]
-  ax.barh(y, importance['importance'].to_numpy(float), color=_color(0))
-  ax.set_yticks(y)
-  ax.set_yticklabels(labels, fontsize=6)
-  ax.set_xlabel('max - min of the 95th percentile over values (all tasks)', fontsize=8)
-  fig.tight_layout()
-  _save(fig, path)
-
-
-def budget_figure(path: str, budget: pd.DataFrame, choices: Sequence[str],
-                  group: str = 'all') -> None:
-  fig, axes = _grid(len(choices), xlabels=True)
-  for ax, choice in zip(axes, choices):
-    sub = budget[(budget['choice'] == choice) & (budget['group'] == group)]
-    for value, g in sub.groupby('value', sort=False):
-      ax.plot(g['k'], g['expected_best'], marker='.', label=str(value))
-    ax.set_xscale('log', base=2)
-    ax.axhline(1.0, color='k', linestyle='--', linewidth=0.8)
-    ax.set_title(choice, fontsize=8)
-    ax.set_xlabel('configurations k', fontsize=7)
-    ax.legend(fontsize=5)
-  axes[0].set_ylabel(f'expected best ({group})', fontsize=8)
-  _save(fig, path)
-
-
-def _md_table(df, columns, digits=3):
+def md_table(df: pd.DataFrame, columns: List[str], digits: int = 3) -> str:
+  """``columns`` of ``df`` as a Markdown pipe table, floats to ``digits`` places."""
   def fmt(v):
     if isinstance(v, float):
       return '' if math.isnan(v) else f'{v:.{digits}f}'
@@ -243,11 +23,28 @@ def _md_table(df, columns, digits=3):
   return '\n'.join(lines)
 
 
-def _slug(name):
-  return ''.join(ch if ch.isalnum() or ch in '-_' else '_' for ch in name)
+class Page:
+  """The report being written into ``out``: the analysis it shows (``prep``, ``summary``) and its
+  figures, drawn into ``out``/figures/ by the sections."""
+
+  def __init__(self, out: str, prep: Any, summary: dict,
+               progress: Callable[[str, int, int], None]):
+    self.out, self.prep, self.summary, self.progress = out, prep, summary, progress
+    self.fig_dir = os.path.join(out, 'figures')
+    os.makedirs(self.fig_dir, exist_ok=True)
+
+  def figure(self, name: str, alt: str, draw: Callable[..., None], *args: Any) -> str:
+    """Draws ``draw(path, *args)`` as figures/``name``; returns its Markdown image line."""
+    draw(os.path.join(self.fig_dir, name), *args)
+    return f'![{alt}](figures/{name})'
+
+  @staticmethod
+  def slug(name: str) -> str:
+    """``name`` as a file name's part."""
+    return ''.join(ch if ch.isalnum() or ch in '-_' else '_' for ch in name)
 
 
-def _sources(summary):
+def _sources(summary: dict) -> str:
   """The report's sentence on its results files, and on the runs that reruns replaced."""
   paths = summary['results']
   if paths is None:
@@ -260,146 +57,31 @@ def _sources(summary):
   return text
 
 
-def write(out: str, prep: Any, tables: dict, pairs: Sequence[Tuple[str, str]],
-          curves: Optional[pd.DataFrame], summary: dict, progress: Callable) -> None:
-  """Writes figures/ and report.md / report.html into ``out``. figures/ ends up holding the
-  report's figures only: a PNG of a previous analysis of ``out`` that this report does not show
-  (a pair no longer among the strongest, a choice now with one value) is removed."""
-  fig_dir = os.path.join(out, 'figures')
-  os.makedirs(fig_dir, exist_ok=True)
-  stale = {f for f in os.listdir(fig_dir) if f.endswith('.png')}
-  figures = {}  # A choice with one value in these runs (a sweep's binding) has nothing to compare.
-  for j, choice in enumerate(prep.choices):
-    if len(prep.values[j]) > 1:
-      name = f'choice_{_slug(choice)}.png'
-      choice_figure(os.path.join(fig_dir, name), choice, prep.values[j], tables['percentiles'],
-                    tables['top5'], list(prep.groups), prep.tasks)
-      figures[choice] = name
-    progress('figures', j + 1, len(prep.choices))
-  inter_figs = []
-  groups = list(prep.groups)
-  for a, b in pairs:
-    name = f'interaction_{_slug(a)}__{_slug(b)}.png'
-    interaction_figure(os.path.join(fig_dir, name), tables['interactions'], a, b,
-                       prep.values[prep.choices.index(a)], prep.values[prep.choices.index(b)],
-                       groups)
-    inter_figs.append((a, b, name))
-  imp = tables['importance']
-  importance_figure(os.path.join(fig_dir, 'importance.png'), imp)
-  top_choices = list(imp['choice'][:6])
-  if top_choices:
-    budget_figure(os.path.join(fig_dir, 'budget.png'), tables['budget'], top_choices)
-  if curves:
-    curves_figure(os.path.join(fig_dir, 'curves.png'), curves)
-
-  c = summary['counts']
-  md = ['# ailgin analysis', '',
-        f'Score: `{summary["score"]}` (normalized: 0 = random policy, 1 = expert). '
-        f'{c["analysed"]} runs analysed of {c["runs"]}; {c["not_done"]} not done '
-        f'({"excluded" if c["failed_treatment"] == "exclude" else "scored 0"}), '
-        f'{c["unscored"]} without a normalized score. Tasks: {", ".join(prep.tasks)}. '
-        f'Error bars: mean ± std over {summary["num_halves"]} random halves of each task\'s runs; '
-        f'hatched bars: a value with fewer than {summary["min_runs"]} runs (`--min_runs`) '
-        'on some task.' + _sources(summary), '',
-        '## Choices by importance', '',
-        'Spread of the conditional 95th percentile across a choice\'s values (all tasks).', '']
-  if summary['set_by']:
-    md += ['`set_by`: in these runs each value of that choice comes with one value of this one, '
-           'so this choice\'s spread repeats that one\'s and the two have no two-choice '
-           f'analysis ({"; ".join(f"{a} sets {b}" for b, a in summary["set_by"].items())}).', '']
-  imp_columns = ['choice', 'importance', 'best_value', 'best_p95', 'worst_value', 'worst_p95']
-  md += ['![importance](figures/importance.png)', '',
-         _md_table(imp, imp_columns + (['set_by'] if summary['set_by'] else [])), '',
-         '## Score quantiles per task', '',
-         _md_table(tables['quantiles'], ['task', 'score', 'q90', 'q95', 'q99', 'max', 'n_runs']),
-         '']
-  if curves:
-    md += ['## Training curves of the top configurations', '', '![curves](figures/curves.png)', '']
-  if top_choices:
-    md += ['## Expected best score of k random configurations', '',
-           '![budget](figures/budget.png)', '']
-  if inter_figs:
-    md += ['## Two-choice analyses', '']
-    strongest = {(s['choice_a'], s['choice_b']): s['strength']
-                 for s in summary['strongest_interactions']}
-    for a, b, name in inter_figs:
-      note = (f' (interaction strength {strongest[(a, b)]:.3f})' if (a, b) in strongest else '')
-      md += [f'### {a} × {b}{note}', '', f'![{a} x {b}](figures/{name})', '']
-  if 'best_variants' in tables:
-    choice, variants = summary['best_variant']
-    best_variant_figure(os.path.join(fig_dir, 'best_variants.png'), tables['best_variants'],
-                        choice, variants)
-    fixed = [v for v in variants if summary['set_by'].get(v) == choice]
-    note = (f' Here {choice} sets {", ".join(fixed)} (one variant per value): the comparison is '
-            'at those variants, not a search for the best.' if fixed else '')
-    md += [f'## {choice} at its best variant of {", ".join(variants)}', '',
-           f'Per task and {choice}: the variant with the best mean score over its runs (seeds), '
-           f'its mean normalized curve below.{note}', '',
-           '![best variants](figures/best_variants.png)',
-           '', _md_table(tables['best_variants'], ['task', choice, *variants, 'mean', 'std',
-                                                   'n_runs']), '']
-  if 'cells' in tables:
-    choices = analysis.cell_choices(tables['cells'])
-    cells_figure(os.path.join(fig_dir, 'cells.png'), tables['cells'], choices)
-    last = tables['cells'][tables['cells']['eval_index'] == tables['cells']['eval_index'].max()]
-    md += [f'## Curves per cell of {" × ".join(choices)}', '',
-           'Mean over each cell\'s runs of the normalized return and of the length of the '
-           'training episodes before each evaluation; the table gives them at the last '
-           'evaluation.', '', '![cells](figures/cells.png)', '',
-           _md_table(last, ['task', *choices, 'normalized_return', 'episode_length', 'n_runs']),
-           '']
-  if summary.get('spread'):
-    md += _spread_section(tables['spread'], summary['spread'])
-  if 'claims' in tables:
-    md += _claims_section(tables['claims'], summary['claims'])
-  md += ['## Interquartile mean (stratified bootstrap 95% CI), all tasks', '']
-  iqm_all = tables['iqm'][tables['iqm']['group'] == 'all']
-  md += [_md_table(iqm_all, ['choice', 'value', 'iqm', 'ci_low', 'ci_high', 'n_runs']), '']
-  md += ['## Per choice', '']
-  for j, choice in enumerate(prep.choices):
-    if choice in figures:
-      body = f'![{choice}](figures/{figures[choice]})'
-    elif prep.values[j]:
-      body = f'One value in these runs ({prep.values[j][0]}): nothing to compare.'
-    else:
-      body = 'Inactive in every run (its parent choice never took the value it needs).'
-    md += [f'### {choice}', '', body, '']
-  text = '\n'.join(md) + '\n'
-  for name in stale - set(re.findall(r'\]\(figures/([^)]+)\)', text)):
-    os.remove(os.path.join(fig_dir, name))
-  runio.atomic_write(os.path.join(out, 'report.md'), text)
-  runio.atomic_write(os.path.join(out, 'report.html'), markdown_to_html(text))
+def header(page: Page) -> List[str]:
+  """The title and the paragraph on the runs, the score and the error bars."""
+  summary, c = page.summary, page.summary['counts']
+  return ['# ailgin analysis', '',
+          f'Score: `{summary["score"]}` (normalized: 0 = random policy, 1 = expert). '
+          f'{c["analysed"]} runs analysed of {c["runs"]}; {c["not_done"]} not done '
+          f'({"excluded" if c["failed_treatment"] == "exclude" else "scored 0"}), '
+          f'{c["unscored"]} without a normalized score. Tasks: {", ".join(page.prep.tasks)}. '
+          f'Error bars: mean ± std over {summary["num_halves"]} random halves of each task\'s '
+          f'runs; hatched bars: a value with fewer than {summary["min_runs"]} runs '
+          '(`--min_runs`) on some task.' + _sources(summary), '']
 
 
-def _spread_section(table: pd.DataFrame, info: dict) -> List[str]:
-  return ['## Spread of the 95th percentile', '',
-          'The median over the choices\' values (all tasks) of the std over random halves, on '
-          'random subsets of each task\'s runs (10 draws per fraction). A sample quantile\'s '
-          f'std goes as n^-1/2: at {info["runs_per_task"]} runs per task instead of '
-          f'{info["runs_per_task_now"]:g}, the spread would be {info["factor"]:.2f} × today\'s; '
-          f'the fit std ∝ n^b to the table gives b = {info["measured_exponent"]:.2f}.', '',
-          _md_table(table, ['fraction', 'runs_per_task', 'p95_std', 'cells']), '']
-
-
-def _claims_section(table: pd.DataFrame, info: dict) -> List[str]:
-  md = ['## Claims', '',
-        f'Each statement of `{info["file"]}` read on the conditional 95th percentile of all its '
-        'runs (the mean over the tasks of its group) by two tests, one for agrees and one for '
-        'disagrees (ailgin.study.claims): a permutation test of a difference (the values '
-        'reassigned among the configurations, max-T over the pairs a claim looks at all of) or '
-        'an equivalence test of a sameness (every pair\'s '
-        f'{100 * (1 - 2 * info["alpha"]):g}% bootstrap interval inside '
-        f'±{info["tolerance"]:g}), {info["resamples"]} resamples each; p-values '
-        f'Holm-adjusted over the file, verdicts at alpha {info["alpha"]:g}. Few runs: a value '
-        'it reads has fewer than --min_runs runs on a task. The rank test is a second opinion; '
-        'on the line: another resampling seed could flip the verdict.', '',
-        _md_table(table, ['id', 'given', 'verdict', 'figure', 'p_agree', 'p_disagree',
-                          'on_the_line', 'rank_figure', 'configs_to_resolve', 'resolves_as']),
-        '']
-  if info['unaddressed']:
-    md += ['### Not addressed by these runs', '', '| statement | why |', '|---|---|']
-    md += [f'| {s} | {w} |' for s, w in info['unaddressed']] + ['']
-  return md
+def write(page: Page, sections: List[List[str]]) -> None:
+  """Writes report.md and report.html of the header and ``sections`` into ``page.out``.
+  figures/ ends up holding the report's figures only: a PNG of a previous analysis there that
+  this report does not show (a pair no longer among the strongest, a choice now with one value)
+  is removed."""
+  text = '\n'.join(header(page) + [line for section in sections for line in section]) + '\n'
+  shown = set(re.findall(r'\]\(figures/([^)]+)\)', text))
+  for name in os.listdir(page.fig_dir):
+    if name.endswith('.png') and name not in shown:
+      os.remove(os.path.join(page.fig_dir, name))
+  runio.atomic_write(os.path.join(page.out, 'report.md'), text)
+  runio.atomic_write(os.path.join(page.out, 'report.html'), markdown_to_html(text))
 
 
 def markdown_to_html(text: str) -> str:

@@ -14,7 +14,7 @@ import re
 import shlex
 import sys
 import time
-from typing import Any, List, Optional, Sequence
+from typing import Any, List, NamedTuple, Optional, Sequence, Tuple
 
 from ailgin.run import checkpoints, stopping
 from ailgin.study import executors, monitor, processes, store, sweeps
@@ -31,12 +31,24 @@ def train_args(workdir: str, rid: str, seed: int, files: Sequence[str],
           + [f'--gin_files={f}' for f in files] + [f'--gin_bindings={b}' for b in bindings])
 
 
-def _sweep_runs(sweep, max_runs=None):
-  """(run id, config id, task, seed, gin files, gin bindings) of the sweep's first ``max_runs``
-  runs (all by default), config-major."""
+class RunSpec(NamedTuple):
+  """One run of a sweep: where it goes and what it trains."""
+  run_id: str  # Its directory under DIR/runs (run_id).
+  config_id: int
+  task: str
+  seed: int
+  files: Tuple[str, ...]  # Its gin files, in order.
+  bindings: Tuple[str, ...]  # Its gin bindings, after the files.
+
+  def train_args(self, workdir: str) -> List[str]:
+    return train_args(workdir, self.run_id, self.seed, self.files, self.bindings)
+
+
+def sweep_runs(sweep: sweeps.Sweep, max_runs: Optional[int] = None) -> List[RunSpec]:
+  """The sweep's first ``max_runs`` runs (all by default), config-major."""
   out = []
   for k, task, seed, files, bindings in sweeps.runs(sweep):
-    out.append((run_id(k, task, seed), k, task, seed, files, bindings))
+    out.append(RunSpec(run_id(k, task, seed), k, task, seed, tuple(files), tuple(bindings)))
     if max_runs is not None and len(out) >= max_runs:
       break
   return out
@@ -49,8 +61,9 @@ def record(sweep: sweeps.Sweep, workdir: str, max_runs: Optional[int] = None) ->
   driver died). Returns the index."""
   index = store.Index(workdir)
   index.claim(sweep.path)
-  for rid, k, task, seed, _, bindings in _sweep_runs(sweep, max_runs):
-    index.add(rid, k, task, seed, sweeps.recorded(sweep, k), sweeps.spec(sweep, bindings))
+  for run in sweep_runs(sweep, max_runs):
+    index.add(run.run_id, run.config_id, run.task, run.seed, sweeps.recorded(sweep, run.config_id),
+              sweeps.spec(sweep, list(run.bindings)))
   index.commit()
   rows = index.rows()
   known = {r['run_id'] for r in rows}
@@ -63,35 +76,39 @@ def record(sweep: sweeps.Sweep, workdir: str, max_runs: Optional[int] = None) ->
 
 
 def pending_runs(sweep: sweeps.Sweep, workdir: str, rows: List[dict],
-                 max_runs: Optional[int] = None) -> List[tuple]:
-  """The runs of the sweep that are not done, as (run id, seed, gin files, gin bindings), in the
-  order they run: started ones first (they resume from their checkpoints), then every
-  configuration's first seed before any configuration's second, so that a sweep stopped early
-  covers all its cells."""
+                 max_runs: Optional[int] = None) -> List[RunSpec]:
+  """The runs of the sweep that are not done, in the order they run: started ones first (they
+  resume from their checkpoints), then every configuration's first seed before any
+  configuration's second, so that a sweep stopped early covers all its cells."""
   status = {r['run_id']: r['status'] for r in rows}
   finished = lambda rid: os.path.exists(os.path.join(workdir, 'runs', rid, 'result.json'))
-  todo = [(rid, seed, files, bindings) for rid, _, _, seed, files, bindings
-          in _sweep_runs(sweep, max_runs) if status.get(rid) != 'done' and not finished(rid)]
+  todo = [run for run in sweep_runs(sweep, max_runs)
+          if status.get(run.run_id) != 'done' and not finished(run.run_id)]
   started = lambda rid: os.path.exists(os.path.join(workdir, 'runs', rid, checkpoints.CHECKPOINT))
   seed_rank = {seed: i for i, seed in enumerate(sweep.seeds)}
-  return sorted(todo, key=lambda t: (not started(t[0]), seed_rank[t[1]]))  # Stable within.
+  return sorted(todo, key=lambda r: (not started(r.run_id), seed_rank[r.seed]))  # Stable within.
+
+
+def print_commands(sweep: sweeps.Sweep, workdir: str, max_runs: Optional[int] = None,
+                   out: Any = None) -> List[dict]:
+  """Prints the command of every unfinished run of ``sweep``, in the order ``run_sweep`` would
+  run them, writing nothing; returns the index rows (none for a new sweep directory)."""
+  rows = store.read_index(workdir)
+  for run in pending_runs(sweep, workdir, rows, max_runs):
+    print(shlex.join([sys.executable, '-m', 'ailgin.commands.train', *run.train_args(workdir)]),
+          file=out or sys.stdout)
+  return rows
 
 
 def run_sweep(sweep: sweeps.Sweep, workdir: str, workers: int = 1, max_runs: Optional[int] = None,
-              dry_run: bool = False, out: Any = sys.stderr, executor: Any = None,
-              progress_every: float = 60.0, cores_per_run: int = 1) -> List[dict]:
+              out: Any = sys.stderr, executor: Any = None, progress_every: float = 60.0,
+              cores_per_run: int = 1) -> List[dict]:
   """Queues every unfinished run of ``sweep`` and runs them with ``executor`` (a function
   index -> executor; default: a LocalExecutor of ``workers``, each run on ``cores_per_run``
-  cores of its own); returns the index rows. ``dry_run`` prints their commands instead,
-  writing nothing. Once a stop is requested (ailgin.run.stopping: the command's first SIGINT or
-  SIGTERM) no run starts, the running ones are passed the signal and checkpoint, every run not
-  done is pending again, and Stopped is raised when they have ended."""
-  if dry_run:
-    rows = store.read_index(workdir)
-    for rid, seed, files, bindings in pending_runs(sweep, workdir, rows, max_runs):
-      print(shlex.join([sys.executable, '-m', 'ailgin.commands.train',
-                        *train_args(workdir, rid, seed, files, bindings)]))
-    return rows
+  cores of its own); returns the index rows. Once a stop is requested (ailgin.run.stopping: the
+  command's first SIGINT or SIGTERM) no run starts, the running ones are passed the signal and
+  checkpoint, every run not done is pending again, and Stopped is raised when they have
+  ended."""
   index = record(sweep, workdir, max_runs)
   todo = pending_runs(sweep, workdir, index.rows(), max_runs)
   os.makedirs(os.path.join(workdir, 'runs'), exist_ok=True)
@@ -99,15 +116,15 @@ def run_sweep(sweep: sweeps.Sweep, workdir: str, workers: int = 1, max_runs: Opt
     for r in index.rows():  # Left 'running' by a driver that died: queued again below.
       if r['status'] == 'running':
         index.set(r['run_id'], status='pending')
-    start, progress = time.time(), monitor.DriverProgress(workdir, [t[0] for t in todo])
+    start, progress = time.time(), monitor.DriverProgress(workdir, [r.run_id for r in todo])
     runner = executor(index) if executor else executors.LocalExecutor(index, workers, cores_per_run)
     try:
       futures = {}
       submitted = time.time()
-      for rid, seed, files, bindings in todo:
-        os.makedirs(os.path.join(workdir, 'runs', rid), exist_ok=True)
-        log = os.path.join(workdir, 'runs', rid, 'log.txt')
-        futures[runner.submit(rid, train_args(workdir, rid, seed, files, bindings), log)] = rid
+      for run in todo:
+        os.makedirs(os.path.join(workdir, 'runs', run.run_id), exist_ok=True)
+        log = os.path.join(workdir, 'runs', run.run_id, 'log.txt')
+        futures[runner.submit(run.run_id, run.train_args(workdir), log)] = run.run_id
       pending, stop, printed = set(futures), None, time.time()
       while pending:  # A progress line at each finished run, and every ``progress_every`` s.
         finished, pending = concurrent.futures.wait(

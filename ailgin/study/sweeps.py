@@ -30,7 +30,7 @@ import hashlib
 import math
 import os
 import tomllib
-from typing import Iterator, List, Sequence, Tuple
+from typing import Any, Dict, Iterator, List, Sequence, Tuple
 
 from ailgin import config, registry
 
@@ -72,6 +72,32 @@ def read_toml(path: str, what: str, error: type) -> Tuple[str, dict]:
     raise error(f'{what} {path!r} is not valid TOML: {e}') from e
 
 
+def _task_files(path: str, tasks: Any, here: str) -> Dict[str, str]:
+  """Task label -> its launch file, found beside the sweep file ``path`` (in ``here``) first."""
+  if (not isinstance(tasks, list) or not tasks
+      or not all(isinstance(t, str) and t for t in tasks)):
+    raise SweepError(f'{path!r}: tasks must be a non-empty list of task launch files (e.g. '
+                     f'tasks = ["hopper", "walker2d"]), got {tasks!r}.')
+  task_files = {}
+  for task in tasks:
+    file = task if task.endswith('.gin') else f'{task}.gin'
+    label = os.path.basename(file)[:-len('.gin')]
+    if label in task_files:
+      raise SweepError(f'{path!r}: two tasks are labelled {label!r} (tasks {tasks}); '
+                       'each task needs a launch file of its own name.')
+    task_files[label] = config.find_gin_file(file, beside=here)
+  return task_files
+
+
+def _seeds(path: str, seeds: Any) -> Tuple[int, ...]:
+  if (not isinstance(seeds, list) or not seeds
+      or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)):
+    raise SweepError(f'{path!r}: seeds must be a non-empty list of integers >= 0, got {seeds!r}.')
+  if len(set(seeds)) != len(seeds):
+    raise SweepError(f'{path!r}: seeds {seeds} repeat a seed (two runs would share a directory).')
+  return tuple(seeds)
+
+
 def load(path: str) -> 'Sweep':
   """Reads and checks a sweep file."""
   path, data = read_toml(path, 'Sweep file', SweepError)
@@ -85,19 +111,7 @@ def load(path: str) -> 'Sweep':
     raise SweepError(f'{path!r}: experiment must be one of {registry.EXPERIMENTS}, '
                      f'got {experiment!r}.')
   here = os.path.dirname(os.path.abspath(path))
-  tasks = data.get('tasks')
-  if (not isinstance(tasks, list) or not tasks
-      or not all(isinstance(t, str) and t for t in tasks)):
-    raise SweepError(f'{path!r}: tasks must be a non-empty list of task launch files (e.g. '
-                     f'tasks = ["hopper", "walker2d"]), got {tasks!r}.')
-  task_files = {}
-  for task in tasks:
-    file = task if task.endswith('.gin') else f'{task}.gin'
-    label = os.path.basename(file)[:-len('.gin')]
-    if label in task_files:
-      raise SweepError(f'{path!r}: two tasks are labelled {label!r} (tasks {data["tasks"]}); '
-                       'each task needs a launch file of its own name.')
-    task_files[label] = config.find_gin_file(file, beside=here)
+  task_files = _task_files(path, data.get('tasks'), here)
   gin_files = tuple(config.find_gin_file(f, beside=here) for f in data.get('gin_files', []))
   grid = tuple(data.get('grid', []))
   names = [n for n in list(data.get('exclude', [])) + list(data.get('values', {}))
@@ -116,12 +130,7 @@ def load(path: str) -> 'Sweep':
               for k, v in data.get('bindings', {}).items()}
   for name in bindings:
     value_sets.pop(name, None)
-  seeds = data.get('seeds', [0])
-  if (not isinstance(seeds, list) or not seeds
-      or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)):
-    raise SweepError(f'{path!r}: seeds must be a non-empty list of integers >= 0, got {seeds!r}.')
-  if len(set(seeds)) != len(seeds):
-    raise SweepError(f'{path!r}: seeds {seeds} repeat a seed (two runs would share a directory).')
+  seeds = _seeds(path, data.get('seeds', [0]))
   num_configs = data.get('num_configs', 1)
   if isinstance(num_configs, bool) or not isinstance(num_configs, int) or num_configs < 1:
     raise SweepError(f'{path!r}: num_configs must be an integer >= 1 (the configurations '
@@ -140,7 +149,7 @@ def load(path: str) -> 'Sweep':
   sampler_seed = data.get('sampler_seed', 0)
   if isinstance(sampler_seed, bool) or not isinstance(sampler_seed, int):
     raise SweepError(f'{path!r}: sampler_seed must be an integer, got {sampler_seed!r}.')
-  return Sweep(path, experiment, tuple(task_files), num_configs, tuple(seeds), sampler_seed,
+  return Sweep(path, experiment, tuple(task_files), num_configs, seeds, sampler_seed,
                gin_files, value_sets, bindings, grid, task_files)
 
 
@@ -184,7 +193,7 @@ def sample(sweep: 'Sweep', k: int) -> dict:
   out = {}
   order = sorted((registry.BY_NAME[n] for n in sweep.value_sets), key=lambda c: (_depth(c), c.cnum))
   for c in order:
-    if not config.is_active(c, context):
+    if not registry.is_active(c, context):
       continue
     spec = sweep.value_sets[c.name]
     if isinstance(spec, dict):
