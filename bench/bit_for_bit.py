@@ -50,11 +50,8 @@ CASES.update({f'quickstart_{r}': (['launch/quickstart.gin'], TINY + [f"regulariz
 RESUME = ('hopper_sac_resumed', ['launch/hopper.gin'], HOPPER)
 
 
-def checkpoint_every(checkout, steps):
-  """The binding of the checkpoint interval in ``checkout``: RunConfig's since
-  ailgin/run/configs.py, Experiment's before (a checkpoint's config hash reads both alike)."""
-  new = os.path.exists(os.path.join(checkout, 'ailgin', 'run', 'configs.py'))
-  return f'{"RunConfig" if new else "Experiment"}.checkpoint_interval={steps}'
+def checkpoint_every(steps):
+  return f'RunConfig.checkpoint_interval={steps}'
 
 
 def command(workdir, files, bindings, extra=()):
@@ -115,9 +112,9 @@ def main(argv):
   if FLAGS.cases is None or RESUME[0] in FLAGS.cases:
     name, files, bindings = RESUME
     killed, whole = (os.path.join(FLAGS.out, side, name) for side in ('baseline', 'this'))
-    this = bindings + [checkpoint_every(ROOT, 500)]
+    this = bindings + [checkpoint_every(500)]
     uninterrupted = start(ROOT, whole, files, this)
-    proc = start(FLAGS.baseline, killed, files, bindings + [checkpoint_every(FLAGS.baseline, 500)])
+    proc = start(FLAGS.baseline, killed, files, bindings + [checkpoint_every(500)])
     while not os.path.exists(os.path.join(killed, 'checkpoint.npz')) and proc.poll() is None:
       time.sleep(0.2)
     proc.send_signal(signal.SIGKILL)
