@@ -1,4 +1,4 @@
-"""The shape counts of issue 38 over a checkout: README lines, the arguments of the run builder
+"""Shape counts of a checkout: README lines, the arguments of the run builder
 and the loops, batch lookups by string key, and the modules over 300 lines.
 
   python bench/code_shape.py [CHECKOUT]       # default: this one
