@@ -7,6 +7,7 @@ import flax
 import gin
 import jax
 import jax.numpy as jnp
+import optax
 
 from ailgin import gradient, registry
 from ailgin.discriminator import net as discriminator_net, regularizers
@@ -16,9 +17,9 @@ from ailgin.types import Array, Info, Params, Transition
 
 @flax.struct.dataclass
 class DiscriminatorState:
-  params: Any
-  spectral: Any  # Power-iteration vectors of spectral normalization ({} when off).
-  opt_state: Any
+  params: Params
+  spectral: Params  # Power-iteration vectors of spectral normalization ({} when off).
+  opt_state: optax.OptState
 
 
 @gin.configurable

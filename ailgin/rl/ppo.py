@@ -33,18 +33,18 @@ class PPO:
 class Batch(NamedTuple):
   """PPO's update input, flat [N, ...]: the fragments' observations (normalized), their
   sampled pre-tanh actions and log probabilities, advantages and returns (GAE)."""
-  advantage: Any
-  logp: Any
-  obs: Any
-  pre_tanh: Any
-  returns: Any
+  advantage: Array
+  logp: Array
+  obs: Array
+  pre_tanh: Array
+  returns: Array
 
 
 @flax.struct.dataclass
 class PPOState:
-  policy_params: Any
-  value_params: Any
-  opt_state: Any
+  policy_params: Params
+  value_params: Params
+  opt_state: optax.OptState
 
 
 def gae(rewards: Array, values: Array, next_values: Array, terminals: Array, ends: Array,

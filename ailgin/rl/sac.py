@@ -15,13 +15,13 @@ from ailgin.types import Array, Info, Params, Transition
 
 @flax.struct.dataclass
 class SACState:
-  policy_params: Any
-  critic_params: Any
-  target_critic_params: Any
+  policy_params: Params
+  critic_params: Params
+  target_critic_params: Params
   log_alpha: jnp.ndarray
-  policy_opt: Any
-  critic_opt: Any
-  alpha_opt: Any
+  policy_opt: optax.OptState
+  critic_opt: optax.OptState
+  alpha_opt: optax.OptState
 
 
 @gin.configurable

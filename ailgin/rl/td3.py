@@ -18,12 +18,12 @@ from ailgin.types import Array, Info, Params, Transition
 @flax.struct.dataclass
 class ActorCriticState:
   """State of a deterministic actor and its critic with target copies (TD3, D4PG)."""
-  policy_params: Any
-  target_policy_params: Any
-  critic_params: Any
-  target_critic_params: Any
-  policy_opt: Any
-  critic_opt: Any
+  policy_params: Params
+  target_policy_params: Params
+  critic_params: Params
+  target_critic_params: Params
+  policy_opt: optax.OptState
+  critic_opt: optax.OptState
   step: jnp.ndarray  # Minibatches seen (TD3's actor learns on every other one).
 
 
