@@ -149,3 +149,29 @@ def test_a_task_may_be_a_launch_file_beside_the_sweep_file(tmp_path):
   path.write_text('experiment = "main"\ntasks = ["hopper.gin", "hopper"]\n')
   with pytest.raises(sweeps.SweepError, match="two tasks are labelled 'hopper'"):
     sweeps.load(str(path))
+
+
+def test_a_configs_table_reruns_chosen_configurations_of_another_sweep():
+  """[configs] keeps, per task, only the listed configuration ids, each the same draw as in the
+  sweep it reruns (main_gym_500k.toml reruns main_gym.toml's at 500k env steps)."""
+  short = sweeps.load(os.path.join(config.REPO_ROOT, 'launch', 'sweeps', 'main_gym.toml'))
+  long = sweeps.load(os.path.join(config.REPO_ROOT, 'launch', 'sweeps', 'main_gym_500k.toml'))
+  runs = list(sweeps.runs(long))
+  assert len(runs) == 12 and {(k, task) for k, task, *_ in runs} == {
+      (k, task) for task, ids in long.configs.items() for k in ids}
+  for k, task, _, _, bindings in runs:
+    assert sweeps.sample(long, k) == sweeps.sample(short, k), (k, task)
+    assert 'num_env_steps = 500000' in bindings
+
+
+@pytest.mark.parametrize('table,message', [
+    ('hopper = [1]', r'\[configs\] must list the configuration ids of every task'),
+    ('hopper = [1]\nant = [2, 2]', r'\[configs\] ant must be a list of distinct'),
+    ('hopper = [1]\nant = [5]', r'in 0-4 \(num_configs = 5\), got \[5\]'),
+])
+def test_a_bad_configs_table_is_one_line(tmp_path, table, message):
+  path = tmp_path / 's.toml'
+  path.write_text(f'experiment = "main"\ntasks = ["hopper", "ant"]\nnum_configs = 5\n'
+                  f'[configs]\n{table}\n')
+  with pytest.raises(sweeps.SweepError, match=message):
+    sweeps.load(str(path))

@@ -14,6 +14,8 @@ A sweep file (TOML, under ``launch/sweeps/``) holds:
   grid = []                # if given: only these choices vary, over every combination
   [values]                 # value sets that replace the experiment's, e.g. expert_replay = [...]
   [bindings]               # fixed overrides, e.g. num_env_steps = 1000000
+  [configs]                # if given: per task, the only configuration ids it runs, e.g.
+                           # hopper = [3, 17] (the configurations of another sweep, rerun)
 
 Every choice with a value set is drawn independently and uniformly; a sub-choice only where its
 condition holds (given the sampled or fixed value of its parent), from the set of that parent
@@ -30,7 +32,7 @@ import hashlib
 import math
 import os
 import tomllib
-from typing import Any, Dict, Iterator, List, Sequence, Tuple
+from typing import Any, Dict, Iterator, List, Optional, Sequence, Tuple
 
 from ailgin import config, registry
 
@@ -52,6 +54,7 @@ class Sweep:
   bindings: dict    # fixed overrides: name -> value.
   grid: tuple = ()  # choices enumerated in full factorial (then nothing is sampled).
   task_files: dict = dataclasses.field(default_factory=dict)  # label -> launch file path.
+  configs: Optional[dict] = None  # task label -> the configuration ids it runs (None: all).
 
 
 def _depth(choice):
@@ -98,11 +101,27 @@ def _seeds(path: str, seeds: Any) -> Tuple[int, ...]:
   return tuple(seeds)
 
 
+def _configs(path: str, configs: Any, tasks: Sequence[str],
+             num_configs: int) -> Dict[str, Tuple[int, ...]]:
+  """[configs]: every task's configuration ids, each an integer in [0, num_configs) once."""
+  if not isinstance(configs, dict) or set(configs) != set(tasks):
+    raise SweepError(f'{path!r}: [configs] must list the configuration ids of every task '
+                     f'({", ".join(tasks)}), got {configs!r}.')
+  out = {}
+  for task, ids in configs.items():
+    if (not isinstance(ids, list) or len(set(ids)) != len(ids) or not all(
+        isinstance(k, int) and not isinstance(k, bool) and 0 <= k < num_configs for k in ids)):
+      raise SweepError(f'{path!r}: [configs] {task} must be a list of distinct configuration ids '
+                       f'in 0-{num_configs - 1} (num_configs = {num_configs}), got {ids!r}.')
+    out[task] = tuple(sorted(ids))
+  return out
+
+
 def load(path: str) -> 'Sweep':
   """Reads and checks a sweep file."""
   path, data = read_toml(path, 'Sweep file', SweepError)
   known = {'experiment', 'tasks', 'num_configs', 'seeds', 'sampler_seed', 'gin_files', 'exclude',
-           'values', 'bindings', 'grid'}
+           'values', 'bindings', 'grid', 'configs'}
   unknown = set(data) - known
   if unknown:
     raise SweepError(f'{path!r}: unknown keys {sorted(unknown)}; allowed: {sorted(known)}.')
@@ -149,8 +168,10 @@ def load(path: str) -> 'Sweep':
   sampler_seed = data.get('sampler_seed', 0)
   if isinstance(sampler_seed, bool) or not isinstance(sampler_seed, int):
     raise SweepError(f'{path!r}: sampler_seed must be an integer, got {sampler_seed!r}.')
+  configs = (_configs(path, data['configs'], tuple(task_files), num_configs) if 'configs' in data
+             else None)
   return Sweep(path, experiment, tuple(task_files), num_configs, seeds, sampler_seed,
-               gin_files, value_sets, bindings, grid, task_files)
+               gin_files, value_sets, bindings, grid, task_files, configs)
 
 
 def _from_toml(value):
@@ -233,8 +254,11 @@ def spec(sweep: 'Sweep', bindings: Sequence[str]) -> dict:
 def runs(sweep: 'Sweep') -> Iterator[tuple]:
   """Every (config id, task, seed, gin files, gin bindings) of the sweep, config-major."""
   for k in range(sweep.num_configs):
+    tasks = [t for t in sweep.tasks if sweep.configs is None or k in sweep.configs[t]]
+    if not tasks:
+      continue
     bindings = gin_bindings(sweep, sample(sweep, k))
-    for task in sweep.tasks:
+    for task in tasks:
       for seed in sweep.seeds:
         yield k, task, seed, [sweep.task_files[task], *sweep.gin_files], bindings
 
