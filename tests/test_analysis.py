@@ -599,3 +599,48 @@ def test_a_new_statistic_is_its_stage(tmp_path, monkeypatch):
   assert list(tables.runs_per_task['n']) == [6, 6]
   assert pd.read_csv(tmp_path / 'runs_per_task.csv')['n'].tolist() == [6, 6]
   assert '## Runs per task\n\n2 tasks.' in (tmp_path / 'report.md').read_text()
+
+
+def test_the_spearman_test_counts_every_ordering_of_a_few_configurations():
+  """Four pairs: 24 orderings, rho by hand (1 - 6 sum d^2 / (n (n^2 - 1))); p = the share of
+  orderings at least as concordant."""
+  rho, p = aggregates.spearman_test([1, 2, 3, 4], [1, 3, 2, 4])
+  # At least 0.8: the identity (rho 1) and the three swaps of neighbours (sum d^2 = 2).
+  assert rho == pytest.approx(1 - 6 * 2 / 60) and p == pytest.approx(4 / 24)
+  assert aggregates.spearman_test([1, 2, 3, 4], [4, 3, 2, 1]) == (pytest.approx(-1.0), 1.0)
+  assert aggregates.spearman_test([0.1, 0.5, 0.3], [2.0, 9.0, 4.0])[1] == pytest.approx(1 / 6)
+  with pytest.raises(ValueError, match='3 pairs or more'):
+    aggregates.spearman_test([1, 2], [1, 2])
+  # Twelve pairs: random orderings; a perfect relation is beaten by none of them.
+  rho, p = aggregates.spearman_test(range(12), range(12), resamples=999)
+  assert rho == pytest.approx(1.0) and p == pytest.approx(1 / 1000)
+
+
+def test_the_spearman_test_keeps_its_level_on_nulls_and_finds_a_strong_relation():
+  """Six configurations, as main_gym_500k.toml has per task: on independent scores p <= 0.05 at
+  most 5% of the time (the test is exact: 21 of 720 orderings, 2.9%); a relation of the strength
+  the reading needs (y = x + noise of a third of x's spread) is found most of the time."""
+  rng = np.random.default_rng(0)
+  nulls = [aggregates.spearman_test(rng.normal(size=6), rng.normal(size=6))[1] for _ in range(400)]
+  assert np.mean(np.array(nulls) <= 0.05) <= 0.05
+  planted = []
+  for _ in range(200):
+    x = rng.normal(size=6)
+    planted.append(aggregates.spearman_test(x, x + rng.normal(scale=1 / 3, size=6))[1])
+  assert np.mean(np.array(planted) <= 0.05) > 0.7
+
+
+def test_ranking_transfer_reads_the_configurations_both_tables_hold():
+  def runs(scores, status='done'):
+    return pd.DataFrame([{'task': task, 'config_id': k, 'seed': 0, 'avg': a, 'final': f,
+                          'status': status} for task, k, a, f in scores])
+  short = runs([('hopper', k, 0.1 * k, 0.1 * k) for k in range(5)]
+               + [('ant', k, 0.1 * k, 0.0) for k in range(3)])
+  long = runs([('hopper', k, 0.2 * k, 1.0 - 0.2 * k) for k in range(4)]  # config 4 not rerun.
+              + [('ant', k, 0.3 * k, 0.3 * k) for k in range(3)])
+  t = aggregates.ranking_transfer(short, long).set_index(['task', 'long'])
+  assert t.loc[('hopper', 'avg'), 'n_configs'] == 4
+  assert t.loc[('hopper', 'avg'), 'rho'] == pytest.approx(1.0)
+  assert t.loc[('hopper', 'avg'), 'p_one_sided'] == pytest.approx(1 / 24)
+  assert t.loc[('hopper', 'final'), 'rho'] == pytest.approx(-1.0)
+  assert t.loc[('ant', 'avg'), 'p_one_sided'] == pytest.approx(1 / 6)

@@ -5,7 +5,10 @@
 - ``expected_best``: the expected best score of k configurations drawn at random with a value.
 - ``spread_by_runs`` / ``spread_exponent``: how the percentile's spread over halves shrinks as
   runs are added, to project a sweep's size.
+- ``ranking_transfer``: how well a short run's ranking of configurations predicts longer runs of
+  the same configurations (Spearman's rho with its permutation p-value, exact for a few).
 """
+import itertools
 import math
 import zlib
 from typing import Callable, Dict, List, Optional, Sequence, Tuple
@@ -30,7 +33,6 @@ def weighted_trimmed_mean(values: np.ndarray, counts: np.ndarray,
   return (kept * values).sum(-1) / (total[..., 0] - 2 * cut[..., 0])
 
 
-
 def _atoms(scores, max_atoms):
   """Atom values and sizes of ascending ``scores``: one atom per run up to ``max_atoms`` runs
   (the bootstrap is then exact), else ``max_atoms`` consecutive equal-count bins at their mean
@@ -44,12 +46,10 @@ def _atoms(scores, max_atoms):
   return np.add.reduceat(scores, starts) / sizes, sizes.astype(np.float64)
 
 
-
 def _bootstrap_counts(scores, reps, rng, max_atoms):
   """(atom values, [reps, atoms] counts) of ``reps`` resamples with replacement of ``scores``."""
   values, sizes = _atoms(scores, max_atoms)
   return values, rng.multinomial(len(scores), sizes / sizes.sum(), size=reps)
-
 
 
 def _iqm_interval(strata_counts, reps, ci):
@@ -60,7 +60,6 @@ def _iqm_interval(strata_counts, reps, ci):
   samples = weighted_trimmed_mean(values[order], counts[:, order])
   alpha = (1 - ci) / 2
   return tuple(float(x) for x in np.quantile(samples, [alpha, 1 - alpha]))
-
 
 
 def iqm(prep: Prepared, reps: int = 1000, seed: int = 0, max_atoms: int = 50, ci: float = 0.95,
@@ -94,7 +93,6 @@ def iqm(prep: Prepared, reps: int = 1000, seed: int = 0, max_atoms: int = 50, ci
                                      'n_runs'])
 
 
-
 def expected_max(sorted_scores: np.ndarray, k: int) -> float:
   """E[max of k draws with replacement] from the empirical distribution of ascending scores:
   sum_i s_(i) ((i / n)^k - ((i - 1) / n)^k)."""
@@ -103,7 +101,6 @@ def expected_max(sorted_scores: np.ndarray, k: int) -> float:
     return math.nan
   i = np.arange(1, n + 1)
   return float(np.sum(sorted_scores * ((i / n) ** k - ((i - 1) / n) ** k)))
-
 
 
 def expected_best(prep: Prepared, budgets: Sequence[int] = (1, 2, 4, 8, 16, 32, 64),
@@ -122,7 +119,6 @@ def expected_best(prep: Prepared, budgets: Sequence[int] = (1, 2, 4, 8, 16, 32, 
         for k in budgets:
           rows.append((name, label, g, k, float(np.mean([expected_max(s, k) for s in present]))))
   return pd.DataFrame(rows, columns=['choice', 'value', 'group', 'k', 'expected_best'])
-
 
 
 def spread_by_runs(runs: pd.DataFrame, score: str, fractions: Sequence[float] = (0.5, 0.75, 1.0),
@@ -153,7 +149,6 @@ def spread_by_runs(runs: pd.DataFrame, score: str, fractions: Sequence[float] = 
   return pd.DataFrame(rows, columns=['fraction', 'runs_per_task', 'p95_std', 'cells'])
 
 
-
 def spread_exponent(spread: pd.DataFrame) -> float:
   """b of the least-squares fit p95_std = c runs_per_task^b to ``spread_by_runs``' rows (nan
   with fewer than two finite, positive spreads); a sample quantile's std goes as n^-1/2."""
@@ -162,3 +157,44 @@ def spread_exponent(spread: pd.DataFrame) -> float:
   if ok.sum() < 2:
     return math.nan
   return float(np.polyfit(np.log(n[ok]), np.log(std[ok]), 1)[0])
+
+
+def spearman_test(x: Sequence[float], y: Sequence[float], resamples: int = 100000,
+                  seed: int = 0) -> Tuple[float, float]:
+  """Spearman's rho of ``x`` and ``y`` (average ranks for ties) and its one-sided permutation
+  p-value, P(rho >= observed) under every ordering of ``y``: exact over all n! orderings up to
+  n = 9 pairs, else over ``resamples`` random ones, (1 + at least as large) / (1 + resamples)."""
+  if len(x) != len(y) or len(x) < 3:
+    raise ValueError(f'spearman_test needs 3 pairs or more, got {len(x)} and {len(y)} values')
+  rank = lambda v: pd.Series(v, dtype=float).rank().to_numpy()
+  rx, ry = rank(x), rank(y)
+  cx = rx - rx.mean()
+  observed = float(cx @ (ry - ry.mean()) / (np.linalg.norm(cx) * np.linalg.norm(ry - ry.mean())))
+  if len(x) <= 9:
+    orderings = np.array(list(itertools.permutations(ry)))
+  else:
+    rng = np.random.default_rng(seed)
+    orderings = np.array([rng.permutation(ry) for _ in range(resamples)])
+  centred = orderings - orderings.mean(1, keepdims=True)
+  null = centred @ cx / (np.linalg.norm(centred, axis=1) * np.linalg.norm(cx))
+  larger = int(np.sum(null >= observed - 1e-12))
+  return observed, (larger / len(null) if len(x) <= 9 else (1 + larger) / (1 + resamples))
+
+
+def ranking_transfer(short: pd.DataFrame, long: pd.DataFrame,
+                     pairs: Sequence[Tuple[str, str]] = (('avg', 'avg'), ('avg', 'final'))
+                     ) -> pd.DataFrame:
+  """Per task, how the short runs' ranking of the configurations both tables hold (finished
+  runs, scores averaged over seeds) predicts the long runs': for each (short score, long score)
+  of ``pairs``, Spearman's rho over the configurations and its exact one-sided p-value
+  (``spearman_test``). Columns: task, short, long, n_configs, rho, p_one_sided."""
+  mean = lambda df, score: (df[df['status'] == 'done'].groupby(['task', 'config_id'])[score]
+                            .mean())
+  rows = []
+  for short_score, long_score in pairs:
+    both = pd.concat([mean(short, short_score).rename('short'),
+                      mean(long, long_score).rename('long')], axis=1, join='inner')
+    for task, sub in both.groupby(level='task', sort=True):
+      rho, p = spearman_test(sub['short'].to_numpy(), sub['long'].to_numpy())
+      rows.append((task, short_score, long_score, len(sub), rho, p))
+  return pd.DataFrame(rows, columns=['task', 'short', 'long', 'n_configs', 'rho', 'p_one_sided'])

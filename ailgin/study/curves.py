@@ -29,21 +29,17 @@ def top_configurations(runs: pd.DataFrame, num: int = 5, score: str = 'avg') -> 
   return out
 
 
-
 def _curve_columns(runs):
   return results.eval_columns(runs, 'norm_eval_')
-
 
 
 # cell_curves' columns after the task and the choices.
 CELL_COLUMNS = ('eval_index', 'env_steps', 'normalized_return', 'episode_length', 'n_runs')
 
 
-
 def cell_choices(cells: pd.DataFrame) -> List[str]:
   """The choices a cell_curves table is keyed by, in order."""
   return [c for c in cells.columns if c not in ('task', *CELL_COLUMNS)]
-
 
 
 def cell_curves(runs: pd.DataFrame, choices: Sequence[str]) -> pd.DataFrame:
@@ -64,7 +60,6 @@ def cell_curves(runs: pd.DataFrame, choices: Sequence[str]) -> pd.DataFrame:
       mean = lambda name: sub[name].mean() if name in sub else np.nan
       rows.append((*key, i, mean(f'step_{i}'), sub[col].mean(), mean(f'ep_len_{i}'), len(sub)))
   return pd.DataFrame(rows, columns=['task', *choices, *CELL_COLUMNS])
-
 
 
 def best_variants(runs: pd.DataFrame, choice: str, variants: Sequence[str],

@@ -23,7 +23,6 @@ INTERACTION_COLUMNS = ['choice_a', 'value_a', 'choice_b', 'value_b', 'group', 'p
                        'p95_mean', 'p95_std', 'n_runs', 'few_runs']
 
 
-
 def interaction(prep: Prepared, choice_a: str, choice_b: str, q: float = 0.95, num_halves: int = 20,
                 seed: int = 0, min_runs: int = 20) -> pd.DataFrame:
   """Conditional percentile of choice A (panels) x choice B (bars), on runs with both active.
@@ -47,7 +46,6 @@ def interaction(prep: Prepared, choice_a: str, choice_b: str, q: float = 0.95, n
   return pd.DataFrame(rows, columns=INTERACTION_COLUMNS)
 
 
-
 def sets(runs: pd.DataFrame, choice_a: str, choice_b: str) -> bool:
   """Whether ``choice_a`` sets ``choice_b`` in these runs: ``choice_b`` takes two values or more,
   and all runs with one value of ``choice_a`` share one value of ``choice_b`` (App. D's C42 per
@@ -56,7 +54,6 @@ def sets(runs: pd.DataFrame, choice_a: str, choice_b: str) -> bool:
   if choice_a == choice_b or runs[choice_b].nunique() < 2:
     return False
   return bool((runs.groupby(choice_a)[choice_b].nunique() == 1).all())
-
 
 
 def set_by(runs: pd.DataFrame, pairs: Sequence[Tuple[str, str]]) -> Dict[str, str]:
@@ -71,7 +68,6 @@ def set_by(runs: pd.DataFrame, pairs: Sequence[Tuple[str, str]]) -> Dict[str, st
   return out
 
 
-
 def interaction_strength(table: npt.ArrayLike) -> float:
   """Departure from additivity of a two-way table [A, B] of percentiles: the largest
   |P[a, b] - row mean - column mean + grand mean| over the cells (nan where < 2 x 2)."""
@@ -83,7 +79,6 @@ def interaction_strength(table: npt.ArrayLike) -> float:
     return math.nan
   resid = grid - grid.mean(1, keepdims=True) - grid.mean(0, keepdims=True) + grid.mean()
   return float(np.abs(resid).max())
-
 
 
 def strongest_interactions(prep: Prepared, top: int = 5, q: float = 0.95, group: str = 'all',
