@@ -101,20 +101,20 @@ class DiscriminatorLearner:
       return f - logp_fn(batch.obs, batch.action) * ordinary
     return f
 
-  def train_logits(self, params: Params, spectral: Any, batch: Any, key: Array,
-                   logp_fn: Optional[Callable] = None) -> Tuple[Array, Any]:
+  def train_logits(self, params: Params, spectral: Params, batch: Any, key: Array,
+                   logp_fn: Optional[Callable] = None) -> Tuple[Array, Params]:
     """Training-mode logits (dropout with ``key``) and the updated spectral-norm state."""
     f, spectral = self._apply(params, spectral, batch, True, key)
     return self._shift(f, batch, logp_fn), spectral
 
-  def eval_logits(self, params: Params, spectral: Any, batch: Any,
+  def eval_logits(self, params: Params, spectral: Params, batch: Any,
                   logp_fn: Optional[Callable] = None) -> Array:
     """Evaluation-mode logits of ``params`` (no dropout, spectral state left as it is)."""
     unused = jax.random.PRNGKey(0)  # No dropout in evaluation mode.
     return self._shift(self._apply(params, spectral, batch, False, unused)[0], batch, logp_fn)
 
-  def loss(self, params: Params, spectral: Any, expert: Transition, policy: Transition, key: Array,
-           logp_fn: Optional[Callable] = None) -> Tuple[Array, Any]:
+  def loss(self, params: Params, spectral: Params, expert: Transition, policy: Transition,
+           key: Array, logp_fn: Optional[Callable] = None) -> Tuple[Array, tuple]:
     """The regularized training loss (C45) for one batch of expert and one of policy ones."""
     logits_fn = regularizers.Logits(
         train=lambda state, batch, k: self.train_logits(params, state, batch, k, logp_fn),

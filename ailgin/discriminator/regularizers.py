@@ -11,15 +11,17 @@ of policy transitions, and a key. Most losses are a
 classification risk on one pass over both batches, with or without a penalty term that reads the
 pass (``classification``), as Acme's ``add_gradient_penalty`` wraps a base loss.
 """
-from typing import Any, Callable, NamedTuple, Optional, Tuple
+from typing import TYPE_CHECKING, Callable, NamedTuple, Optional, Tuple
 
 import jax
 import jax.numpy as jnp
 import optax
 
 from ailgin.discriminator import REGULARIZERS, losses
-from ailgin.types import Transition
-from ailgin.types import Array
+from ailgin.types import Array, Params, Transition
+
+if TYPE_CHECKING:  # It imports this module.
+  from ailgin.discriminator.learner import Discriminator
 
 
 class Logits(NamedTuple):
@@ -31,7 +33,7 @@ class Logits(NamedTuple):
 class Pass(NamedTuple):
   """One training pass over both batches, as a penalty term reads it."""
   logits_fn: Logits
-  state: Any  # The discriminator state after the pass.
+  state: Params  # The discriminator's spectral state after the pass.
   expert: Transition
   policy: Transition
   logits: jax.Array  # Of the expert batch, then of the policy batch.
@@ -39,7 +41,7 @@ class Pass(NamedTuple):
 
 
 # (logits_fn, state, expert, policy, key) -> (loss, (state, metrics)).
-Loss = Callable[[Logits, Any, Transition, Transition, Array], Tuple[Array, Any]]
+Loss = Callable[[Logits, Params, Transition, Transition, Array], Tuple[Array, tuple]]
 
 
 def classification(risk: Callable[[Array, Array], Array],
@@ -63,20 +65,20 @@ def classification(risk: Callable[[Array, Array], Array],
 # Each factory below takes the Discriminator config and returns the loss, closed over the
 # hyperparameters it reads (as Acme's ``ail/losses.py`` factories).
 
-def cross_entropy_loss(cfg: Any) -> Loss:
+def cross_entropy_loss(cfg: 'Discriminator') -> Loss:
   """The plain classification risk (no regularizer, and spectral norm, dropout, weight decay,
   which act outside the loss)."""
   del cfg  # It has no hyperparameter.
   return classification(losses.cross_entropy)
 
 
-def pugail_loss(cfg: Any) -> Loss:
+def pugail_loss(cfg: 'Discriminator') -> Loss:
   """C49, C50: the positive-unlabeled risk."""
   prior, beta = cfg.pugail_positive_class_prior, cfg.pugail_beta
   return classification(lambda e, p: losses.pugail(e, p, prior, beta))
 
 
-def gradient_penalty_loss(cfg: Any) -> Loss:
+def gradient_penalty_loss(cfg: 'Discriminator') -> Loss:
   """C46, C47: the penalty on the gradient of the logit, C40's shift -log pi(a|s) included."""
   target, coef = cfg.gp_target, cfg.gp_coef
 
@@ -86,13 +88,13 @@ def gradient_penalty_loss(cfg: Any) -> Loss:
   return classification(losses.cross_entropy, penalty)
 
 
-def entropy_loss(cfg: Any) -> Loss:
+def entropy_loss(cfg: 'Discriminator') -> Loss:
   """C54: the negative entropy of D over both batches, added to the loss."""
   coef = cfg.entropy_coef
   return classification(losses.cross_entropy, lambda p: losses.entropy_bonus(p.logits, coef))
 
 
-def mixup_loss(cfg: Any) -> Loss:
+def mixup_loss(cfg: 'Discriminator') -> Loss:
   """C48: cross-entropy to soft labels on mixed expert / policy pairs."""
   alpha = cfg.mixup_alpha
 
@@ -106,12 +108,12 @@ def mixup_loss(cfg: Any) -> Loss:
   return loss
 
 
-def adam(learning_rate: float, cfg: Any) -> optax.GradientTransformation:
+def adam(learning_rate: float, cfg: 'Discriminator') -> optax.GradientTransformation:
   del cfg
   return optax.adam(learning_rate)
 
 
-def adamw(learning_rate: float, cfg: Any) -> optax.GradientTransformation:
+def adamw(learning_rate: float, cfg: 'Discriminator') -> optax.GradientTransformation:
   """C53: decoupled weight decay."""
   return optax.adamw(learning_rate, weight_decay=cfg.weight_decay)
 
@@ -124,7 +126,7 @@ class Built(NamedTuple):
   dropout: bool
 
 
-def get(name: str, cfg: Any) -> Built:
+def get(name: str, cfg: 'Discriminator') -> Built:
   """C45 value ``name`` for the Discriminator config ``cfg``: its row of the table, with its loss
   (built by the factory of this module the row names) and optimizer factory."""
   if name not in REGULARIZERS:

@@ -10,8 +10,9 @@ TD3, D4PG) or ailgin.run.onpolicy (PPO).
 import contextlib
 import os
 import sys
-from typing import Any, Optional, Tuple
+from typing import TYPE_CHECKING, Any, Optional, Tuple
 
+import gymnasium as gym
 import jax
 import numpy as np
 
@@ -23,6 +24,9 @@ from ailgin.run import (checkpoints, configs, evaluation, expert_policy, metrics
 from ailgin.run.state import Loop, RunState, Schedule
 from ailgin.tasks import demos, envs
 from ailgin.types import Stats
+
+if TYPE_CHECKING:
+  from ailgin.run import tracking
 
 
 # A task's first run scores its random policy as ailgin-demos does by default.
@@ -97,7 +101,8 @@ class Experiment:
     self.demo_returns = ([float(t['rewards'].sum()) for t in trajectories] if has_rewards
                          else None)
 
-  def make_learners(self) -> Tuple[Any, Any, agent_lib.Agent]:
+  def make_learners(self) -> Tuple[Any, Optional[discriminator.DiscriminatorLearner],
+                                   agent_lib.Agent]:
     """The RL learner (C8), the discriminator (None without imitation) and the agent."""
     flag_dim = self.obs_dim + 1
     config_cls, learner_cls = rl_lib.get(self.config.run.direct_rl_algorithm)
@@ -180,7 +185,7 @@ class Experiment:
     return checkpoints.Checkpointer(self.workdir, self.replay, self.normalizer.running,
                                     self.rng, configs.config_hash(), self.seed)
 
-  def make_train_envs(self) -> Tuple[Any, ...]:
+  def make_train_envs(self) -> Tuple[gym.Env, ...]:
     """The training environments: the run's one, or PPO's C7 parallel ones."""
     if not self.on_policy:
       return (self.env,)
@@ -350,7 +355,8 @@ class Experiment:
     return metrics.Recorder(writer, self.config.run.task, self.schedule.num_env_steps, ratio,
                             display)
 
-  def run(self, refill_per_snapshot: int = 0, tracker: Optional[Any] = None) -> dict:
+  def run(self, refill_per_snapshot: int = 0,
+          tracker: Optional['tracking.WandbTracker'] = None) -> dict:
     """Trains to ``num_env_steps`` (resuming from the workdir's checkpoint) and returns scores;
     every logged row also goes to ``tracker`` (run.tracking) where given.
 
