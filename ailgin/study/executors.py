@@ -8,20 +8,23 @@ import socket
 import sys
 import threading
 import time
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import TYPE_CHECKING, Any, Dict, List, Optional, Sequence, Tuple
 
 from ailgin.run import runio
 from ailgin.study import processes
+
+if TYPE_CHECKING:
+  from ailgin.study import store
 
 
 class LocalExecutor:
   """Up to ``workers`` runs at once, each a subprocess of this machine."""
 
-  def __init__(self, index: Any, workers: int, cores_per_run: int = 1):
+  def __init__(self, index: 'store.Index', workers: int, cores_per_run: int = 1):
     self.index, self.cores_per_run, self.cwd = index, cores_per_run, os.getcwd()
     self.pool = concurrent.futures.ThreadPoolExecutor(max_workers=workers)
 
-  def submit(self, rid: str, args: List[str], log_path: str) -> Any:
+  def submit(self, rid: str, args: List[str], log_path: str) -> concurrent.futures.Future:
     def job():
       self.index.set(rid, status='running', started=time.time(), error=None)
       processes.execute_run(args, log_path, self.cores_per_run, self.cwd)
@@ -83,7 +86,7 @@ class RayExecutor:
   gin files is reported once (a line to ``out``) and given no more runs; its run goes to
   another."""
 
-  def __init__(self, index: Any, address: Optional[str] = None, cpus_per_run: float = 1,
+  def __init__(self, index: 'store.Index', address: Optional[str] = None, cpus_per_run: float = 1,
                gpus_per_run: float = 0, max_retries: int = 3, num_cpus: Optional[int] = None,
                cores_per_run: int = 0, out: Any = None):
     try:
@@ -106,7 +109,7 @@ class RayExecutor:
         num_cpus=cpus_per_run, num_gpus=gpus_per_run, max_retries=max_retries,
         retry_exceptions=False)
 
-  def submit(self, rid: str, args: List[str], log_path: str) -> Any:
+  def submit(self, rid: str, args: List[str], log_path: str) -> concurrent.futures.Future:
     self.index.set(rid, status='running', started=time.time(), error=None)  # Queued or running.
     outer: concurrent.futures.Future = concurrent.futures.Future()
     self._start(outer, args, log_path)
