@@ -1,5 +1,5 @@
 """The stages of an analysis, in order: each computes one output from the runs and the outputs
-of the stages before it, and renders one section of the report.
+of the stages before it, and most render a section of the report.
 
 A stage is ``Stage(name, compute, section)``: ``compute(inputs, tables)`` returns its output
 (None where the options leave it out), which ailgin.study.pipeline stores as the field ``name``
@@ -10,7 +10,7 @@ through ``page``), in the order of ``STAGES``. A new statistic is its function, 
 """
 import dataclasses
 import math
-from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, TypeVar
 
 import pandas as pd
 
@@ -70,7 +70,7 @@ class Inputs:
   prep: analysis.Prepared
   options: Options
   requested: List[Pair]  # The --pairs, claims' and --best_variant's pairs present in the runs.
-  set_by: Dict[str, str]  # {B: A} where choice A sets B in these runs (analysis.set_by).
+  set_by: Dict[str, str]  # {B: A} where choice A sets B in these runs (interactions.set_by).
   progress: Callable[[str, int, int], None]
 
 
@@ -86,7 +86,10 @@ class Stage:
   csv: bool = True  # A table output is written as NAME.csv.
 
 
-def need(value: Optional[Any], name: str) -> Any:
+T = TypeVar('T')
+
+
+def need(value: Optional[T], name: str) -> T:
   """A stage's output that a later one reads."""
   if value is None:
     raise ValueError(f'the {name} stage has not run')
