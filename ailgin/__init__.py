@@ -1,12 +1,14 @@
 """ailgin: the generic adversarial imitation learning agent of Orsini et al. (NeurIPS 2021).
 
 The Python API (ailgin.api) is ``ailgin.train``, ``ailgin.load_run``, ``ailgin.rollout``,
-``ailgin.record`` (a video), ``ailgin.read_results`` and ``ailgin.percentiles``; it is
+``ailgin.record`` (a video), ``ailgin.read_results``, ``ailgin.percentiles`` and
+``ailgin.analyze`` (all of ailgin-analyze); it is
 imported on first use, so that the commands that need no JAX (``ailgin-choices``) start without
 it.
 """
 __version__ = '0.1.0'
-API = ('train', 'load_run', 'Run', 'rollout', 'record', 'read_results', 'percentiles')
+API = ('train', 'load_run', 'Run', 'rollout', 'record', 'read_results', 'percentiles',
+       'analyze')
 
 
 def __getattr__(name):

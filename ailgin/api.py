@@ -13,7 +13,7 @@ The console commands are built on the same functions (ailgin-train on ``train``,
 import dataclasses
 import json
 import os
-from typing import Any, Callable, Mapping, Optional, Sequence, Union
+from typing import Any, Callable, Mapping, Optional, Sequence, Tuple, Union
 
 import gin
 import jax
@@ -178,3 +178,20 @@ def percentiles(frame: pd.DataFrame, score: str = 'avg', q: float = 0.95, num_ha
   runs, _ = analysis.select_runs(frame, score)
   return analysis.conditional_percentile(analysis.Prepared(runs, score, choices), q, num_halves,
                                          seed)
+
+
+def analyze(source: Union[str, Sequence[str], pd.DataFrame], out: str,
+            **options: Any) -> Tuple[Any, dict]:
+  """All of ailgin-analyze on a results file (several, analysed as one) or frame, into directory
+  ``out``: returns the tables (ailgin.study.stages.Tables: ``tables.percentiles``,
+  ``tables.importance``...) and the summary. ``options``: the fields of
+  ailgin.study.pipeline.Options, ailgin-analyze's flags (``min_runs=5``, ``figures=False``,
+  ``claims='launch/claims/main_gym.toml'``, a claims file's path or its loaded Claims)."""
+  from ailgin.study import claims, pipeline  # pylint: disable=import-outside-toplevel
+  known = [f.name for f in dataclasses.fields(pipeline.Options)]
+  unknown = sorted(set(options) - set(known))
+  if unknown:
+    raise ValueError(f'ailgin.analyze: no option {unknown}; options: {", ".join(known)}')
+  if isinstance(options.get('claims'), str):
+    options['claims'] = claims.load(options['claims'])
+  return pipeline.run(source, out, pipeline.Options(**options))

@@ -30,6 +30,10 @@ def test_the_documented_examples_run(tmp_path, monkeypatch, capsys):
   assert os.path.getsize('runs/api_gp.gif') > 0 and len(namespace['filmed']) == 1
   assert len(namespace['episodes']) == 3 and set(namespace['table']['choice']) >= {
       'obs_normalization', 'gail_reward'}
+  assert list(namespace['tables'].importance['choice']) == ['obs_normalization', 'gail_reward']
+  assert os.path.exists('analysis/percentiles.csv') and not os.path.exists('analysis/report.md')
+  with pytest.raises(ValueError, match=r"no option \['min_run'\]; options: score, failed"):
+    ailgin.analyze(namespace['frame'], 'analysis', min_run=5)
   assert ailgin.train(['launch/quickstart.gin'], {**namespace['tiny'], 'regularizer': 'gp',
                                                   'gp_coef': 10.0},
                       workdir='runs/api_gp') == namespace['result']  # Finished: as it was.
