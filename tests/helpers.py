@@ -7,6 +7,7 @@ import re
 import numpy as np
 
 from ailgin import config, registry, types
+from ailgin.study import processes
 from ailgin.discriminator import learner as discriminator
 from ailgin.rl import networks, sac
 
@@ -61,3 +62,18 @@ def undocumented_metrics(workdir):
   with open(os.path.join(workdir, 'result.json')) as f:
     names |= set(json.load(f))
   return names - documented_metrics()
+
+
+def runs_started_by(pid):
+  """PIDs of the live processes whose environment names ``pid`` as their sweep parent."""
+  found = []
+  for entry in os.listdir('/proc'):
+    try:
+      with open(f'/proc/{entry}/environ', 'rb') as f:
+        if f'{processes.PARENT_PID_ENV}={pid}'.encode() in f.read().split(b'\0'):
+          with open(f'/proc/{entry}/stat') as st:
+            if st.read().split()[2] != 'Z':
+              found.append(int(entry))
+    except (OSError, ValueError):
+      continue
+  return found

@@ -21,9 +21,10 @@ import pytest
 
 from ailgin import config
 from ailgin.commands import cli, train
-from ailgin.run import checkpoints, metrics, runio
+from ailgin.run import checkpoints, metrics, runio, stopping
 from ailgin.study import results, runner, store, sweeps
 from ailgin.tasks import demos, envs
+from helpers import runs_started_by
 from test_train import FILES, TINY, _drop_timing
 
 NAN_ENV = '''import gymnasium as gym
@@ -730,27 +731,87 @@ def test_sigint_and_sigterm_stop_a_run_with_a_checkpoint_and_the_resume_is_bit_i
           == json.loads((full / train.RESULT).read_text()))
 
 
-def test_a_signal_stops_the_sweep_after_its_running_run_checkpoints_and_starts_no_other(
-    tmp_path):
-  bindings = '\n'.join([
-      'num_env_steps = 3000', 'min_replay_size = 200', 'bc_steps = 10', 'eval_episodes = 2',
-      'num_evaluations = 2', 'policy_layer_size = 16', 'critic_layer_size = 16',
-      'gail_mlp_num_width = 16', 'batch_size = 32', 'samples_per_insert = 32',
-      'grad_updates_per_batch = 4'])
+def test_a_second_signal_stops_at_once_and_the_first_only_asks(monkeypatch, capsys):
+  class Exited(Exception):
+    pass
+
+  def exit_(code):
+    raise Exited(code)
+  monkeypatch.setattr(os, '_exit', exit_)
+  handlers = {s: signal.getsignal(s) for s in stopping.EXIT_CODES}
+  try:
+    stopping.install('ailgin-train')
+    stopping.waiting(False)  # Before the loop (demonstrations, BC): nothing to save, so at once.
+    with pytest.raises(Exited, match='143'):
+      os.kill(os.getpid(), signal.SIGTERM)
+    assert stopping.requested() is None
+    stopping.waiting(True)
+    os.kill(os.getpid(), signal.SIGINT)
+    assert stopping.requested() == signal.SIGINT
+    with pytest.raises(Exited, match='130'):
+      os.kill(os.getpid(), signal.SIGINT)
+  finally:
+    for signum, handler in handlers.items():
+      signal.signal(signum, handler)
+    monkeypatch.setattr(stopping, '_requested', None)
+    stopping.waiting(False)
+  assert capsys.readouterr().err.splitlines() == [
+      'ailgin-train: SIGTERM: stopping now (a run resumes from its last checkpoint).',
+      f'ailgin-train: SIGINT: {stopping.LOOP_STOP}; send it again to stop at once.',
+      'ailgin-train: SIGINT: stopping now (a run resumes from its last checkpoint).']
+
+
+SIGNAL_SWEEP = '\n'.join([
+    'num_env_steps = 3000', 'min_replay_size = 200', 'bc_steps = 10', 'eval_episodes = 2',
+    'num_evaluations = 2', 'policy_layer_size = 16', 'critic_layer_size = 16',
+    'gail_mlp_num_width = 16', 'batch_size = 32', 'samples_per_insert = 32',
+    'grad_updates_per_batch = 4'])
+
+
+def _signal_sweep(tmp_path, *flags):
+  """A two-run sweep started as a command with ``flags``: the process and its run folders."""
   path = _raw_sweep(tmp_path / 's.toml', 'experiment = "main"\ntasks = ["quickstart"]\n'
                     'grid = ["gail_reward"]\n[values]\ngail_reward = ["airl", "log_d"]\n'
-                    f'[bindings]\n{bindings}\n')
+                    f'[bindings]\n{SIGNAL_SWEEP}\n')
   sweep_dir = tmp_path / 'sweep'
-  proc = _start('ailgin.commands.sweep', [f'--sweep={path}', f'--workdir={sweep_dir}',
-                                          '--workers=1'])
-  first, second = (sweep_dir / 'runs' / f'c00000{k}-quickstart-s0' for k in (0, 1))
+  proc = _start('ailgin.commands.sweep', [f'--sweep={path}', f'--workdir={sweep_dir}', *flags])
+  return proc, sweep_dir, [sweep_dir / 'runs' / f'c00000{k}-quickstart-s0' for k in (0, 1)]
+
+
+@pytest.mark.parametrize('backend', ['local', 'ray'])
+def test_a_signal_stops_the_sweep_after_its_running_runs_checkpoint_and_starts_no_other(
+    tmp_path, backend):
+  if backend == 'ray':
+    pytest.importorskip('ray')
+  flags = ['--workers=1'] if backend == 'local' else ['--backend=ray', '--ray_cpus_per_run=1']
+  proc, sweep_dir, (first, second) = _signal_sweep(tmp_path, *flags)
   assert _logged_past(proc, first / 'train.jsonl', 0), proc.communicate()
   proc.send_signal(signal.SIGINT)
   _, err = proc.communicate(timeout=120)
   assert proc.returncode == 130, err
   assert 'Traceback' not in err and 'stopped by SIGINT: the runs that were running' in err, err
-  assert checkpoints.load_checkpoint(str(first))['state']['step'] > 0
-  assert not (second / 'train.jsonl').exists()
-  assert 'exit code 130' in (first / 'log.txt').read_text()
+  started = [r for r in (first, second) if (r / 'train.jsonl').exists()]
+  assert first in started and (backend == 'ray' or second not in started)
+  for run in started:  # Ray may have started both on a machine of two cores.
+    assert checkpoints.load_checkpoint(str(run))['state']['step'] > 0, run
+    assert 'exit code 130' in (run / 'log.txt').read_text(), run
   assert {r['run_id']: r['status'] for r in store.read_index(str(sweep_dir))} == {
       first.name: 'pending', second.name: 'pending'}
+
+
+def test_a_second_signal_stops_the_sweep_and_its_runs_at_once(tmp_path):
+  proc, sweep_dir, (first, _) = _signal_sweep(tmp_path, '--workers=1')
+  assert _logged_past(proc, first / 'train.jsonl', 0), proc.communicate()
+  proc.send_signal(signal.SIGINT)
+  while 'send it again' not in proc.stderr.readline():
+    assert proc.poll() is None, proc.communicate()
+  proc.send_signal(signal.SIGINT)
+  _, err = proc.communicate(timeout=10)
+  assert proc.returncode == 130 and 'stopping now' in err and 'Traceback' not in err, err
+  deadline = time.time() + 10
+  while runs_started_by(proc.pid) and time.time() < deadline:
+    time.sleep(0.2)
+  assert not runs_started_by(proc.pid)
+  rows = store.read_index(str(sweep_dir))
+  assert [r['status'] for r in rows] != ['done'] * 2
+

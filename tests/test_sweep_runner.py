@@ -21,6 +21,7 @@ from ailgin.run import checkpoints, metrics, runio
 from ailgin.study import (executors, exports, monitor, pipeline, processes, results,
                           runner as sweep_runner,
                           store, sweeps)
+from helpers import runs_started_by
 
 SMOKE = os.path.join(config.REPO_ROOT, 'launch', 'sweeps', 'smoke.toml')
 
@@ -74,21 +75,6 @@ def test_interrupted_sweep_finishes_every_run_exactly_once_and_exports(tmp_path)
   assert set(tables.percentiles['choice']) == set(results.choice_columns(parquet))
 
 
-def _runs_started_by(pid):
-  """PIDs of the live processes whose environment names ``pid`` as their sweep parent."""
-  found = []
-  for entry in os.listdir('/proc'):
-    try:
-      with open(f'/proc/{entry}/environ', 'rb') as f:
-        if f'{processes.PARENT_PID_ENV}={pid}'.encode() in f.read().split(b'\0'):
-          with open(f'/proc/{entry}/stat') as st:
-            if st.read().split()[2] != 'Z':
-              found.append(int(entry))
-    except (OSError, ValueError):
-      continue
-  return found
-
-
 @pytest.mark.skipif(not sys.platform.startswith('linux'), reason='PR_SET_PDEATHSIG is Linux')
 def test_a_killed_driver_takes_its_runs_with_it_and_a_restart_finishes_them(tmp_path):
   workdir = tmp_path / 'sweep'
@@ -96,15 +82,15 @@ def test_a_killed_driver_takes_its_runs_with_it_and_a_restart_finishes_them(tmp_
                              f'--workdir={workdir}', '--workers=1'], cwd=config.REPO_ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
   deadline = time.time() + 120
-  while not _runs_started_by(driver.pid) and time.time() < deadline:
+  while not runs_started_by(driver.pid) and time.time() < deadline:
     time.sleep(0.2)
-  assert _runs_started_by(driver.pid), 'no run started'
+  assert runs_started_by(driver.pid), 'no run started'
   driver.kill()
   driver.wait()
   deadline = time.time() + 10  # A run takes longer: only the signal stops it this soon.
-  while _runs_started_by(driver.pid) and time.time() < deadline:
+  while runs_started_by(driver.pid) and time.time() < deadline:
     time.sleep(0.2)
-  assert not _runs_started_by(driver.pid)  # SIGTERM reached the orphaned run.
+  assert not runs_started_by(driver.pid)  # SIGTERM reached the orphaned run.
   rows = sweep_runner.run_sweep(sweeps.load(SMOKE), str(workdir), workers=2)
   assert [r['status'] for r in rows] == ['done'] * 3
   assert _done_lines(str(workdir)) == {sweep_runner.run_id(k, 'quickstart', 0): 1 for k in range(3)}

@@ -49,6 +49,9 @@ def install(program: str, first: str = LOOP_STOP) -> None:
 
   for signum in EXIT_CODES:
     signal.signal(signum, handle)
+  # A process inherits its parent's blocked signals: a Ray worker blocks SIGINT, so a run it
+  # started would never see the SIGINT its cancelled task forwards.
+  signal.pthread_sigmask(signal.SIG_UNBLOCK, list(EXIT_CODES))
 
 
 def requested() -> Optional[int]:

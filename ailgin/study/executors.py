@@ -112,6 +112,7 @@ class RayExecutor:
   def submit(self, rid: str, args: List[str], log_path: str) -> concurrent.futures.Future:
     self.index.set(rid, status='running', started=time.time(), error=None)  # Queued or running.
     outer: concurrent.futures.Future = concurrent.futures.Future()
+    outer.set_running_or_notify_cancel()  # Queued in Ray: only ``stop`` can cancel it now.
     self._start(outer, args, log_path)
     return outer
 

@@ -178,13 +178,16 @@ def forward(signum: int) -> None:
 
 def _wait(proc: subprocess.Popen) -> int:
   """``proc``'s exit code; a KeyboardInterrupt while waiting (a cancelled Ray task) is passed on
-  to it as SIGINT, and the wait goes on until it has checkpointed and exited."""
+  to it as SIGINT, and the wait goes on until it has checkpointed and exited. The wait polls:
+  Ray raises its interrupt between two bytecodes, which a blocking wait would never reach."""
   with _LIVE_LOCK:
     _LIVE.add(proc)
   try:
     while True:
       try:
-        return proc.wait()
+        return proc.wait(timeout=0.2)
+      except subprocess.TimeoutExpired:
+        continue
       except KeyboardInterrupt:
         with contextlib.suppress(ProcessLookupError):
           proc.send_signal(signal.SIGINT)
@@ -214,8 +217,12 @@ def execute_run(args: List[str], log_path: str, cores_per_run: int = 0, cwd: Opt
     log.flush()
     try:
       if cores_per_run:
-        cores, locks = claim_cores(cores_per_run, lock_dir=env.get('AILGIN_CORE_LOCK_DIR'),
-                                   log=log)
+        try:
+          cores, locks = claim_cores(cores_per_run, lock_dir=env.get('AILGIN_CORE_LOCK_DIR'),
+                                     log=log)
+        except KeyboardInterrupt:  # A Ray task cancelled while it waits: the run never began.
+          log.write(f'{ENDED} at {time.strftime(TIME_FORMAT)}: exit code {STOPPED_CODES[0]}\n')
+          raise RunStopped('stopped while waiting for a core; it has not started') from None
         thread_env, python = pinned(cores)
         env.update(thread_env)
         log.write(f'[ailgin-sweep] pinned to cores {cores}\n')

@@ -137,7 +137,8 @@ def run_sweep(sweep: sweeps.Sweep, workdir: str, workers: int = 1, max_runs: Opt
           runner.stop(stop)
         for future in finished:
           _settle(index, workdir, futures[future], future, submitted, stop is not None)
-          progress.finished.append(futures[future])
+          if stop is None:  # A run stopped by the signal is no measure of the pace.
+            progress.finished.append(futures[future])
         if finished or time.time() - printed >= progress_every:
           print(progress.line(index.rows(), time.time() - start), file=out, flush=True)
           printed = time.time()
