@@ -5,6 +5,7 @@ import importlib
 import io
 import json
 import os
+import re
 import subprocess
 import sys
 
@@ -376,9 +377,12 @@ def test_every_command_prints_its_version_and_its_help_is_no_error(command):
   proc = subprocess.run([sys.executable, '-m', module, '--version'],
                         capture_output=True, text=True, check=True, cwd=config.REPO_ROOT)
   assert proc.stdout.strip() == f'ailgin-{command} {ailgin.__version__}'
-  proc = subprocess.run([sys.executable, '-m', module, '--help'], capture_output=True, text=True,
-                        cwd=config.REPO_ROOT)
+  proc = subprocess.run([sys.executable, '-X', 'importtime', '-m', module, '--help'],
+                        capture_output=True, text=True, cwd=config.REPO_ROOT)
   assert proc.returncode == 0, proc.stderr
+  # The help answers at once: the training and analysis stacks load after the flags are parsed.
+  heavy = {'jax', 'pandas', 'matplotlib', 'mujoco', 'ray'}
+  assert not heavy & set(re.findall(r'^import time:.*\|\s+(\w+)$', proc.stderr, re.M))
   assert f'ailgin-{command}' in proc.stdout and "Print ailgin's version" in proc.stdout
   if command == 'demos':  # Named without importing its module (JAX).
     from ailgin.run import evaluation  # pylint: disable=import-outside-toplevel

@@ -41,24 +41,27 @@ expert score). Cells where a task has fewer than --min_runs runs are flagged
 import logging
 import sys
 import time
-from typing import Any, List, Optional, Sequence, Tuple
+from typing import TYPE_CHECKING, Any, List, Optional, Sequence, Tuple
 
 from absl import app
 from absl import flags
 
 from ailgin.commands import cli
-from ailgin.study import analysis, claims as claims_lib, pipeline, results
+from ailgin.study import schema
+
+if TYPE_CHECKING:
+  from ailgin.study import pipeline
 
 flags.DEFINE_list('results', None, 'The results table of ailgin-sweep --export (.csv or .parquet); '
                   'several, comma-separated, are analysed as one (run ids prefixed with their '
                   "directories' names).")
 flags.DEFINE_boolean('reruns', False, 'Each --results file reruns part of the ones before it: its '
                      'runs replace theirs of the same task, seed and choice values.')
-flags.DEFINE_enum('score', 'avg', list(results.SCORES), 'Score analysed: avg (mean of the '
+flags.DEFINE_enum('score', 'avg', list(schema.SCORES), 'Score analysed: avg (mean of the '
                   'normalized evaluations, the paper\'s) or final (last one); raw_avg or '
                   'raw_final: the same of the raw returns, for a task without an expert score '
                   '(its figures over several tasks then mix their scales).')
-flags.DEFINE_enum('failed', 'exclude', list(analysis.FAILED), 'Runs not done: exclude, or '
+flags.DEFINE_enum('failed', 'exclude', list(schema.FAILED), 'Runs not done: exclude, or '
                   'score them 0 (the random policy).')
 flags.DEFINE_list('choices', [], 'Choices to analyse (default: every choice column).')
 flags.DEFINE_list('pairs', ['regularizer:gail_discriminator_learning_rate'],
@@ -118,7 +121,9 @@ def parse_best_variant(text: Optional[str]) -> Optional[Tuple[str, List[str]]]:
   return choice, variants.split(',')
 
 
-def options_from_flags() -> pipeline.Options:
+def options_from_flags() -> 'pipeline.Options':
+  # pylint: disable-next=import-outside-toplevel,redefined-outer-name
+  from ailgin.study import claims as claims_lib, pipeline
   return pipeline.Options(
       score=FLAGS.score, failed=FLAGS.failed, choices=FLAGS.choices,
       pairs=parse_pairs(FLAGS.pairs), num_interactions=FLAGS.num_interactions,
@@ -138,6 +143,9 @@ def main(argv: Sequence[str]) -> None:
   out = cli.require_out()
   # Before pyplot is imported: its font manager's INFO lines would reach absl's stderr.
   logging.getLogger('matplotlib').setLevel(logging.WARNING)
+  # After the flags are parsed, so that --help answers at once.
+  # pylint: disable-next=import-outside-toplevel,redefined-outer-name
+  from ailgin.study import claims as claims_lib, pipeline, results
   try:
     _, summary = pipeline.run(FLAGS.results, out, options_from_flags(), Progress())
   except (results.ResultsError, claims_lib.ClaimsError) as e:

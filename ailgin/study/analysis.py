@@ -27,7 +27,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 import pandas as pd
 
-from ailgin.study import results
+from ailgin.study import results, schema
 from ailgin.study.results import ResultsError
 
 GYM = ('hopper', 'half_cheetah', 'walker2d', 'ant', 'humanoid')
@@ -35,7 +35,7 @@ ADROIT_EXPERT = ('door_expert', 'hammer_expert')
 ADROIT_HUMAN = ('door_human', 'hammer_human')
 GROUPS = {'Gym': GYM, 'Adroit': ('pen_expert',) + ADROIT_EXPERT + ADROIT_HUMAN,
           'Adroit-expert': ADROIT_EXPERT, 'Adroit-human': ADROIT_HUMAN}
-FAILED = ('exclude', 'zero')
+FAILED = schema.FAILED
 
 
 def select_runs(df: pd.DataFrame, score: str = 'avg',

@@ -10,15 +10,7 @@ import pandas as pd
 from ailgin.study import schema
 
 
-NORMALIZED_SCORES = schema.SCORE_COLUMNS
-
-
-# The same two of the raw returns (eval_*), for runs of a task without an expert score; figures
-# averaged over several tasks then mix their scales.
-RAW_SCORES = ('raw_avg', 'raw_final')
-
-
-SCORES = NORMALIZED_SCORES + RAW_SCORES
+NORMALIZED_SCORES, RAW_SCORES, SCORES = schema.SCORE_COLUMNS, schema.RAW_SCORES, schema.SCORES
 
 
 RESERVED = schema.ID_COLUMNS + SCORES + (schema.STATUS,)

@@ -13,6 +13,11 @@ ID_COLUMNS = ('run_id', 'config_id', 'task', 'seed')
 EVAL_COLUMNS = (('eval', 'evals'), ('norm_eval', 'normalized_evals'),
                 ('ep_len', 'train_episode_lengths'), ('step', 'eval_steps'))
 SCORE_COLUMNS = ('avg', 'final')  # result.json's normalized_avg, normalized_final.
+# The same two of the raw returns (eval_*), for runs of a task without an expert score; figures
+# averaged over several tasks then mix their scales.
+RAW_SCORES = ('raw_avg', 'raw_final')
+SCORES = SCORE_COLUMNS + RAW_SCORES  # What ailgin-analyze --score may read.
+FAILED = ('exclude', 'zero')  # What ailgin-analyze does with runs not done (--failed).
 STATUS = 'status'
 _EVAL_COLUMN = re.compile(rf'({"|".join(name for name, _ in EVAL_COLUMNS)})_\d+')
 
