@@ -186,6 +186,23 @@ def test_shipped_expert_policies_load_and_act_on_their_task(name):
   assert np.all(np.isfinite(action)) and np.all(np.abs(action) <= 1.0)
 
 
+def test_an_expert_is_found_by_its_path_from_anywhere_or_by_its_name(tmp_path, monkeypatch):
+  """What --expert takes: a path (the working directory's first, then the package's, so that
+  ailgin/data/experts/X works from any directory and from a wheel), or a shipped name."""
+  from ailgin.run import expert_policy  # pylint: disable=import-outside-toplevel
+  monkeypatch.chdir(tmp_path)
+  hopper = os.path.normpath(os.path.join(SHIPPED_EXPERTS, 'Hopper-v5'))
+  assert expert_policy.find('Hopper-v5') == hopper
+  assert expert_policy.find('ailgin/data/experts/Hopper-v5') == hopper
+  assert expert_policy.shipped() == sorted(n[:-len('.npz')] for n in os.listdir(SHIPPED_EXPERTS)
+                                           if n.endswith('.npz'))
+  (tmp_path / 'Hopper-v5.npz').write_bytes(b'')  # Yours first.
+  assert expert_policy.find('Hopper-v5') == 'Hopper-v5'
+  with pytest.raises(demos.DemonstrationError, match=r"No expert policy 'Nope-v5.npz'.*the "
+                     r'shipped ones: Ant-v5, HalfCheetah-v5, Hopper-v5, '):
+    expert_policy.load('Nope-v5')
+
+
 def test_a_dataset_is_scored_with_its_own_mean_return(tmp_path):
   """ailgin-demos --dataset: the expert score of a D4RL file is its trajectories' mean return."""
   import json  # pylint: disable=import-outside-toplevel

@@ -25,8 +25,9 @@ PORTABLE_COPY = flags.DEFINE_string(
     'replay (every other file and checkpoint array as they are), a sweep\'s finished runs without '
     'their checkpoints. Resuming from the copy, on any machine, refills the replay first.')
 EXPERT = flags.DEFINE_string(
-    'expert', None, 'ailgin-demos / ailgin-render: a shipped expert policy, the path of its .npz '
-    '/ .gin pair without the extension (ailgin/data/experts/Hopper-v5).')
+    'expert', None, 'ailgin-demos / ailgin-render: an expert policy, the path of its .npz / .gin '
+    'pair without the extension, or a shipped expert\'s name (Hopper-v5: '
+    'ailgin/data/experts/Hopper-v5 from any directory).')
 TASK = flags.DEFINE_string(
     'task', None, 'ailgin-demos: the task of --dataset or --policy; ailgin-render: the task of '
     '--demonstrations (default: the one an ailgin file records).')

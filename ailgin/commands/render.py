@@ -1,7 +1,7 @@
 """ailgin-render: a video (MP4 or GIF) of a run's policy, a shipped expert or a demonstration file.
 
   ailgin-render --workdir=runs/hopper            # runs/hopper/videos/policy-<step>.mp4, report.html
-  ailgin-render --expert=ailgin/data/experts/Hopper-v5 --out=hopper-expert.gif
+  ailgin-render --expert=Hopper-v5 --out=hopper-expert.gif    # a shipped expert, by name
   ailgin-render --demonstrations=ailgin/data/demos/Hopper-v5.h5 --trajectory=3 --out=demo.mp4
 
 A policy acts with its mode (C29 'mode') from episode resets seeded as ailgin.rollout seeds
@@ -47,7 +47,7 @@ def _size():
 
 def render() -> None:
   """The command: the frames of the source the flags name, written to --out."""
-  from ailgin import api, video  # pylint: disable=import-outside-toplevel
+  from ailgin import api, config, video  # pylint: disable=import-outside-toplevel
   from ailgin.run import expert_policy, page  # pylint: disable=import-outside-toplevel
   from ailgin.tasks import demos  # pylint: disable=import-outside-toplevel
   sources = [bool(cli.WORKDIR.value), bool(FLAGS.expert), bool(FLAGS.demonstrations)]
@@ -60,11 +60,12 @@ def render() -> None:
   if FLAGS.max_frames is not None and FLAGS.max_frames < 1:
     raise app.UsageError(f'--max_frames={FLAGS.max_frames}: at least 1.')
   if FLAGS.demonstrations:
-    task = cli.TASK.value or demos.load(FLAGS.demonstrations)[1].get('task')
+    path = config.find_data_file(FLAGS.demonstrations)  # The shipped ones from anywhere.
+    task = cli.TASK.value or demos.load(path)[1].get('task')
     if not task:
       raise app.UsageError(f'{FLAGS.demonstrations} records no task: give --task.')
     out = cli.require_out()
-    count = video.demonstration_video(out, FLAGS.demonstrations, task, FLAGS.trajectory, size,
+    count = video.demonstration_video(out, path, task, FLAGS.trajectory, size,
                                       FLAGS.max_frames, FLAGS.camera)
     said = f' (trajectory {FLAGS.trajectory} of {FLAGS.demonstrations})'
   else:

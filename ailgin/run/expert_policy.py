@@ -61,17 +61,39 @@ def save(prefix: str, params: Params, stats: Stats, metadata: dict) -> None:
   runio.atomic_write(prefix + '.gin', '\n'.join(lines) + '\n')
 
 
+SHIPPED = os.path.join('ailgin', 'data', 'experts')  # The experts the package ships.
+
+
+def find(prefix: str) -> str:
+  """The prefix of an expert's file pair: ``prefix`` as given (absolute, or relative to the
+  working directory), else relative to the package's directory (``ailgin/data/experts/X``
+  from anywhere, an installed wheel included), else a shipped expert's name (``Hopper-v5``)."""
+  for candidate in (prefix, os.path.join(SHIPPED, prefix)):
+    found = config.find_data_file(candidate + '.npz')
+    if os.path.isfile(found):
+      return found[:-len('.npz')]
+  return prefix
+
+
 def load(prefix: str, trust: bool = False, trust_flag: str = '--trust_expert') -> tuple:
-  """(task, policy_fn, params, stats) of a policy written by ``save``; its gin file is read as
-  data (config.parse_recorded) unless ``trust``."""
+  """(task, policy_fn, params, stats) of a policy written by ``save`` (``prefix`` found by
+  ``find``); its gin file is read as data (config.parse_recorded) unless ``trust``."""
+  prefix = find(prefix)
   for ext in ('.npz', '.gin'):
     if not os.path.isfile(prefix + ext):
       raise demos.DemonstrationError(f'No expert policy {prefix + ext!r}: an expert is a '
-                                     '<name>.npz and <name>.gin pair (ailgin/data/experts/).')
+                                     '<name>.npz and <name>.gin pair; the shipped ones: '
+                                     f'{", ".join(shipped())}.')
   config.parse_recorded(prefix + '.gin', trust, trust_flag, defaults=True)
   params, stats = read_arrays(prefix)
   task = gin.query_parameter('%task')
   return task, policy_fn(learner(task), params, stats), params, stats
+
+
+def shipped() -> List[str]:
+  """The names of the shipped experts (``find`` takes each)."""
+  root = config.find_data_file(SHIPPED)
+  return sorted(n[:-len('.npz')] for n in os.listdir(root) if n.endswith('.npz'))
 
 
 def read_arrays(prefix: str) -> Tuple[Params, Stats]:
