@@ -738,6 +738,8 @@ def test_a_second_signal_stops_at_once_and_the_first_only_asks(monkeypatch, caps
   def exit_(code):
     raise Exited(code)
   monkeypatch.setattr(os, '_exit', exit_)
+  for name, value in (('_requested', None), ('_waiting', False)):  # As they are, at the end.
+    monkeypatch.setattr(stopping, name, value)
   handlers = {s: signal.getsignal(s) for s in stopping.EXIT_CODES}
   try:
     stopping.install('ailgin-train')
@@ -753,8 +755,6 @@ def test_a_second_signal_stops_at_once_and_the_first_only_asks(monkeypatch, caps
   finally:
     for signum, handler in handlers.items():
       signal.signal(signum, handler)
-    monkeypatch.setattr(stopping, '_requested', None)
-    stopping.waiting(False)
   assert capsys.readouterr().err.splitlines() == [
       'ailgin-train: SIGTERM: stopping now (a run resumes from its last checkpoint).',
       f'ailgin-train: SIGINT: {stopping.LOOP_STOP}; send it again to stop at once.',
