@@ -7,9 +7,9 @@ import re
 import numpy as np
 
 from ailgin import config, registry, types
-from ailgin.study import processes
 from ailgin.discriminator import learner as discriminator
 from ailgin.rl import networks, sac
+from ailgin.study import processes
 
 
 def registry_kwargs(configurable):

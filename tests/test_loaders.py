@@ -194,6 +194,7 @@ def test_an_expert_is_found_by_its_path_from_anywhere_or_by_its_name(tmp_path, m
   hopper = os.path.normpath(os.path.join(SHIPPED_EXPERTS, 'Hopper-v5'))
   assert expert_policy.find('Hopper-v5') == hopper
   assert expert_policy.find('ailgin/data/experts/Hopper-v5') == hopper
+  assert expert_policy.find('Hopper-v5.gin') == expert_policy.find('Hopper-v5.npz') == hopper
   assert expert_policy.shipped() == sorted(n[:-len('.npz')] for n in os.listdir(SHIPPED_EXPERTS)
                                            if n.endswith('.npz'))
   (tmp_path / 'Hopper-v5.npz').write_bytes(b'')  # Yours first.

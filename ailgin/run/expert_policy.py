@@ -67,7 +67,9 @@ SHIPPED = os.path.join('ailgin', 'data', 'experts')  # The experts the package s
 def find(prefix: str) -> str:
   """The prefix of an expert's file pair: ``prefix`` as given (absolute, or relative to the
   working directory), else relative to the package's directory (``ailgin/data/experts/X``
-  from anywhere, an installed wheel included), else a shipped expert's name (``Hopper-v5``)."""
+  from anywhere, an installed wheel included), else a shipped expert's name (``Hopper-v5``);
+  either file's name is taken for the prefix."""
+  prefix = prefix[:-len('.npz')] if prefix.endswith(('.npz', '.gin')) else prefix
   for candidate in (prefix, os.path.join(SHIPPED, prefix)):
     found = config.find_data_file(candidate + '.npz')
     if os.path.isfile(found):
