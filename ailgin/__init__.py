@@ -6,7 +6,16 @@ The Python API (ailgin.api) is ``ailgin.train``, ``ailgin.load_run``, ``ailgin.r
 imported on first use, so that the commands that need no JAX (``ailgin-choices``) start without
 it.
 """
+import logging
+
 __version__ = '0.1.0'
+
+# With MUJOCO_GL=egl or osmesa (a headless server's setting, and what ailgin.video sets where
+# there is no display), MuJoCo imports PyOpenGL, which logs "No OpenGL_accelerate module
+# loaded" at INFO: through absl's handler that is a stray line on stderr. Unless you set it.
+if logging.getLogger('OpenGL').level == logging.NOTSET:
+  logging.getLogger('OpenGL').setLevel(logging.WARNING)
+
 API = ('train', 'load_run', 'Run', 'rollout', 'record', 'read_results', 'percentiles',
        'analyze')
 

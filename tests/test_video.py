@@ -117,3 +117,29 @@ def test_bad_video_requests_are_one_line(tmp_path, args, message):
   assert out.returncode != 0 and 'Traceback' not in out.stderr
   assert out.stderr.strip().splitlines()[-1] == message.format(demos=path), out.stderr
   assert not os.listdir(tmp_path)
+
+
+ABSL_SCRIPT = '''
+from absl import app, logging
+import ailgin
+
+def main(_):
+  logging.info('the script logs at INFO')
+  ailgin.record(lambda obs: 0 * obs[:1] + 3, 'InvertedPendulum-v5', '{out}')  # Falls at once.
+
+app.run(main)
+'''
+
+
+@pytest.mark.parametrize('gl', ['egl', None])
+def test_a_users_absl_script_gets_no_line_of_pyopengl(tmp_path, gl):
+  """Where MUJOCO_GL=egl is set (or ailgin.video sets it), PyOpenGL logs its accelerate module's
+  absence at INFO on import, which absl's handler would print; the script's own INFO stays."""
+  script = tmp_path / 'script.py'
+  script.write_text(ABSL_SCRIPT.format(out=tmp_path / 'v.gif'))
+  env = {k: v for k, v in os.environ.items() if k not in ('MUJOCO_GL', 'DISPLAY')}
+  env.update({'MUJOCO_GL': gl} if gl else {})
+  proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, env=env,
+                        cwd=tmp_path, check=True)
+  assert 'the script logs at INFO' in proc.stderr and 'OpenGL' not in proc.stderr, proc.stderr
+  assert (tmp_path / 'v.gif').exists()

@@ -1,5 +1,4 @@
 """What the command-line entry points share: flags and --help."""
-import logging
 import os
 import sys
 from typing import Callable, Optional, Sequence, Tuple
@@ -65,9 +64,6 @@ def run(main: Callable, doc: Optional[str], module: str,
   # the working directory, as with `python -m`; after the installed packages, never before.
   if os.getcwd() not in sys.path:
     sys.path.append(os.getcwd())
-  # With MUJOCO_GL=egl or osmesa (a headless server's setting), importing MuJoCo imports
-  # PyOpenGL, which logs "No OpenGL_accelerate module loaded" at INFO through absl's handler.
-  logging.getLogger('OpenGL').setLevel(logging.WARNING)
   sys.modules['__main__'].__doc__ = doc
   own = flags.FLAGS.get_flags_for_module(module)
   common = [f for f in flags.FLAGS.get_flags_for_module(__name__)
