@@ -5,7 +5,8 @@
   python3 bench/ranking_transfer.py --short=/tmp/short.csv --long=/tmp/long.csv
 
 Prints per task and pair of scores (the short runs' area against the long runs' area and final
-score) Spearman's rho over the configurations both hold, with its one-sided permutation p-value.
+score) Spearman's rho over the configurations both hold, with its 95% interval and its one-sided
+permutation p-value.
 """
 import sys
 

@@ -630,6 +630,35 @@ def test_the_spearman_test_keeps_its_level_on_nulls_and_finds_a_strong_relation(
   assert np.mean(np.array(planted) <= 0.05) > 0.7
 
 
+def test_the_spearman_interval_is_bonett_and_wrights():
+  """rho = 0.6 over six pairs, by hand: atanh(0.6) = 0.6931, se = sqrt((1 + 0.18) / 3) = 0.6272,
+  1.96 se = 1.2292, so tanh(-0.5361) = -0.490 to tanh(1.9224) = 0.958 (Pearson's se 1 / sqrt(3)
+  would give -0.412 to 0.949). A perfect ordering is read at 1 - 12 / 210 = 0.943."""
+  low, high = aggregates.spearman_interval(0.6, 6)
+  assert (low, high) == (pytest.approx(-0.4900, abs=1e-4), pytest.approx(0.9581, abs=1e-4))
+  assert aggregates.spearman_interval(1.0, 6) == aggregates.spearman_interval(1 - 12 / 210, 6)
+  assert aggregates.spearman_interval(-1.0, 6)[1] == pytest.approx(-0.3827, abs=1e-4)
+  assert aggregates.spearman_interval(0.9, 3) == (-1.0, 1.0)
+
+
+def test_the_spearman_interval_covers_the_truth_of_six_configurations():
+  """Six pairs from a bivariate normal of correlation r, whose Spearman's rho is
+  (6 / pi) asin(r / 2): the 95% interval holds it in 90% of draws or more at every strength,
+  a near-perfect relation included (where a fifth of the draws order all six alike: 96%; without
+  the rule for a perfect ordering, 76%)."""
+  rng = np.random.default_rng(0)
+  rank = lambda v: np.argsort(np.argsort(v, axis=1), axis=1).astype(float)
+  for r in (0.0, 0.5, 0.8, 0.95):
+    truth = 6 / np.pi * np.arcsin(r / 2)
+    x = rng.normal(size=(500, 6))
+    y = r * x + np.sqrt(1 - r * r) * rng.normal(size=(500, 6))
+    rx, ry = rank(x) - 2.5, rank(y) - 2.5
+    rhos = (rx * ry).sum(1) / (rx * rx).sum(1)
+    covered = [low <= truth <= high
+               for low, high in (aggregates.spearman_interval(rho, 6) for rho in rhos)]
+    assert np.mean(covered) >= 0.9, (r, np.mean(covered))
+
+
 def test_ranking_transfer_reads_the_configurations_both_tables_hold():
   def runs(scores, status='done'):
     return pd.DataFrame([{'task': task, 'config_id': k, 'seed': 0, 'avg': a, 'final': f,
@@ -644,3 +673,6 @@ def test_ranking_transfer_reads_the_configurations_both_tables_hold():
   assert t.loc[('hopper', 'avg'), 'p_one_sided'] == pytest.approx(1 / 24)
   assert t.loc[('hopper', 'final'), 'rho'] == pytest.approx(-1.0)
   assert t.loc[('ant', 'avg'), 'p_one_sided'] == pytest.approx(1 / 6)
+  assert t.loc[('hopper', 'avg'), 'rho_low'] == pytest.approx(
+      aggregates.spearman_interval(1.0, 4)[0])
+  assert (t.loc[('ant', 'avg'), 'rho_low'], t.loc[('ant', 'avg'), 'rho_high']) == (-1.0, 1.0)

@@ -6,10 +6,12 @@
 - ``spread_by_runs`` / ``spread_exponent``: how the percentile's spread over halves shrinks as
   runs are added, to project a sweep's size.
 - ``ranking_transfer``: how well a short run's ranking of configurations predicts longer runs of
-  the same configurations (Spearman's rho with its permutation p-value, exact for a few).
+  the same configurations (Spearman's rho with its permutation p-value, exact for a few, and
+  its 95% interval, ``spearman_interval``).
 """
 import itertools
 import math
+import statistics
 import zlib
 from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
@@ -181,13 +183,29 @@ def spearman_test(x: Sequence[float], y: Sequence[float], resamples: int = 10000
   return observed, (larger / len(null) if len(x) <= 9 else (1 + larger) / (1 + resamples))
 
 
+def spearman_interval(rho: float, n: int, level: float = 0.95) -> Tuple[float, float]:
+  """The confidence interval of Spearman's ``rho`` over ``n`` pairs by Fisher's transform with
+  Bonett and Wright's (2000) standard error for Spearman's rho, sqrt((1 + rho^2 / 2) / (n - 3))
+  (Fisher's 1 / sqrt(n - 3) is Pearson's, too narrow for ranks). A perfect ordering (|rho| = 1,
+  where the transform is infinite) is taken at the largest |rho| below 1 that n pairs can give,
+  1 - 12 / (n (n^2 - 1)). Fewer than 4 pairs know nothing: (-1, 1)."""
+  if n < 4:
+    return -1.0, 1.0
+  top = 1 - 12 / (n * (n * n - 1))
+  rho = float(np.clip(rho, -top, top))
+  z = math.atanh(rho)
+  half = statistics.NormalDist().inv_cdf(0.5 + level / 2) * math.sqrt((1 + rho * rho / 2) / (n - 3))
+  return math.tanh(z - half), math.tanh(z + half)
+
+
 def ranking_transfer(short: pd.DataFrame, long: pd.DataFrame,
                      pairs: Sequence[Tuple[str, str]] = (('avg', 'avg'), ('avg', 'final'))
                      ) -> pd.DataFrame:
   """Per task, how the short runs' ranking of the configurations both tables hold (finished
   runs, scores averaged over seeds) predicts the long runs': for each (short score, long score)
-  of ``pairs``, Spearman's rho over the configurations and its exact one-sided p-value
-  (``spearman_test``). Columns: task, short, long, n_configs, rho, p_one_sided."""
+  of ``pairs``, Spearman's rho over the configurations, its exact one-sided p-value
+  (``spearman_test``) and its 95% interval (``spearman_interval``). Columns: task, short, long,
+  n_configs, rho, rho_low, rho_high, p_one_sided."""
   mean = lambda df, score: (df[df['status'] == 'done'].groupby(['task', 'config_id'])[score]
                             .mean())
   rows = []
@@ -196,5 +214,7 @@ def ranking_transfer(short: pd.DataFrame, long: pd.DataFrame,
                       mean(long, long_score).rename('long')], axis=1, join='inner')
     for task, sub in both.groupby(level='task', sort=True):
       rho, p = spearman_test(sub['short'].to_numpy(), sub['long'].to_numpy())
-      rows.append((task, short_score, long_score, len(sub), rho, p))
-  return pd.DataFrame(rows, columns=['task', 'short', 'long', 'n_configs', 'rho', 'p_one_sided'])
+      rows.append((task, short_score, long_score, len(sub), rho,
+                   *spearman_interval(rho, len(sub)), p))
+  return pd.DataFrame(rows, columns=['task', 'short', 'long', 'n_configs', 'rho', 'rho_low',
+                                     'rho_high', 'p_one_sided'])
