@@ -8,6 +8,7 @@ is a function of BLOCKS, which reads only committed files (``bench/results/``, t
 a figure in a table is the figure in its file. Prose around a table quotes the same files.
 """
 import csv
+import functools
 import glob
 import io
 import json
@@ -392,18 +393,33 @@ def main_gym_reward_bias():
                 'median training-episode length at 100k'], rows)
 
 
+@functools.lru_cache(maxsize=None)
+def open_archive(path):
+  return tarfile.open(path)
+
+
+def run_file(sweep, run_id, name):
+  """A run's file from the sweep's portable copy, kept as SWEEP.tar.gz and its later parts
+  SWEEP.part<k>.tar.gz (bench/runs/README.md)."""
+  member = f'runs/{run_id}/{name}'
+  parts = sorted(glob.glob(os.path.join(ROOT, 'bench', 'runs', 'sweeps', f'{sweep}.part*.tar.gz')))
+  for path in [os.path.join(ROOT, 'bench', 'runs', 'sweeps', f'{sweep}.tar.gz')] + parts:
+    archive = open_archive(path)
+    if member in archive.getnames():
+      return archive.extractfile(member)
+  raise FileNotFoundError(f'{member} is in no part of the portable copy of {sweep}')
+
+
 def main_gym_falls():
   """The runs with the absorbing state that fell on Hopper or Walker2d (training episodes under
   20 steps at 100k), and what their discriminators paid at 100k (their train.csv in the portable
   copy's archive, as bench/rewards.py reads it)."""
   runs = study('main_gym')
-  archive = tarfile.open(os.path.join(ROOT, 'bench', 'runs', 'sweeps', 'main_gym.tar.gz'))
   fell = runs[(runs['status'] == 'done') & runs['task'].isin(['hopper', 'walker2d'])
               & (runs['explicit_absorbing_state'] == 'True') & (runs['ep_len_9'] < 20)]
   rows = []
   for r in fell.sort_values(['config_id', 'task']).itertuples():
-    last = list(csv.DictReader(io.TextIOWrapper(archive.extractfile(
-        f'runs/{r.run_id}/train.csv'))))[-1]
+    last = list(csv.DictReader(io.TextIOWrapper(run_file('main_gym', r.run_id, 'train.csv'))))[-1]
     rows.append((r.config_id, TASK_IDS[r.task], r.gail_reward, REGULARIZER_LABELS[r.regularizer],
                  r.gail_discriminator_learning_rate, num(r.avg), f'{r.ep_len_9:.0f}',
                  num(float(last['reward_absorbing']), 3), num(float(last['reward_ordinary']), 3),

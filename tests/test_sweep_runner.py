@@ -534,6 +534,38 @@ def test_a_portable_copy_archive_is_the_same_bytes_and_unpacks_to_the_finished_r
       '{"avg": 1.0}'
 
 
+def test_a_sweep_kept_in_parts_adds_only_its_new_runs_and_unpacks_whole(tmp_path):
+  """--since_copies: the next part holds only the finished runs the earlier parts lack; --unpack
+  takes the parts together and refuses two parts holding one run, before a file is written."""
+  sweep = tmp_path / 'sweep'
+  _fake_sweep(sweep)
+  first, second = str(tmp_path / 'a.tar.gz'), str(tmp_path / 'b.tar.gz')
+  exports.portable_copy(str(sweep), first)
+  (sweep / 'runs' / 'c000001-quickstart-s0' / 'result.json').write_text('{"avg": 0.5}')
+  command = [sys.executable, '-m', 'ailgin.commands.sweep']
+  out = subprocess.run(command + [f'--workdir={sweep}', f'--portable_copy={second}',
+                                  f'--since_copies={first}'],
+                       cwd=config.REPO_ROOT, capture_output=True, text=True)
+  assert out.returncode == 0 and f'finished runs not in {first} 1;' in out.stdout, out.stderr
+  assert exports.archived_runs([second]) == {'c000001-quickstart-s0'}
+  assert exports.archived_runs([first]) == {'c000000-quickstart-s0'}
+  out = subprocess.run(command + [f'--workdir={tmp_path / "copy"}', f'--unpack={first},{second}'],
+                       cwd=config.REPO_ROOT, capture_output=True, text=True)
+  assert out.returncode == 0 and ': 2 runs from ' in out.stdout, out.stderr
+  assert (tmp_path / 'copy' / 'runs' / 'c000001-quickstart-s0' / 'result.json').read_text() == \
+      '{"avg": 0.5}'
+  out = subprocess.run(command + [f'--workdir={tmp_path / "twice"}', f'--unpack={first},{first}'],
+                       cwd=config.REPO_ROOT, capture_output=True, text=True)
+  assert out.returncode != 0 and 'Traceback' not in out.stderr
+  assert out.stderr.strip().splitlines()[-1] == (
+      f'ailgin-sweep: {first} and {first} both hold run c000000-quickstart-s0: the parts of a '
+      'portable copy hold different runs.')
+  assert not (tmp_path / 'twice').exists() or not any((tmp_path / 'twice').iterdir())
+  out = subprocess.run(command + [f'--workdir={sweep}', f'--since_copies={first}'],
+                       cwd=config.REPO_ROOT, capture_output=True, text=True)
+  assert out.returncode != 0 and '--since_copies goes with --portable_copy' in out.stderr
+
+
 @pytest.mark.parametrize('member', ['link', 'outside', 'not_runs'])
 def test_an_archive_with_anything_but_run_files_is_refused_before_a_file_is_written(tmp_path,
                                                                                      member):

@@ -8,6 +8,9 @@
   ailgin-sweep --workdir=DIR --portable_copy=NEW        # the sweep in a few MB, to move
   ailgin-sweep --workdir=DIR --portable_copy=NEW.tar.gz # the same as one archive
   ailgin-sweep --workdir=NEW --unpack=COPY.tar.gz       # an archive back into a directory
+  ailgin-sweep --workdir=DIR --portable_copy=P2.tar.gz --since_copies=COPY.tar.gz
+                                # only the runs COPY lacks: a sweep kept in parts, each its new runs
+  ailgin-sweep --workdir=NEW --unpack=COPY.tar.gz,P2.tar.gz  # the parts back into one directory
 
   ailgin-sweep --sweep=... --workdir=DIR --backend=ray [--ray_address=auto]
 
@@ -23,7 +26,9 @@ finished: --portable_copy writes those runs without their checkpoints and leaves
 ones out (they start again, and end as uninterrupted runs would), so the sweep's command with
 --workdir=NEW goes on from the finished runs, on any machine. A copy whose name ends in .tar.gz
 is one archive of those runs (without their TensorBoard events: train.jsonl and eval.jsonl hold
-the same scalars), the same bytes for the same runs; --unpack reads it into a new --workdir.
+the same scalars), the same bytes for the same runs; --unpack reads it into a new --workdir. A
+long sweep committed as it goes is kept in parts: --since_copies leaves out the runs its earlier
+parts hold, and --unpack takes the parts together.
 """
 import os
 import signal
@@ -52,9 +57,12 @@ flags.DEFINE_integer('max_runs', None, 'Stop after queueing this many runs (for 
 flags.DEFINE_boolean('dry_run', False, 'Print the commands of the pending runs and exit.')
 flags.DEFINE_boolean('status', False, "Print the index summary, each running run's progress and "
                      "each failed run's error, and exit.")
-flags.DEFINE_string('unpack', None, 'Unpack this portable copy archive (.tar.gz, written by '
-                    '--portable_copy) into the new --workdir and exit; the sweep\'s command then '
-                    'goes on from its runs.')
+flags.DEFINE_list('unpack', None, 'Unpack this portable copy archive (.tar.gz, written by '
+                  '--portable_copy), or its parts (A.tar.gz,B.tar.gz), into the new --workdir and '
+                  'exit; the sweep\'s command then goes on from its runs.')
+flags.DEFINE_list('since_copies', [], 'With --portable_copy: write only the finished '
+                  'runs these earlier archives of the sweep (A.tar.gz,B.tar.gz) do not hold, the '
+                  'next part of a sweep kept in parts.')
 flags.DEFINE_string('export', None,
                     'Write the results table to this file (.csv or .parquet) and exit.')
 FLAGS = flags.FLAGS
@@ -68,17 +76,18 @@ def _unpack(workdir: str) -> None:
     count = unpack(FLAGS.unpack, workdir)
   except (OSError, ValueError) as e:
     sys.exit(f'ailgin-sweep: {e}')
-  print(f'{workdir}: {count} runs from {FLAGS.unpack}; the sweep\'s command with this --workdir '
-        'records them and runs the rest')
+  print(f'{workdir}: {count} runs from {",".join(FLAGS.unpack)}; the sweep\'s command with this '
+        '--workdir records them and runs the rest')
 
 
 def _portable_copy(workdir: str, copy: str) -> None:
   from ailgin.study.exports import portable_copy  # pylint: disable=import-outside-toplevel
   try:
-    finished, left_out = portable_copy(workdir, copy)
-  except OSError as e:
+    finished, left_out = portable_copy(workdir, copy, since=FLAGS.since_copies)
+  except (OSError, ValueError) as e:
     sys.exit(f'ailgin-sweep: {e}')
-  print(f'{copy}: finished runs {finished}; started runs left out (they start again) '
+  earlier = ' not in ' + ','.join(FLAGS.since_copies) if FLAGS.since_copies else ''
+  print(f'{copy}: finished runs{earlier} {finished}; started runs left out (they start again) '
         f'{left_out}')
 
 
@@ -169,6 +178,9 @@ def main(argv: Sequence[str]) -> None:
   # The stack is imported once the flags are parsed, so that --help and --version answer at once.
   # Absolute once, here: runs start in other directories (and on other nodes).
   workdir = os.path.abspath(cli.require_workdir())
+  if FLAGS.since_copies and not cli.PORTABLE_COPY.value:
+    raise app.UsageError('--since_copies goes with --portable_copy=NEW.tar.gz: the earlier parts '
+                         'whose runs the new part leaves out.')
   if FLAGS.unpack:
     _unpack(workdir)
   elif cli.PORTABLE_COPY.value:

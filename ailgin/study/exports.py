@@ -1,12 +1,13 @@
 """What leaves a sweep directory: the results table the analysis reads (``export``, in the
 columns of ailgin.study.schema) and the portable copy that carries a sweep to another machine (a
-directory, or one archive: ``ARCHIVE``, which ``unpack`` reads back)."""
+directory, or one archive: ``ARCHIVE``, which ``unpack`` reads back; a long sweep can be kept as
+several archives, each holding the runs the earlier ones do not)."""
 import gzip
 import json
 import os
 import shutil
 import tarfile
-from typing import List, Tuple, Union
+from typing import Dict, List, Sequence, Set, Tuple, Union
 
 from ailgin.run import checkpoints, runio
 from ailgin.study import schema, sweeps
@@ -33,7 +34,34 @@ def _finished_runs(workdir: str) -> Tuple[List[str], int]:
   return finished, left_out
 
 
-def portable_copy(workdir: str, dst: str) -> Tuple[int, int]:
+def archived_runs(paths: Sequence[str]) -> Set[str]:
+  """The run ids that the portable copy archives ``paths`` hold."""
+  held: Set[str] = set()
+  for path in paths:
+    held.update(_run_id(m.name) for m in _members(path))
+  return held
+
+
+def _run_id(name: str) -> str:
+  return os.path.normpath(name).split(os.sep)[1]
+
+
+def _members(path: str) -> List[tarfile.TarInfo]:
+  """The members of the archive ``path``, each a plain file or directory under runs/<run id>/,
+  or a ValueError naming the first that is not."""
+  try:
+    with tarfile.open(path, 'r:gz') as tar:
+      members = tar.getmembers()
+  except (tarfile.TarError, EOFError, gzip.BadGzipFile) as e:
+    raise ValueError(f'{path} is not a readable portable copy ({e}).') from e
+  for m in members:
+    parts = os.path.normpath(m.name).split(os.sep)
+    if not (m.isfile() or m.isdir()) or len(parts) < 2 or parts[0] != 'runs' or '..' in parts:
+      raise ValueError(f'{path}: {m.name!r} is not a run file of a portable copy.')
+  return members
+
+
+def portable_copy(workdir: str, dst: str, since: Sequence[str] = ()) -> Tuple[int, int]:
   """Copies the sweep in ``workdir`` to ``dst`` in a few MB: each finished run's files without its
   checkpoint (its result.json marks it finished); returns (finished, left out) counts. A started
   run is left out and starts again from the beginning, so that it ends as an uninterrupted run of
@@ -41,8 +69,13 @@ def portable_copy(workdir: str, dst: str) -> Tuple[int, int]:
   replay with its current policy first; docs/runs.md). The copy has no
   index: the sweep's command with ``--workdir=dst`` writes one, skips the finished runs and runs
   the others. A ``dst`` ending in ARCHIVE is one compressed archive of the same runs (without
-  their TensorBoard events either), the same bytes for the same runs, for ``unpack``."""
+  their TensorBoard events either), the same bytes for the same runs, for ``unpack``. With
+  ``since`` (earlier archives of the same sweep) only the finished runs they do not hold are
+  written: the next part of a sweep kept in parts, so that each part adds only its new runs."""
   finished, left_out = _finished_runs(workdir)
+  if since:
+    held = archived_runs(since)
+    finished = [src for src in finished if os.path.basename(src) not in held]
   if dst.endswith(ARCHIVE):
     _archive(finished, dst)
     return len(finished), left_out
@@ -75,22 +108,23 @@ def _archive(rundirs: List[str], path: str) -> None:
               tar.addfile(info, data)
 
 
-def unpack(path: str, dst: str) -> int:
-  """Unpacks the archive ``path`` (a portable copy) into the new sweep directory ``dst``; returns
-  its runs. Only plain files under runs/ are taken (tarfile's 'data' filter: no link, device or
-  path outside ``dst``); anything else is refused before a file is written."""
+def unpack(paths: Sequence[str], dst: str) -> int:
+  """Unpacks the archives ``paths`` (a portable copy, or the parts of one) into the new sweep
+  directory ``dst``; returns its runs. Only plain files under runs/<run id>/ are taken (tarfile's
+  'data' filter as well: no link, device or path outside ``dst``), and a run held by two parts is
+  refused: anything else is refused before a file is written."""
   runio.require_new_directory(dst)
-  try:
+  held: Dict[str, str] = {}
+  for path in paths:
+    for rid in sorted({_run_id(m.name) for m in _members(path)}):
+      if rid in held:
+        raise ValueError(f'{path} and {held[rid]} both hold run {rid}: the parts of a portable '
+                         'copy hold different runs.')
+      held[rid] = path
+  for path in paths:
     with tarfile.open(path, 'r:gz') as tar:
-      members = tar.getmembers()
-      for m in members:
-        if not (m.isfile() or m.isdir()) or not os.path.normpath(m.name).startswith('runs/'):
-          raise ValueError(f'{path}: {m.name!r} is not a run file of a portable copy.')
-      tar.extractall(dst, members=members, filter='data')
-  except (tarfile.TarError, EOFError, gzip.BadGzipFile) as e:
-    raise ValueError(f'{path} is not a readable portable copy ({e}).') from e
-  return len(os.listdir(os.path.join(dst, 'runs'))) if os.path.isdir(
-      os.path.join(dst, 'runs')) else 0
+      tar.extractall(dst, filter='data')
+  return len(held)
 
 
 def export(rows: List[dict], path: str) -> None:
