@@ -56,7 +56,7 @@ def _members(path: str) -> List[tarfile.TarInfo]:
     raise ValueError(f'{path} is not a readable portable copy ({e}).') from e
   for m in members:
     parts = os.path.normpath(m.name).split(os.sep)
-    if not (m.isfile() or m.isdir()) or len(parts) < 2 or parts[0] != 'runs' or '..' in parts:
+    if not (m.isfile() or m.isdir()) or len(parts) < 2 or parts[0] != 'runs':
       raise ValueError(f'{path}: {m.name!r} is not a run file of a portable copy.')
   return members
 
